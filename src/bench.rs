@@ -1,0 +1,145 @@
+//! Benchmarks that print figures (never timed tests): what one environment
+//! step costs against the raw physics it runs.
+
+use std::time::{Duration, Instant};
+
+use rand::SeedableRng;
+use serde::Serialize;
+
+use crate::env::{self, Env, EnvError, PhysicsState, TaskRng};
+
+/// One task's step cost against raw `mj_step` x substeps on the same
+/// states and actions.
+#[derive(Clone, Debug, Serialize)]
+pub struct EnvStepCost {
+    pub task: String,
+    pub substeps: usize,
+    /// Microseconds per control step of raw `mj_step` calls.
+    pub raw_us: f64,
+    /// Microseconds per control step through the environment.
+    pub env_us: f64,
+    pub ratio: f64,
+    /// The ratio the project aims to stay under.
+    pub target: f64,
+}
+
+/// A stretch of steps between resets: the state it starts from and the
+/// actions taken.
+struct Segment {
+    start: PhysicsState,
+    actions: Vec<Vec<f64>>,
+}
+
+/// The ratio target of a task's suite: Gym steps do little besides
+/// physics; dm_control's observations and rewards cost a little more.
+pub fn target_ratio(task: &str) -> f64 {
+    if task.starts_with("dmc/") { 1.25 } else { 1.10 }
+}
+
+/// Measures `task` over `steps` control steps of uniform random actions,
+/// `rounds` times, keeping the fastest round of each (the least disturbed
+/// by the rest of the machine). Resets happen outside the timed spans, and
+/// the raw physics replays exactly the states and actions the environment
+/// saw, so both do the same physical work.
+pub fn env_step_cost(
+    task: &str,
+    steps: usize,
+    rounds: usize,
+) -> Result<Option<EnvStepCost>, EnvError> {
+    let mut env = env::make(task)?;
+    if env.sim().is_none() {
+        return Ok(None);
+    }
+    let mut rng = TaskRng::seed_from_u64(17);
+    env.reset(Some(17));
+    let spec = env.spec().clone();
+    let actions: Vec<Vec<f64>> = (0..steps).map(|_| spec.action.sample(&mut rng)).collect();
+    let sim = env.sim().expect("checked above");
+    let substeps = sim.substeps(spec.dt);
+    let mut raw = sim.duplicate();
+
+    let (mut best_env, mut best_raw) = (Duration::MAX, Duration::MAX);
+    for _ in 0..rounds.max(1) {
+        // The environment, recording the segments between resets.
+        let mut segments = Vec::new();
+        let mut elapsed = Duration::ZERO;
+        let mut current = Segment {
+            start: env.physics_state().expect("MuJoCo task"),
+            actions: Vec::new(),
+        };
+        for action in &actions {
+            let start = Instant::now();
+            let step = env.step(action)?;
+            elapsed += start.elapsed();
+            current.actions.push(action.clone());
+            if step.is_last() {
+                env.reset(None);
+                let next = Segment {
+                    start: env.physics_state().expect("MuJoCo task"),
+                    actions: Vec::new(),
+                };
+                segments.push(std::mem::replace(&mut current, next));
+            }
+        }
+        segments.push(current);
+        best_env = best_env.min(elapsed);
+
+        // The same work as raw physics.
+        let mut elapsed = Duration::ZERO;
+        for segment in &segments {
+            raw.set_state(task, &segment.start)?;
+            let start = Instant::now();
+            for action in &segment.actions {
+                raw.step_with_ctrl(action, substeps);
+            }
+            elapsed += start.elapsed();
+        }
+        best_raw = best_raw.min(elapsed);
+    }
+    let per_step = |d: Duration| d.as_secs_f64() * 1e6 / steps as f64;
+    let (raw_us, env_us) = (per_step(best_raw), per_step(best_env));
+    Ok(Some(EnvStepCost {
+        task: task.to_string(),
+        substeps,
+        raw_us,
+        env_us,
+        ratio: env_us / raw_us,
+        target: target_ratio(task),
+    }))
+}
+
+/// The step cost of every MuJoCo task.
+pub fn all_env_step_costs(steps: usize, rounds: usize) -> Result<Vec<EnvStepCost>, EnvError> {
+    let mut rows = Vec::new();
+    for task in env::task_names() {
+        if let Some(row) = env_step_cost(task, steps, rounds)? {
+            rows.push(row);
+        }
+    }
+    Ok(rows)
+}
+
+/// The rows as a plain-text table.
+pub fn format_env_step_costs(rows: &[EnvStepCost]) -> String {
+    let mut out = format!(
+        "{:<24} {:>8} {:>10} {:>10} {:>7} {:>7}\n",
+        "task", "substeps", "raw us", "env us", "ratio", "target"
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{:<24} {:>8} {:>10.2} {:>10.2} {:>7.3} {:>7.2}{}\n",
+            r.task,
+            r.substeps,
+            r.raw_us,
+            r.env_us,
+            r.ratio,
+            r.target,
+            if r.ratio > r.target {
+                "  over target"
+            } else {
+                ""
+            }
+        ));
+    }
+    out
+}

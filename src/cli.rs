@@ -1,0 +1,121 @@
+//! The command line (clap).
+
+use std::path::PathBuf;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "delaylab",
+    version,
+    about = "Reinforcement learning from delayed observations with world models",
+    long_about = "delaylab studies reinforcement learning when observations arrive late: \
+                  MuJoCo tasks (Gymnasium and the DeepMind Control Suite) and toy tasks, \
+                  observation delay, and world-model agents with the paper's four delay strategies."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Inspect and drive the environments.
+    #[command(subcommand)]
+    Env(EnvCommand),
+    /// Benchmarks that print figures.
+    #[command(subcommand)]
+    Bench(BenchCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum EnvCommand {
+    /// Every task with its observation and action dimensions, action bounds,
+    /// control period and episode limit.
+    List {
+        #[arg(long, value_enum, default_value_t = ListFormat::Table)]
+        format: ListFormat,
+    },
+    /// Run one episode of a task with random actions or actions from a file,
+    /// printing every step.
+    Rollout(RolloutArgs),
+    /// A short demonstration: one random-action episode of every task.
+    Demo,
+}
+
+#[derive(Debug, Args)]
+pub struct RolloutArgs {
+    /// Task name, e.g. gym/HalfCheetah-v4 (see `delaylab env list`).
+    #[arg(long)]
+    pub task: String,
+    /// Seed of the task's reset and of the random actions.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Take N uniformly random actions (default: until the episode ends).
+    #[arg(long, value_name = "N", conflicts_with = "actions")]
+    pub random: Option<usize>,
+    /// Take the actions of a JSON Lines file: one JSON array of numbers per
+    /// line, one action per control step (per agent step with --action-repeat).
+    #[arg(long, value_name = "FILE")]
+    pub actions: Option<PathBuf>,
+    /// Start from this state (JSON {"qpos": [...], "qvel": [...]}), written
+    /// after the task's own reset, with forward kinematics recomputed.
+    #[arg(long, value_name = "FILE")]
+    pub init_state: Option<PathBuf>,
+    /// Repeat each action K control steps, summing the rewards.
+    #[arg(long, value_name = "K")]
+    pub action_repeat: Option<usize>,
+    /// Task parameter, e.g. --param delta=0.4 for toy/hardness-mdp.
+    #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
+    pub params: Vec<(String, f64)>,
+    /// Keep stepping after the episode ends (as the references' raw
+    /// environments allow) instead of stopping there.
+    #[arg(long)]
+    pub past_end: bool,
+    #[arg(long, value_enum, default_value_t = RolloutFormat::Table)]
+    pub format: RolloutFormat,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum BenchCommand {
+    /// Per-step cost of every MuJoCo task against raw mj_step x substeps,
+    /// measured in the same run.
+    Env {
+        /// Only these tasks (default: every MuJoCo task).
+        tasks: Vec<String>,
+        /// Control steps per measurement.
+        #[arg(long, default_value_t = 20_000)]
+        steps: usize,
+        /// Measurements per task; the fastest is kept.
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
+        #[arg(long, value_enum, default_value_t = ListFormat::Table)]
+        format: ListFormat,
+    },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ListFormat {
+    Table,
+    Json,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum RolloutFormat {
+    Table,
+    Jsonl,
+}
+
+fn parse_param(text: &str) -> Result<(String, f64), String> {
+    let (name, value) = text
+        .split_once('=')
+        .ok_or_else(|| format!("expected NAME=VALUE, got `{text}`"))?;
+    let value: f64 = value
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{value}` is not a number (in `{text}`)"))?;
+    if !value.is_finite() {
+        return Err(format!("`{text}`: the value must be finite"));
+    }
+    Ok((name.trim().to_string(), value))
+}

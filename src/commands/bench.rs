@@ -1,0 +1,38 @@
+use std::io::Write;
+
+use anyhow::Context;
+use delaylab::bench;
+
+use crate::cli::{BenchCommand, ListFormat};
+
+pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
+    match command {
+        BenchCommand::Env {
+            tasks,
+            steps,
+            rounds,
+            format,
+        } => {
+            anyhow::ensure!(steps > 0, "--steps must be at least 1");
+            let rows = if tasks.is_empty() {
+                bench::all_env_step_costs(steps, rounds)?
+            } else {
+                let mut rows = Vec::new();
+                for task in &tasks {
+                    let row = bench::env_step_cost(task, steps, rounds)?.with_context(|| {
+                        format!(
+                            "`{task}` is not a MuJoCo task: there is no raw physics to compare with"
+                        )
+                    })?;
+                    rows.push(row);
+                }
+                rows
+            };
+            match format {
+                ListFormat::Table => write!(out, "{}", bench::format_env_step_costs(&rows))?,
+                ListFormat::Json => writeln!(out, "{}", serde_json::to_string_pretty(&rows)?)?,
+            }
+            Ok(())
+        }
+    }
+}

@@ -1,0 +1,322 @@
+use std::io::Write;
+use std::time::Instant;
+
+use anyhow::Context;
+use delaylab::env::{self, ActionRepeat, ActionSpace, Env, EnvSpec, TaskParams, TaskRng};
+use delaylab::input;
+use rand::SeedableRng;
+use serde::Serialize;
+use serde_json::json;
+
+use crate::cli::{EnvCommand, ListFormat, RolloutArgs, RolloutFormat};
+
+pub fn run(command: EnvCommand, out: &mut impl Write) -> anyhow::Result<()> {
+    match command {
+        EnvCommand::List { format } => list(format, out),
+        EnvCommand::Rollout(args) => rollout(&args, out),
+        EnvCommand::Demo => demo(out),
+    }
+}
+
+fn specs() -> anyhow::Result<Vec<EnvSpec>> {
+    env::task_names()
+        .into_iter()
+        .map(|name| Ok(env::make(name)?.spec().clone()))
+        .collect()
+}
+
+/// Bounds as one interval when all components share it.
+fn describe_action(action: &ActionSpace) -> String {
+    match action {
+        ActionSpace::Discrete { n } => format!("discrete ({n})"),
+        ActionSpace::Continuous { low, high } => {
+            if low.iter().all(|l| *l == low[0]) && high.iter().all(|h| *h == high[0]) {
+                format!("[{}, {}]", low[0], high[0])
+            } else {
+                let min = low.iter().copied().fold(f64::INFINITY, f64::min);
+                let max = high.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                format!("per component, within [{min}, {max}]")
+            }
+        }
+    }
+}
+
+fn list(format: ListFormat, out: &mut impl Write) -> anyhow::Result<()> {
+    let specs = specs()?;
+    if format == ListFormat::Json {
+        let rows: Vec<_> = specs
+            .iter()
+            .map(|s| {
+                json!({
+                    "task": s.name, "obs_dim": s.obs_dim(), "action_dim": s.action_dim(),
+                    "action": s.action, "dt": s.dt, "episode_limit": s.episode_limit,
+                    "obs_fields": s.obs_fields,
+                })
+            })
+            .collect();
+        writeln!(out, "{}", serde_json::to_string_pretty(&rows)?)?;
+        return Ok(());
+    }
+    writeln!(
+        out,
+        "{:<24} {:>4} {:>4}  {:<16} {:>7} {:>6}",
+        "task", "obs", "act", "action bounds", "dt (s)", "limit"
+    )?;
+    for s in &specs {
+        writeln!(
+            out,
+            "{:<24} {:>4} {:>4}  {:<16} {:>7} {:>6}",
+            s.name,
+            s.obs_dim(),
+            s.action_dim(),
+            describe_action(&s.action),
+            format!("{:.4}", s.dt)
+                .trim_end_matches('0')
+                .trim_end_matches('.'),
+            s.episode_limit
+        )?;
+    }
+    writeln!(
+        out,
+        "\nlimit: control steps per episode. Observations and bounds as the reference implementations define them."
+    )?;
+    Ok(())
+}
+
+/// The generator of a rollout's random actions: seeded from the rollout's
+/// seed, apart from the task's own stream.
+fn action_rng(seed: u64) -> TaskRng {
+    TaskRng::seed_from_u64(seed ^ 0x5eed_ac71_0000_0000)
+}
+
+fn make_env(args: &RolloutArgs) -> anyhow::Result<Box<dyn Env>> {
+    let env = env::make_with(&args.task, TaskParams(args.params.clone()))?;
+    Ok(match args.action_repeat {
+        None => env,
+        Some(k) => Box::new(ActionRepeat::new(env, k).context("--action-repeat")?),
+    })
+}
+
+fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    let mut env = make_env(args)?;
+    let spec = env.spec().clone();
+    let file_actions = match &args.actions {
+        Some(path) => Some(input::read_actions(path, spec.action_dim())?),
+        None => None,
+    };
+    env.reset(Some(args.seed));
+    if let Some(path) = &args.init_state {
+        let state = input::read_physics_state(path)?;
+        env.set_physics_state(&state)
+            .with_context(|| format!("{}: cannot use this initial state", path.display()))?;
+    }
+    let steps = match (&file_actions, args.random) {
+        (Some(actions), _) => actions.len(),
+        (None, Some(n)) => n,
+        (None, None) => spec.episode_limit,
+    };
+    let mut rng = action_rng(args.seed);
+    let mut printer = Printer::new(args.format, &spec, out)?;
+    printer.reset(env.observation())?;
+    let mut total = 0.0;
+    for t in 0..steps {
+        let action = match &file_actions {
+            Some(actions) => actions[t].clone(),
+            None => spec.action.sample(&mut rng),
+        };
+        let step = env
+            .step(&action)
+            .with_context(|| format!("step {}", t + 1))?;
+        total += step.reward;
+        printer.step(t + 1, env.observation(), &step, total)?;
+        if step.is_last() && !args.past_end {
+            if t + 1 < steps {
+                eprintln!(
+                    "episode ended at step {} ({}); {} remaining steps not taken (--past-end takes them)",
+                    t + 1,
+                    if step.terminated {
+                        "terminated"
+                    } else {
+                        "truncated"
+                    },
+                    steps - t - 1
+                );
+            }
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// One line of a rollout's JSON Lines output; the field order is the
+/// documented one.
+#[derive(Serialize)]
+struct RolloutLine<'a> {
+    t: usize,
+    obs: &'a [f64],
+    #[serde(skip_serializing_if = "Option::is_none")]
+    reward: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    terminated: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    truncated: Option<bool>,
+}
+
+impl<'a> RolloutLine<'a> {
+    fn reset(obs: &'a [f64]) -> Self {
+        Self {
+            t: 0,
+            obs,
+            reward: None,
+            terminated: None,
+            truncated: None,
+        }
+    }
+
+    fn step(t: usize, obs: &'a [f64], step: &env::Step) -> Self {
+        Self {
+            t,
+            obs,
+            reward: Some(step.reward),
+            terminated: Some(step.terminated),
+            truncated: Some(step.truncated),
+        }
+    }
+}
+
+/// Prints a rollout as a table or as JSON Lines.
+struct Printer<'a, W: Write> {
+    format: RolloutFormat,
+    out: &'a mut W,
+}
+
+/// Observation components the table shows.
+const TABLE_OBS: usize = 6;
+
+fn format_obs(obs: &[f64]) -> String {
+    let shown: Vec<String> = obs
+        .iter()
+        .take(TABLE_OBS)
+        .map(|v| format!("{v:>8.4}"))
+        .collect();
+    let more = obs.len().saturating_sub(TABLE_OBS);
+    if more > 0 {
+        format!("{} (+{more})", shown.join(" "))
+    } else {
+        shown.join(" ")
+    }
+}
+
+impl<'a, W: Write> Printer<'a, W> {
+    fn new(format: RolloutFormat, spec: &EnvSpec, out: &'a mut W) -> anyhow::Result<Self> {
+        if format == RolloutFormat::Table {
+            writeln!(
+                out,
+                "{}: obs {}, action {} ({}), dt {} s, limit {}",
+                spec.name,
+                spec.obs_dim(),
+                spec.action_dim(),
+                describe_action(&spec.action),
+                spec.dt,
+                spec.episode_limit
+            )?;
+            writeln!(
+                out,
+                "{:>5} {:>10} {:>11} {:<4} observation",
+                "t", "reward", "return", "end"
+            )?;
+        }
+        Ok(Self { format, out })
+    }
+
+    fn reset(&mut self, obs: &[f64]) -> anyhow::Result<()> {
+        match self.format {
+            RolloutFormat::Jsonl => writeln!(
+                self.out,
+                "{}",
+                serde_json::to_string(&RolloutLine::reset(obs))?
+            )?,
+            RolloutFormat::Table => writeln!(
+                self.out,
+                "{:>5} {:>10} {:>11} {:<4} {}",
+                0,
+                "",
+                "",
+                "",
+                format_obs(obs)
+            )?,
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, t: usize, obs: &[f64], step: &env::Step, total: f64) -> anyhow::Result<()> {
+        match self.format {
+            RolloutFormat::Jsonl => writeln!(
+                self.out,
+                "{}",
+                serde_json::to_string(&RolloutLine::step(t, obs, step))?
+            )?,
+            RolloutFormat::Table => {
+                let end = match (step.terminated, step.truncated) {
+                    (true, _) => "term",
+                    (false, true) => "trunc",
+                    _ => "",
+                };
+                writeln!(
+                    self.out,
+                    "{:>5} {:>10.4} {:>11.4} {:<4} {}",
+                    t,
+                    step.reward,
+                    total,
+                    end,
+                    format_obs(obs)
+                )?
+            }
+        }
+        Ok(())
+    }
+}
+
+fn demo(out: &mut impl Write) -> anyhow::Result<()> {
+    writeln!(
+        out,
+        "delaylab environments: one episode of uniformly random actions per task (seed 0).\n"
+    )?;
+    writeln!(
+        out,
+        "{:<24} {:>4} {:>4} {:>6} {:>12} {:>10}",
+        "task", "obs", "act", "steps", "return", "us/step"
+    )?;
+    for name in env::task_names() {
+        let mut env = env::make(name)?;
+        let spec = env.spec().clone();
+        let mut rng = action_rng(0);
+        env.reset(Some(0));
+        let (mut steps, mut total) = (0, 0.0);
+        let start = Instant::now();
+        loop {
+            let step = env.step(&spec.action.sample(&mut rng))?;
+            steps += 1;
+            total += step.reward;
+            if step.is_last() {
+                break;
+            }
+        }
+        let us = start.elapsed().as_secs_f64() * 1e6 / steps as f64;
+        writeln!(
+            out,
+            "{:<24} {:>4} {:>4} {:>6} {:>12.2} {:>10.1}",
+            name,
+            spec.obs_dim(),
+            spec.action_dim(),
+            steps,
+            total,
+            us
+        )?;
+    }
+    writeln!(
+        out,
+        "\nNext: `delaylab env list`, `delaylab env rollout --task dmc/cartpole-balance --random 20`, `delaylab --help`."
+    )?;
+    Ok(())
+}

@@ -1,0 +1,32 @@
+//! What each subcommand does. The binary's edge: errors are `anyhow`.
+
+mod bench;
+mod env;
+
+use std::io::{self, Write};
+
+use crate::cli::{Cli, Command};
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    let stdout = io::stdout();
+    let mut out = io::BufWriter::new(stdout.lock());
+    let result = match cli.command {
+        Command::Env(command) => env::run(command, &mut out),
+        Command::Bench(command) => bench::run(command, &mut out),
+    }
+    .and_then(|()| Ok(out.flush()?));
+    match result {
+        // A reader that went away (`delaylab env rollout ... | head`) is not
+        // a failure of ours.
+        Err(e) if is_broken_pipe(&e) => Ok(()),
+        other => other,
+    }
+}
+
+fn is_broken_pipe(error: &anyhow::Error) -> bool {
+    error.chain().any(|cause| {
+        cause
+            .downcast_ref::<io::Error>()
+            .is_some_and(|e| e.kind() == io::ErrorKind::BrokenPipe)
+    })
+}

@@ -1,0 +1,371 @@
+//! Environments: one [`Env`] trait over every task, the task registry, and
+//! the task implementations (Gymnasium and DeepMind Control Suite over
+//! MuJoCo, and pure-Rust toy tasks).
+//!
+//! A task implements the small [`Task`] trait (physics, reward, observation);
+//! [`TaskEnv`] turns it into an [`Env`] and owns everything tasks share: the
+//! seeded random number generator, action validation, the step counter and
+//! the episode limit. Wrappers such as [`ActionRepeat`] are themselves
+//! [`Env`]s.
+
+pub mod dmc;
+pub mod gym;
+pub mod registry;
+pub mod sim;
+pub mod toy;
+mod wrappers;
+
+pub use registry::{TaskParams, make, make_with, task_names};
+pub use sim::{MjSim, PhysicsState};
+pub use wrappers::ActionRepeat;
+
+use rand::SeedableRng;
+use serde::Serialize;
+
+/// The random number generator behind every reset: seeded, portable and fast.
+pub type TaskRng = rand_chacha::ChaCha8Rng;
+
+/// Everything that can go wrong when making or driving an environment.
+#[derive(Debug, thiserror::Error)]
+pub enum EnvError {
+    #[error("unknown task `{name}`; known tasks: {}", known.join(", "))]
+    UnknownTask { name: String, known: Vec<String> },
+    #[error("task `{task}` has no parameter `{param}`{}", if valid.is_empty() { " (it takes none)".to_string() } else { format!("; valid: {}", valid.join(", ")) })]
+    UnknownParam {
+        task: String,
+        param: String,
+        valid: Vec<&'static str>,
+    },
+    #[error("task parameter `{param}` = {value} is out of range: {expected}")]
+    ParamOutOfRange {
+        param: &'static str,
+        value: f64,
+        expected: &'static str,
+    },
+    #[error("action has {got} components, task `{task}` expects {expected}")]
+    ActionLength {
+        task: String,
+        expected: usize,
+        got: usize,
+    },
+    #[error("action component {index} is {value}: actions must be finite")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("step called before the first reset")]
+    NotReset,
+    #[error("task `{task}` has no physics state (it is not a MuJoCo task)")]
+    NoPhysicsState { task: String },
+    #[error("state field `{field}` has {got} values, task `{task}` expects {expected}")]
+    StateShape {
+        task: String,
+        field: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    #[error("state field `{field}` component {index} is {value}: states must be finite")]
+    NonFiniteState {
+        field: &'static str,
+        index: usize,
+        value: f64,
+    },
+    #[error("MuJoCo could not load the model of `{task}`: {message}")]
+    Model { task: String, message: String },
+    #[error("the model of `{task}` has no {kind} named `{name}`")]
+    MissingElement {
+        task: String,
+        kind: &'static str,
+        name: String,
+    },
+    #[error("action repeat must be at least 1, got {0}")]
+    ActionRepeat(usize),
+}
+
+/// What kind of quantity an observation component is: the velocity-masking
+/// study needs to know which components are velocities.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FieldKind {
+    Position,
+    Velocity,
+    Other,
+}
+
+/// A named, contiguous part of the flat observation vector, in the
+/// reference implementation's order.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ObsField {
+    pub name: &'static str,
+    pub size: usize,
+    pub kind: FieldKind,
+}
+
+impl ObsField {
+    pub const fn new(name: &'static str, size: usize, kind: FieldKind) -> Self {
+        Self { name, size, kind }
+    }
+}
+
+/// The action space.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+#[serde(tag = "type", rename_all = "lowercase")]
+pub enum ActionSpace {
+    /// A box of real actions; the bounds are the reference's action space
+    /// (finite actions outside them are passed on as the reference does).
+    Continuous { low: Vec<f64>, high: Vec<f64> },
+    /// `n` discrete choices, given as a vector of `n` scores (a one-hot
+    /// vector, as a policy samples it); the choice is the largest score.
+    Discrete { n: usize },
+}
+
+impl ActionSpace {
+    /// Components of an action vector.
+    pub fn dim(&self) -> usize {
+        match self {
+            ActionSpace::Continuous { low, .. } => low.len(),
+            ActionSpace::Discrete { n } => *n,
+        }
+    }
+
+    /// A uniformly random action (one-hot for discrete spaces).
+    pub fn sample(&self, rng: &mut impl rand::Rng) -> Vec<f64> {
+        use rand::RngExt;
+        match self {
+            ActionSpace::Continuous { low, high } => low
+                .iter()
+                .zip(high)
+                .map(|(&l, &h)| l + (h - l) * rng.random::<f64>())
+                .collect(),
+            ActionSpace::Discrete { n } => {
+                let choice = rng.random_range(0..*n);
+                (0..*n).map(|i| f64::from(u8::from(i == choice))).collect()
+            }
+        }
+    }
+}
+
+/// The static facts of a task.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EnvSpec {
+    /// The stable task name, e.g. `gym/HalfCheetah-v4`.
+    pub name: String,
+    pub obs_fields: Vec<ObsField>,
+    pub action: ActionSpace,
+    /// Seconds of simulated time per control step.
+    pub dt: f64,
+    /// Control steps after which an episode is truncated.
+    pub episode_limit: usize,
+}
+
+impl EnvSpec {
+    pub fn obs_dim(&self) -> usize {
+        self.obs_fields.iter().map(|f| f.size).sum()
+    }
+
+    pub fn action_dim(&self) -> usize {
+        self.action.dim()
+    }
+
+    /// Indices of the observation components that are velocities.
+    pub fn velocity_indices(&self) -> Vec<usize> {
+        let mut start = 0;
+        let mut indices = Vec::new();
+        for field in &self.obs_fields {
+            if field.kind == FieldKind::Velocity {
+                indices.extend(start..start + field.size);
+            }
+            start += field.size;
+        }
+        indices
+    }
+}
+
+/// What one step returns besides the new observation.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Step {
+    pub reward: f64,
+    /// The task reached a terminal state (e.g. Hopper fell).
+    pub terminated: bool,
+    /// The episode limit was reached.
+    pub truncated: bool,
+}
+
+impl Step {
+    pub fn is_last(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// An environment: seeded resets, steps, and (for MuJoCo tasks) the
+/// physics state.
+///
+/// The observation lives inside the environment and is read with
+/// [`Env::observation`], so a step allocates nothing. Stepping on after the
+/// end of an episode is allowed and simulates on (the delayed wrapper needs
+/// it: the end reaches a delayed agent late); `terminated` and `truncated`
+/// keep telling that the episode is over.
+pub trait Env: Send {
+    fn spec(&self) -> &EnvSpec;
+    /// Starts an episode. `Some(seed)` reseeds the environment's generator;
+    /// `None` continues its stream, so successive episodes differ.
+    fn reset(&mut self, seed: Option<u64>);
+    fn step(&mut self, action: &[f64]) -> Result<Step, EnvError>;
+    /// The current observation, flattened in the reference's order.
+    fn observation(&self) -> &[f64];
+    /// Control steps since the last reset.
+    fn elapsed_steps(&self) -> usize;
+    /// qpos and qvel, for MuJoCo tasks.
+    fn physics_state(&self) -> Option<PhysicsState>;
+    /// Overwrites qpos and qvel, recomputes the derived quantities (forward
+    /// kinematics) and the observation. The solver's warm start is cleared
+    /// so that the state alone determines what follows.
+    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError>;
+    /// The MuJoCo simulation behind the task, for analysis and drawing.
+    fn sim(&self) -> Option<&MjSim>;
+}
+
+/// One task's physics, reward and observation; [`TaskEnv`] does the rest.
+pub trait Task: Send {
+    fn spec(&self) -> &EnvSpec;
+    /// Draws the initial state from the task's distribution.
+    fn reset(&mut self, rng: &mut TaskRng);
+    /// Advances one control step with an action of the right length whose
+    /// components are finite. Returns (reward, terminated). Stochastic
+    /// tasks draw from `rng`, the environment's seeded generator.
+    fn step(&mut self, action: &[f64], rng: &mut TaskRng) -> (f64, bool);
+    /// Writes the observation of the current state.
+    fn observe(&self, obs: &mut [f64]);
+    fn sim(&self) -> Option<&MjSim> {
+        None
+    }
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        None
+    }
+}
+
+/// Makes an [`Env`] of a [`Task`].
+pub struct TaskEnv<T: Task> {
+    task: T,
+    rng: TaskRng,
+    obs: Vec<f64>,
+    elapsed: usize,
+    started: bool,
+}
+
+impl<T: Task> TaskEnv<T> {
+    pub fn new(task: T) -> Self {
+        let obs = vec![0.0; task.spec().obs_dim()];
+        Self {
+            task,
+            rng: TaskRng::seed_from_u64(0),
+            obs,
+            elapsed: 0,
+            started: false,
+        }
+    }
+
+    pub fn task(&self) -> &T {
+        &self.task
+    }
+}
+
+/// Checks an action's length and finiteness.
+pub fn validate_action(spec: &EnvSpec, action: &[f64]) -> Result<(), EnvError> {
+    if action.len() != spec.action_dim() {
+        return Err(EnvError::ActionLength {
+            task: spec.name.clone(),
+            expected: spec.action_dim(),
+            got: action.len(),
+        });
+    }
+    match action.iter().position(|a| !a.is_finite()) {
+        Some(index) => Err(EnvError::NonFiniteAction {
+            index,
+            value: action[index],
+        }),
+        None => Ok(()),
+    }
+}
+
+impl<T: Task> Env for TaskEnv<T> {
+    fn spec(&self) -> &EnvSpec {
+        self.task.spec()
+    }
+
+    fn reset(&mut self, seed: Option<u64>) {
+        if let Some(seed) = seed {
+            self.rng = TaskRng::seed_from_u64(seed);
+        }
+        self.task.reset(&mut self.rng);
+        self.task.observe(&mut self.obs);
+        self.elapsed = 0;
+        self.started = true;
+    }
+
+    fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        if !self.started {
+            return Err(EnvError::NotReset);
+        }
+        validate_action(self.task.spec(), action)?;
+        let (reward, terminated) = self.task.step(action, &mut self.rng);
+        self.task.observe(&mut self.obs);
+        self.elapsed += 1;
+        Ok(Step {
+            reward,
+            terminated,
+            truncated: self.elapsed >= self.task.spec().episode_limit,
+        })
+    }
+
+    fn observation(&self) -> &[f64] {
+        &self.obs
+    }
+
+    fn elapsed_steps(&self) -> usize {
+        self.elapsed
+    }
+
+    fn physics_state(&self) -> Option<PhysicsState> {
+        self.task.sim().map(MjSim::state)
+    }
+
+    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
+        let name = self.task.spec().name.clone();
+        let sim = self
+            .task
+            .sim_mut()
+            .ok_or(EnvError::NoPhysicsState { task: name.clone() })?;
+        sim.set_state(&name, state)?;
+        self.task.observe(&mut self.obs);
+        Ok(())
+    }
+
+    fn sim(&self) -> Option<&MjSim> {
+        self.task.sim()
+    }
+}
+
+impl Env for Box<dyn Env> {
+    fn spec(&self) -> &EnvSpec {
+        (**self).spec()
+    }
+    fn reset(&mut self, seed: Option<u64>) {
+        (**self).reset(seed)
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        (**self).step(action)
+    }
+    fn observation(&self) -> &[f64] {
+        (**self).observation()
+    }
+    fn elapsed_steps(&self) -> usize {
+        (**self).elapsed_steps()
+    }
+    fn physics_state(&self) -> Option<PhysicsState> {
+        (**self).physics_state()
+    }
+    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
+        (**self).set_physics_state(state)
+    }
+    fn sim(&self) -> Option<&MjSim> {
+        (**self).sim()
+    }
+}

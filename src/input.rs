@@ -1,0 +1,216 @@
+//! Reading user files (action sequences, initial states) with errors that
+//! say where the problem is: file, line and column.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::de::DeserializeOwned;
+
+use crate::env::PhysicsState;
+
+/// A problem in a user's file, with its place.
+#[derive(Debug, thiserror::Error)]
+pub struct InputError {
+    pub path: PathBuf,
+    /// 1-based line, when known.
+    pub line: Option<usize>,
+    /// 1-based column, when known.
+    pub column: Option<usize>,
+    pub message: String,
+}
+
+impl fmt::Display for InputError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(line) = self.line {
+            write!(f, ":{line}")?;
+            if let Some(column) = self.column {
+                write!(f, ":{column}")?;
+            }
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl InputError {
+    fn at(
+        path: &Path,
+        line: Option<usize>,
+        column: Option<usize>,
+        message: impl Into<String>,
+    ) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+}
+
+fn read_text(path: &Path) -> Result<String, InputError> {
+    std::fs::read_to_string(path)
+        .map_err(|e| InputError::at(path, None, None, format!("cannot read: {e}")))
+}
+
+/// serde_json's message without its own " at line L column C" suffix,
+/// which [`InputError`] states in front.
+fn json_message(error: &serde_json::Error) -> String {
+    let text = error.to_string();
+    match text.rfind(" at line ") {
+        Some(at) => text[..at].to_string(),
+        None => text,
+    }
+}
+
+/// Parses JSON text; `line_offset` places it in a larger file.
+fn parse_json<T: DeserializeOwned>(
+    path: &Path,
+    text: &str,
+    line_offset: usize,
+    what: &str,
+) -> Result<T, InputError> {
+    serde_json::from_str(text).map_err(|e| {
+        let mut message = format!("{}: expected {what}", json_message(&e));
+        if ["NaN", "nan", "Infinity", "inf"]
+            .iter()
+            .any(|t| text.contains(t))
+        {
+            message.push_str(
+                " (NaN and infinities are not allowed: actions and states must be finite)",
+            );
+        }
+        InputError::at(
+            path,
+            Some(line_offset + e.line()),
+            Some(e.column()),
+            message,
+        )
+    })
+}
+
+/// Reads an action sequence: JSON Lines, one JSON array of numbers per
+/// line, one action per control step. Blank lines are skipped. Every action
+/// must have `action_dim` finite components.
+pub fn read_actions(path: &Path, action_dim: usize) -> Result<Vec<Vec<f64>>, InputError> {
+    let text = read_text(path)?;
+    let mut actions = Vec::new();
+    for (index, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let what = format!("a JSON array of {action_dim} numbers");
+        let action: Vec<f64> = parse_json(path, line, index, &what)?;
+        if action.len() != action_dim {
+            return Err(InputError::at(
+                path,
+                Some(index + 1),
+                None,
+                format!(
+                    "action has {} components, the task expects {action_dim}",
+                    action.len()
+                ),
+            ));
+        }
+        if let Some(i) = action.iter().position(|a| !a.is_finite()) {
+            return Err(InputError::at(
+                path,
+                Some(index + 1),
+                None,
+                format!(
+                    "action component {i} is {}: actions must be finite",
+                    action[i]
+                ),
+            ));
+        }
+        actions.push(action);
+    }
+    if actions.is_empty() {
+        return Err(InputError::at(
+            path,
+            None,
+            None,
+            "no actions: expected one JSON array per line",
+        ));
+    }
+    Ok(actions)
+}
+
+/// Reads an initial state: JSON `{"qpos": [...], "qvel": [...]}`.
+pub fn read_physics_state(path: &Path) -> Result<PhysicsState, InputError> {
+    let text = read_text(path)?;
+    parse_json(
+        path,
+        &text,
+        0,
+        r#"an object {"qpos": [numbers], "qvel": [numbers]}"#,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::Write;
+
+    fn file(content: &str) -> tempfile::NamedTempFile {
+        let mut f = tempfile::NamedTempFile::new().unwrap();
+        f.write_all(content.as_bytes()).unwrap();
+        f
+    }
+
+    #[test]
+    fn actions_are_read_line_by_line() {
+        let f = file("[0.5, -1]\n\n[1e-3, 2]\n");
+        let actions = read_actions(f.path(), 2).unwrap();
+        assert_eq!(actions, vec![vec![0.5, -1.0], vec![1e-3, 2.0]]);
+    }
+
+    #[test]
+    fn a_malformed_line_is_named() {
+        let f = file("[0.5, -1]\n[0.1, oops]\n");
+        let err = read_actions(f.path(), 2).unwrap_err();
+        assert_eq!((err.line, err.column.is_some()), (Some(2), true));
+        assert!(err.to_string().contains(":2:"), "{err}");
+        assert!(
+            err.message.contains("expected a JSON array of 2 numbers"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn wrong_length_and_non_finite_actions_are_refused() {
+        let f = file("[0.5, -1]\n[0.1]\n");
+        let err = read_actions(f.path(), 2).unwrap_err();
+        assert_eq!(err.line, Some(2));
+        assert!(
+            err.message.contains("1 components, the task expects 2"),
+            "{err}"
+        );
+        let f = file("[NaN, 1]\n");
+        let err = read_actions(f.path(), 2).unwrap_err();
+        assert_eq!(err.line, Some(1));
+        assert!(err.message.contains("must be finite"), "{err}");
+        let f = file("[1e400, 1]\n");
+        assert!(read_actions(f.path(), 2).is_err());
+        let f = file("\n\n");
+        assert!(
+            read_actions(f.path(), 2)
+                .unwrap_err()
+                .message
+                .contains("no actions")
+        );
+    }
+
+    #[test]
+    fn states_need_exactly_qpos_and_qvel() {
+        let f = file("{\"qpos\": [1, 2],\n \"qvel\": [3]}");
+        let state = read_physics_state(f.path()).unwrap();
+        assert_eq!(state.qpos, vec![1.0, 2.0]);
+        let f = file("{\"qpos\": [1, 2],\n \"qvl\": [3]}");
+        let err = read_physics_state(f.path()).unwrap_err();
+        assert_eq!(err.line, Some(2));
+        assert!(err.message.contains("unknown field `qvl`"), "{err}");
+        let missing = read_physics_state(Path::new("/nonexistent/state.json")).unwrap_err();
+        assert!(missing.to_string().contains("cannot read"), "{missing}");
+    }
+}

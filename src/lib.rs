@@ -1,0 +1,9 @@
+//! delaylab: reinforcement learning from delayed observations with world
+//! models.
+//!
+//! The library holds everything; the `delaylab` binary is a thin command
+//! line over it.
+
+pub mod bench;
+pub mod env;
+pub mod input;
