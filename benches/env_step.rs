@@ -2,10 +2,7 @@
 //! against raw mj_step x substeps, measured in the same run.
 fn main() {
     // cargo bench passes --bench; any other argument names tasks to measure.
-    let tasks: Vec<String> = std::env::args()
-        .skip(1)
-        .filter(|a| !a.starts_with("--"))
-        .collect();
+    let tasks: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
     let rows = if tasks.is_empty() {
         delaylab::bench::all_env_step_costs(20_000, 5)
     } else {

@@ -41,11 +41,7 @@ pub fn target_ratio(task: &str) -> f64 {
 /// by the rest of the machine). Resets happen outside the timed spans, and
 /// the raw physics replays exactly the states and actions the environment
 /// saw, so both do the same physical work.
-pub fn env_step_cost(
-    task: &str,
-    steps: usize,
-    rounds: usize,
-) -> Result<Option<EnvStepCost>, EnvError> {
+pub fn env_step_cost(task: &str, steps: usize, rounds: usize) -> Result<Option<EnvStepCost>, EnvError> {
     let mut env = env::make(task)?;
     if env.sim().is_none() {
         return Ok(None);
@@ -134,11 +130,7 @@ pub fn format_env_step_costs(rows: &[EnvStepCost]) -> String {
             r.env_us,
             r.ratio,
             r.target,
-            if r.ratio > r.target {
-                "  over target"
-            } else {
-                ""
-            }
+            if r.ratio > r.target { "  over target" } else { "" }
         ));
     }
     out

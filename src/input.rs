@@ -33,12 +33,7 @@ impl fmt::Display for InputError {
 }
 
 impl InputError {
-    fn at(
-        path: &Path,
-        line: Option<usize>,
-        column: Option<usize>,
-        message: impl Into<String>,
-    ) -> Self {
+    fn at(path: &Path, line: Option<usize>, column: Option<usize>, message: impl Into<String>) -> Self {
         Self {
             path: path.to_path_buf(),
             line,
@@ -49,8 +44,7 @@ impl InputError {
 }
 
 fn read_text(path: &Path) -> Result<String, InputError> {
-    std::fs::read_to_string(path)
-        .map_err(|e| InputError::at(path, None, None, format!("cannot read: {e}")))
+    std::fs::read_to_string(path).map_err(|e| InputError::at(path, None, None, format!("cannot read: {e}")))
 }
 
 /// serde_json's message without its own " at line L column C" suffix,
@@ -64,28 +58,13 @@ fn json_message(error: &serde_json::Error) -> String {
 }
 
 /// Parses JSON text; `line_offset` places it in a larger file.
-fn parse_json<T: DeserializeOwned>(
-    path: &Path,
-    text: &str,
-    line_offset: usize,
-    what: &str,
-) -> Result<T, InputError> {
+fn parse_json<T: DeserializeOwned>(path: &Path, text: &str, line_offset: usize, what: &str) -> Result<T, InputError> {
     serde_json::from_str(text).map_err(|e| {
         let mut message = format!("{}: expected {what}", json_message(&e));
-        if ["NaN", "nan", "Infinity", "inf"]
-            .iter()
-            .any(|t| text.contains(t))
-        {
-            message.push_str(
-                " (NaN and infinities are not allowed: actions and states must be finite)",
-            );
+        if ["NaN", "nan", "Infinity", "inf"].iter().any(|t| text.contains(t)) {
+            message.push_str(" (NaN and infinities are not allowed: actions and states must be finite)");
         }
-        InputError::at(
-            path,
-            Some(line_offset + e.line()),
-            Some(e.column()),
-            message,
-        )
+        InputError::at(path, Some(line_offset + e.line()), Some(e.column().max(1)), message)
     })
 }
 
@@ -106,10 +85,7 @@ pub fn read_actions(path: &Path, action_dim: usize) -> Result<Vec<Vec<f64>>, Inp
                 path,
                 Some(index + 1),
                 None,
-                format!(
-                    "action has {} components, the task expects {action_dim}",
-                    action.len()
-                ),
+                format!("action has {} components, the task expects {action_dim}", action.len()),
             ));
         }
         if let Some(i) = action.iter().position(|a| !a.is_finite()) {
@@ -117,10 +93,7 @@ pub fn read_actions(path: &Path, action_dim: usize) -> Result<Vec<Vec<f64>>, Inp
                 path,
                 Some(index + 1),
                 None,
-                format!(
-                    "action component {i} is {}: actions must be finite",
-                    action[i]
-                ),
+                format!("action component {i} is {}: actions must be finite", action[i]),
             ));
         }
         actions.push(action);
@@ -139,12 +112,7 @@ pub fn read_actions(path: &Path, action_dim: usize) -> Result<Vec<Vec<f64>>, Inp
 /// Reads an initial state: JSON `{"qpos": [...], "qvel": [...]}`.
 pub fn read_physics_state(path: &Path) -> Result<PhysicsState, InputError> {
     let text = read_text(path)?;
-    parse_json(
-        path,
-        &text,
-        0,
-        r#"an object {"qpos": [numbers], "qvel": [numbers]}"#,
-    )
+    parse_json(path, &text, 0, r#"an object {"qpos": [numbers], "qvel": [numbers]}"#)
 }
 
 #[cfg(test)]
@@ -171,10 +139,7 @@ mod tests {
         let err = read_actions(f.path(), 2).unwrap_err();
         assert_eq!((err.line, err.column.is_some()), (Some(2), true));
         assert!(err.to_string().contains(":2:"), "{err}");
-        assert!(
-            err.message.contains("expected a JSON array of 2 numbers"),
-            "{err}"
-        );
+        assert!(err.message.contains("expected a JSON array of 2 numbers"), "{err}");
     }
 
     #[test]
@@ -182,10 +147,7 @@ mod tests {
         let f = file("[0.5, -1]\n[0.1]\n");
         let err = read_actions(f.path(), 2).unwrap_err();
         assert_eq!(err.line, Some(2));
-        assert!(
-            err.message.contains("1 components, the task expects 2"),
-            "{err}"
-        );
+        assert!(err.message.contains("1 components, the task expects 2"), "{err}");
         let f = file("[NaN, 1]\n");
         let err = read_actions(f.path(), 2).unwrap_err();
         assert_eq!(err.line, Some(1));
@@ -193,12 +155,7 @@ mod tests {
         let f = file("[1e400, 1]\n");
         assert!(read_actions(f.path(), 2).is_err());
         let f = file("\n\n");
-        assert!(
-            read_actions(f.path(), 2)
-                .unwrap_err()
-                .message
-                .contains("no actions")
-        );
+        assert!(read_actions(f.path(), 2).unwrap_err().message.contains("no actions"));
     }
 
     #[test]

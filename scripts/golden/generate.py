@@ -21,9 +21,9 @@ import golden_lib as gl  # noqa: E402
 STEPS = 200
 LONG_STEPS = 1010  # crosses the 1000-step episode limit
 LONG_TASKS = {"gym/HalfCheetah-v4", "dmc/cheetah-run"}
-CASE_SEED_BASE = 1000  # reset seed of case i is CASE_SEED_BASE + i
+CASE_SEED_BASE = 1000  # reset seed of case i: CASE_SEED_BASE + 100 i (+ k, below)
 STATS_SEED_BASE = 100000  # reset_stats use seeds STATS_SEED_BASE .. + n - 1
-STATS_N = 2000
+STATS_N = 20000  # resets behind reset_stats: enough to see a 10% error in a spread
 # Sparse-reward tasks: the reset seed of case i is the first of
 # CASE_SEED_BASE + 100 i + k (k = 0, 1, ...) whose rollout earns at least this
 # many positive rewards, so that the cases exercise the reward function
@@ -198,6 +198,15 @@ def reset_stats(task, n):
     def lst(a):
         return [float(x) for x in a]
 
+    def kurtosis(a):
+        # Fourth standardised moment per component (1 where it never varies):
+        # the Rust test needs it to judge how much a standard deviation may
+        # vary between samples.
+        centred = a - a.mean(0)
+        var = (centred**2).mean(0)
+        m4 = (centred**4).mean(0)
+        return np.where(var > 0, m4 / np.where(var > 0, var, 1.0) ** 2, 1.0)
+
     return {
         "n": n,
         "seed_start": STATS_SEED_BASE,
@@ -207,6 +216,9 @@ def reset_stats(task, n):
         "qvel_std": lst(qv.std(0)),
         "obs_mean": lst(ob.mean(0)),
         "obs_std": lst(ob.std(0)),
+        "qpos_kurtosis": lst(kurtosis(qp)),
+        "qvel_kurtosis": lst(kurtosis(qv)),
+        "obs_kurtosis": lst(kurtosis(ob)),
         "qpos_min": lst(qp.min(0)),
         "qpos_max": lst(qp.max(0)),
         "qvel_min": lst(qv.min(0)),

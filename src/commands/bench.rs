@@ -20,9 +20,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 let mut rows = Vec::new();
                 for task in &tasks {
                     let row = bench::env_step_cost(task, steps, rounds)?.with_context(|| {
-                        format!(
-                            "`{task}` is not a MuJoCo task: there is no raw physics to compare with"
-                        )
+                        format!("`{task}` is not a MuJoCo task: there is no raw physics to compare with")
                     })?;
                     rows.push(row);
                 }

@@ -70,9 +70,7 @@ fn list(format: ListFormat, out: &mut impl Write) -> anyhow::Result<()> {
             s.obs_dim(),
             s.action_dim(),
             describe_action(&s.action),
-            format!("{:.4}", s.dt)
-                .trim_end_matches('0')
-                .trim_end_matches('.'),
+            format!("{:.4}", s.dt).trim_end_matches('0').trim_end_matches('.'),
             s.episode_limit
         )?;
     }
@@ -124,9 +122,7 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
             Some(actions) => actions[t].clone(),
             None => spec.action.sample(&mut rng),
         };
-        let step = env
-            .step(&action)
-            .with_context(|| format!("step {}", t + 1))?;
+        let step = env.step(&action).with_context(|| format!("step {}", t + 1))?;
         total += step.reward;
         printer.step(t + 1, env.observation(), &step, total)?;
         if step.is_last() && !args.past_end {
@@ -134,11 +130,7 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
                 eprintln!(
                     "episode ended at step {} ({}); {} remaining steps not taken (--past-end takes them)",
                     t + 1,
-                    if step.terminated {
-                        "terminated"
-                    } else {
-                        "truncated"
-                    },
+                    if step.terminated { "terminated" } else { "truncated" },
                     steps - t - 1
                 );
             }
@@ -194,11 +186,7 @@ struct Printer<'a, W: Write> {
 const TABLE_OBS: usize = 6;
 
 fn format_obs(obs: &[f64]) -> String {
-    let shown: Vec<String> = obs
-        .iter()
-        .take(TABLE_OBS)
-        .map(|v| format!("{v:>8.4}"))
-        .collect();
+    let shown: Vec<String> = obs.iter().take(TABLE_OBS).map(|v| format!("{v:>8.4}")).collect();
     let more = obs.len().saturating_sub(TABLE_OBS);
     if more > 0 {
         format!("{} (+{more})", shown.join(" "))
@@ -231,31 +219,15 @@ impl<'a, W: Write> Printer<'a, W> {
 
     fn reset(&mut self, obs: &[f64]) -> anyhow::Result<()> {
         match self.format {
-            RolloutFormat::Jsonl => writeln!(
-                self.out,
-                "{}",
-                serde_json::to_string(&RolloutLine::reset(obs))?
-            )?,
-            RolloutFormat::Table => writeln!(
-                self.out,
-                "{:>5} {:>10} {:>11} {:<4} {}",
-                0,
-                "",
-                "",
-                "",
-                format_obs(obs)
-            )?,
+            RolloutFormat::Jsonl => writeln!(self.out, "{}", serde_json::to_string(&RolloutLine::reset(obs))?)?,
+            RolloutFormat::Table => writeln!(self.out, "{:>5} {:>10} {:>11} {:<4} {}", 0, "", "", "", format_obs(obs))?,
         }
         Ok(())
     }
 
     fn step(&mut self, t: usize, obs: &[f64], step: &env::Step, total: f64) -> anyhow::Result<()> {
         match self.format {
-            RolloutFormat::Jsonl => writeln!(
-                self.out,
-                "{}",
-                serde_json::to_string(&RolloutLine::step(t, obs, step))?
-            )?,
+            RolloutFormat::Jsonl => writeln!(self.out, "{}", serde_json::to_string(&RolloutLine::step(t, obs, step))?)?,
             RolloutFormat::Table => {
                 let end = match (step.terminated, step.truncated) {
                     (true, _) => "term",

@@ -43,11 +43,7 @@ pub enum EnvError {
         expected: &'static str,
     },
     #[error("action has {got} components, task `{task}` expects {expected}")]
-    ActionLength {
-        task: String,
-        expected: usize,
-        got: usize,
-    },
+    ActionLength { task: String, expected: usize, got: usize },
     #[error("action component {index} is {value}: actions must be finite")]
     NonFiniteAction { index: usize, value: f64 },
     #[error("step called before the first reset")]
@@ -367,5 +363,34 @@ impl Env for Box<dyn Env> {
     }
     fn sim(&self) -> Option<&MjSim> {
         (**self).sim()
+    }
+}
+
+/// Fills an observation buffer part by part and checks, in debug builds,
+/// that the parts add up to its length.
+pub(crate) struct ObsWriter<'a> {
+    obs: &'a mut [f64],
+    at: usize,
+}
+
+impl<'a> ObsWriter<'a> {
+    pub(crate) fn new(obs: &'a mut [f64]) -> Self {
+        Self { obs, at: 0 }
+    }
+
+    pub(crate) fn put(&mut self, values: &[f64]) {
+        self.obs[self.at..self.at + values.len()].copy_from_slice(values);
+        self.at += values.len();
+    }
+
+    pub(crate) fn put_iter(&mut self, values: impl IntoIterator<Item = f64>) {
+        for v in values {
+            self.obs[self.at] = v;
+            self.at += 1;
+        }
+    }
+
+    pub(crate) fn finish(self) {
+        debug_assert_eq!(self.at, self.obs.len(), "observation layout and writer disagree");
     }
 }

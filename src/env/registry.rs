@@ -98,10 +98,7 @@ mod tests {
             .err()
             .unwrap()
             .to_string();
-        assert!(
-            err.contains("has no parameter `delta` (it takes none)"),
-            "{err}"
-        );
+        assert!(err.contains("has no parameter `delta` (it takes none)"), "{err}");
         let err = make_with("toy/hardness-mdp", TaskParams(vec![("delta".into(), 0.7)]))
             .err()
             .unwrap()

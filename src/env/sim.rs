@@ -131,20 +131,10 @@ impl MjSim {
 
     /// The actuators' control ranges as (low, high).
     pub fn ctrl_range(&self) -> (Vec<f64>, Vec<f64>) {
-        self.model()
-            .actuator_ctrlrange()
-            .iter()
-            .map(|r| (r[0], r[1]))
-            .unzip()
+        self.model().actuator_ctrlrange().iter().map(|r| (r[0], r[1])).unzip()
     }
 
-    fn id(
-        &self,
-        task: &str,
-        kind: MjtObjBase,
-        label: &'static str,
-        name: &str,
-    ) -> Result<usize, EnvError> {
+    fn id(&self, task: &str, kind: MjtObjBase, label: &'static str, name: &str) -> Result<usize, EnvError> {
         self.model()
             .name_to_id(kind, name)
             .ok_or_else(|| EnvError::MissingElement {
@@ -211,10 +201,7 @@ impl MjSim {
     /// Writes qpos and qvel, clears the solver warm start and runs
     /// `mj_forward`. Checked: lengths and finiteness.
     pub fn set_state(&mut self, task: &str, state: &PhysicsState) -> Result<(), EnvError> {
-        for (field, values, expected) in [
-            ("qpos", &state.qpos, self.nq()),
-            ("qvel", &state.qvel, self.nv()),
-        ] {
+        for (field, values, expected) in [("qpos", &state.qpos, self.nq()), ("qvel", &state.qvel, self.nv())] {
             if values.len() != expected {
                 return Err(EnvError::StateShape {
                     task: task.to_string(),

@@ -25,8 +25,7 @@ use mujoco_rs::prelude::{MjtDisableBit, MjtIntegrator};
 
 use self::randomizers::{JointRandomizer, normal, uniform};
 use self::rewards::{DEFAULT_VALUE_AT_MARGIN, Sigmoid, tolerance};
-use super::gym::ObsWriter;
-use super::{ActionSpace, EnvError, EnvSpec, FieldKind, MjSim, ObsField, Task, TaskRng};
+use super::{ActionSpace, EnvError, EnvSpec, FieldKind, MjSim, ObsField, ObsWriter, Task, TaskRng};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DmcTaskKind {
@@ -73,9 +72,7 @@ impl DmcTaskKind {
     /// Seconds per episode (`_DEFAULT_TIME_LIMIT` of each domain).
     fn time_limit(self) -> f64 {
         match self {
-            DmcTaskKind::AcrobotSwingup
-            | DmcTaskKind::CartpoleBalance
-            | DmcTaskKind::CheetahRun => 10.0,
+            DmcTaskKind::AcrobotSwingup | DmcTaskKind::CartpoleBalance | DmcTaskKind::CheetahRun => 10.0,
             DmcTaskKind::FingerSpin | DmcTaskKind::HopperHop => 20.0,
             DmcTaskKind::WalkerWalk => 25.0,
         }
@@ -127,11 +124,7 @@ impl DmcTaskKind {
 
 /// dm_control's `compute_n_steps`: the control timestep must be a whole
 /// number of physics steps (to 1e-8).
-fn compute_n_steps(
-    task: &str,
-    control_timestep: f64,
-    physics_timestep: f64,
-) -> Result<usize, EnvError> {
+fn compute_n_steps(task: &str, control_timestep: f64, physics_timestep: f64) -> Result<usize, EnvError> {
     let ratio = control_timestep / physics_timestep;
     if control_timestep < physics_timestep || (ratio - ratio.round()).abs() > 1e-8 {
         return Err(EnvError::Model {
@@ -404,9 +397,7 @@ impl DmcTask {
         use std::f64::consts::PI;
         self.edit_model();
         match &self.layout {
-            &Layout::Acrobot {
-                shoulder, elbow, ..
-            } => {
+            &Layout::Acrobot { shoulder, elbow, .. } => {
                 let qpos = self.sim.data_mut().qpos_mut();
                 qpos[shoulder] = uniform(rng, -PI, PI);
                 qpos[elbow] = uniform(rng, -PI, PI);
@@ -434,8 +425,7 @@ impl DmcTask {
             }
             Layout::Finger { .. } => {
                 for _ in 0..FINGER_MAX_ATTEMPTS {
-                    self.randomizer
-                        .randomize(rng, self.sim.data_mut().qpos_mut());
+                    self.randomizer.randomize(rng, self.sim.data_mut().qpos_mut());
                     self.forward_without_actuation();
                     if self.sim.ncon() == 0 {
                         break;
@@ -443,8 +433,7 @@ impl DmcTask {
                 }
             }
             Layout::Hopper { .. } | Layout::Walker { .. } => {
-                self.randomizer
-                    .randomize(rng, self.sim.data_mut().qpos_mut());
+                self.randomizer.randomize(rng, self.sim.data_mut().qpos_mut());
             }
         }
     }
@@ -458,40 +447,20 @@ impl DmcTask {
                 let radius = self.sim.model().site_size()[target][0];
                 let site_xpos = data.site_xpos();
                 let distance = distance(&site_xpos[target], &site_xpos[tip]);
-                tolerance(
-                    distance,
-                    (0.0, radius),
-                    1.0,
-                    Sigmoid::Gaussian,
-                    DEFAULT_VALUE_AT_MARGIN,
-                )
+                tolerance(distance, (0.0, radius), 1.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN)
             }
             Layout::Cartpole { slider, pole } => {
                 let pole_cos = data.xmat()[pole][ZZ];
                 let upright = (pole_cos + 1.0) / 2.0;
                 let cart = data.qpos()[slider];
-                let centered = tolerance(
-                    cart,
-                    (0.0, 0.0),
-                    2.0,
-                    Sigmoid::Gaussian,
-                    DEFAULT_VALUE_AT_MARGIN,
-                );
+                let centered = tolerance(cart, (0.0, 0.0), 2.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN);
                 let centered = (1.0 + centered) / 2.0;
                 let control = data.ctrl()[0];
                 let small_control = tolerance(control, (0.0, 0.0), 1.0, Sigmoid::Quadratic, 0.0);
                 let small_control = (4.0 + small_control) / 5.0;
                 let small_velocity = data.qvel()[1..]
                     .iter()
-                    .map(|&w| {
-                        tolerance(
-                            w,
-                            (0.0, 0.0),
-                            5.0,
-                            Sigmoid::Gaussian,
-                            DEFAULT_VALUE_AT_MARGIN,
-                        )
-                    })
+                    .map(|&w| tolerance(w, (0.0, 0.0), 5.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN))
                     .fold(inf, f64::min);
                 let small_velocity = (1.0 + small_velocity) / 2.0;
                 upright * small_control * small_velocity * centered
@@ -506,9 +475,7 @@ impl DmcTask {
             Layout::Finger { hinge_velocity, .. } => {
                 f64::from(u8::from(sensors[hinge_velocity] <= -FINGER_SPIN_VELOCITY))
             }
-            Layout::Hopper {
-                torso, foot, speed, ..
-            } => {
+            Layout::Hopper { torso, foot, speed, .. } => {
                 let xipos = data.xipos();
                 let height = xipos[torso][2] - xipos[foot][2];
                 let standing = tolerance(
@@ -581,9 +548,7 @@ impl Task for DmcTask {
         let mut out = ObsWriter::new(obs);
         match self.layout {
             Layout::Acrobot {
-                upper_arm,
-                lower_arm,
-                ..
+                upper_arm, lower_arm, ..
             } => {
                 let xmat = data.xmat();
                 out.put(&[
@@ -629,9 +594,7 @@ impl Task for DmcTask {
                 out.put(&[sensors[touchtop].ln_1p(), sensors[touchbottom].ln_1p()]);
             }
             Layout::Hopper {
-                touch_toe,
-                touch_heel,
-                ..
+                touch_toe, touch_heel, ..
             } => {
                 out.put(&qpos[1..]);
                 out.put(qvel);

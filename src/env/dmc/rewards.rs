@@ -24,20 +24,12 @@ impl Sigmoid {
             Sigmoid::Linear => {
                 debug_assert!((0.0..1.0).contains(&value_at_1));
                 let scaled = x * (1.0 - value_at_1);
-                if scaled.abs() < 1.0 {
-                    1.0 - scaled
-                } else {
-                    0.0
-                }
+                if scaled.abs() < 1.0 { 1.0 - scaled } else { 0.0 }
             }
             Sigmoid::Quadratic => {
                 debug_assert!((0.0..1.0).contains(&value_at_1));
                 let scaled = x * (1.0 - value_at_1).sqrt();
-                if scaled.abs() < 1.0 {
-                    1.0 - scaled.powi(2)
-                } else {
-                    0.0
-                }
+                if scaled.abs() < 1.0 { 1.0 - scaled.powi(2) } else { 0.0 }
             }
         }
     }
@@ -89,15 +81,7 @@ mod tests {
 
     #[test]
     fn margin_zero_is_an_indicator() {
-        let t = |x| {
-            tolerance(
-                x,
-                (0.6, 2.0),
-                0.0,
-                Sigmoid::Gaussian,
-                DEFAULT_VALUE_AT_MARGIN,
-            )
-        };
+        let t = |x| tolerance(x, (0.6, 2.0), 0.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN);
         assert_eq!(t(0.6), 1.0);
         assert_eq!(t(2.0), 1.0);
         assert_eq!(t(1.3), 1.0);
@@ -109,27 +93,13 @@ mod tests {
     #[test]
     fn gaussian_is_value_at_margin_to_the_power_d_squared() {
         // exp(-0.5 (d sqrt(-2 ln v))^2) = v^(d^2).
-        let t = |x| {
-            tolerance(
-                x,
-                (0.0, 0.2),
-                1.0,
-                Sigmoid::Gaussian,
-                DEFAULT_VALUE_AT_MARGIN,
-            )
-        };
+        let t = |x| tolerance(x, (0.0, 0.2), 1.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN);
         assert!(close(t(1.2), 0.1));
         assert!(close(t(0.7), 0.562_341_325_190_349_1)); // 0.1^0.25
         assert!(close(t(-0.5), 0.1f64.powf(0.25)));
         assert!(close(t(2.2), 1e-4)); // d = 2: 0.1^4
         // cartpole's `centered`: bounds (0, 0), margin 2; x = 1 gives d = 1/2.
-        let centered = tolerance(
-            1.0,
-            (0.0, 0.0),
-            2.0,
-            Sigmoid::Gaussian,
-            DEFAULT_VALUE_AT_MARGIN,
-        );
+        let centered = tolerance(1.0, (0.0, 0.0), 2.0, Sigmoid::Gaussian, DEFAULT_VALUE_AT_MARGIN);
         assert!(close(centered, 0.562_341_325_190_349_1));
     }
 
@@ -159,9 +129,6 @@ mod tests {
         assert_eq!(t(1.0), 0.0);
         assert_eq!(t(-2.5), 0.0);
         // value 0.5: scale sqrt(0.5), d = 1 gives 0.5.
-        assert!(close(
-            tolerance(2.0, (0.0, 1.0), 1.0, Sigmoid::Quadratic, 0.5),
-            0.5
-        ));
+        assert!(close(tolerance(2.0, (0.0, 1.0), 1.0, Sigmoid::Quadratic, 0.5), 0.5));
     }
 }

@@ -1,7 +1,6 @@
 use rand::SeedableRng;
 
 use super::*;
-use crate::env::PhysicsState;
 use crate::env::{Env, TaskEnv};
 
 fn make(kind: DmcTaskKind) -> TaskEnv<DmcTask> {
@@ -34,12 +33,7 @@ fn specs_match_dm_control() {
         assert_eq!(spec.obs_dim(), obs_dim, "{}", kind.name());
         assert_eq!(spec.action_dim(), action_dim, "{}", kind.name());
         assert_eq!(task.n_sub_steps(), n_sub_steps, "{}", kind.name());
-        assert!(
-            (spec.dt - dt).abs() < 1e-12,
-            "{}: dt {}",
-            kind.name(),
-            spec.dt
-        );
+        assert!((spec.dt - dt).abs() < 1e-12, "{}: dt {}", kind.name(), spec.dt);
         assert_eq!(spec.episode_limit, 1000, "{}", kind.name());
         match &spec.action {
             ActionSpace::Continuous { low, high } => {
@@ -49,14 +43,7 @@ fn specs_match_dm_control() {
         }
         let velocities = spec.velocity_indices();
         let nv = task.sim().unwrap().nv();
-        assert_eq!(
-            velocities.len(),
-            if kind == DmcTaskKind::FingerSpin {
-                3
-            } else {
-                nv
-            }
-        );
+        assert_eq!(velocities.len(), if kind == DmcTaskKind::FingerSpin { 3 } else { nv });
         assert!(spec.obs_fields.iter().all(|f| f.size > 0));
     }
 }
@@ -65,10 +52,7 @@ fn specs_match_dm_control() {
 fn integrators_pick_the_legacy_stepping_path() {
     for kind in DmcTaskKind::ALL {
         let task = DmcTask::new(kind).unwrap();
-        let rk4 = matches!(
-            kind,
-            DmcTaskKind::AcrobotSwingup | DmcTaskKind::CartpoleBalance
-        );
+        let rk4 = matches!(kind, DmcTaskKind::AcrobotSwingup | DmcTaskKind::CartpoleBalance);
         assert_eq!(task.rk4, rk4, "{}", kind.name());
     }
 }
@@ -102,11 +86,7 @@ fn rollouts_stay_finite_with_rewards_in_unit_interval() {
                 step.reward
             );
             assert!(!step.terminated);
-            assert!(
-                env.observation().iter().all(|v| v.is_finite()),
-                "{}",
-                kind.name()
-            );
+            assert!(env.observation().iter().all(|v| v.is_finite()), "{}", kind.name());
         }
     }
 }
@@ -133,21 +113,11 @@ fn resets_are_reproducible_and_differ_across_seeds() {
         assert_eq!(env.physics_state().unwrap(), state_a, "{}", kind.name());
         assert_eq!(env.observation(), obs_a.as_slice(), "{}", kind.name());
         env.reset(Some(12));
-        assert_ne!(
-            env.physics_state().unwrap().qpos,
-            state_a.qpos,
-            "{}",
-            kind.name()
-        );
+        assert_ne!(env.physics_state().unwrap().qpos, state_a.qpos, "{}", kind.name());
         // No seed: the stream continues, so successive episodes differ.
         let before = env.physics_state().unwrap();
         env.reset(None);
-        assert_ne!(
-            env.physics_state().unwrap().qpos,
-            before.qpos,
-            "{}",
-            kind.name()
-        );
+        assert_ne!(env.physics_state().unwrap().qpos, before.qpos, "{}", kind.name());
     }
 }
 
@@ -162,11 +132,7 @@ fn reset_observation_is_the_observation_of_the_reset_state() {
         let state = env.physics_state().unwrap();
         env.set_physics_state(&state).unwrap();
         for (a, b) in obs.iter().zip(env.observation()) {
-            assert!(
-                (a - b).abs() <= 1e-12 * a.abs().max(1.0),
-                "{}: {a} vs {b}",
-                kind.name()
-            );
+            assert!((a - b).abs() <= 1e-12 * a.abs().max(1.0), "{}: {a} vs {b}", kind.name());
         }
     }
 }
@@ -189,10 +155,7 @@ fn steps_leave_kinematics_in_sync_with_the_state() {
         let obs = env.observation().to_vec();
         let mut task = DmcTask::new(kind).unwrap();
         let state = env.physics_state().unwrap();
-        task.sim_mut()
-            .unwrap()
-            .set_state(kind.name(), &state)
-            .unwrap();
+        task.sim_mut().unwrap().set_state(kind.name(), &state).unwrap();
         let mut again = vec![0.0; obs.len()];
         task.observe(&mut again);
         assert_eq!(obs, again, "{}", kind.name());
@@ -291,176 +254,4 @@ fn cartpole_reward_reads_the_raw_control() {
     // Dynamics change little in one step; the control factor dominates.
     assert!((r_two / r0 - 0.8).abs() < 0.01, "{}", r_two / r0);
     assert!((r_half / r0 - 0.95).abs() < 0.01, "{}", r_half / r0);
-}
-
-/// The number arrays after each `"key":[` in `text`, parsed exactly
-/// (serde_json without `float_roundtrip` can be off by an ulp).
-fn exact_arrays(text: &str, key: &str) -> Vec<Vec<f64>> {
-    let pat = format!("\"{key}\":[");
-    text.match_indices(&pat)
-        .map(|(at, _)| {
-            let rest = &text[at + pat.len()..];
-            let end = rest.find(']').unwrap();
-            rest[..end]
-                .split(',')
-                .filter(|s| !s.is_empty())
-                .map(|s| s.parse::<f64>().unwrap())
-                .collect()
-        })
-        .collect()
-}
-
-/// Temporary: compares against tests/golden/dmc-*.json.gz until
-/// tests/golden.rs exists. Run with `-- --ignored --nocapture`.
-#[test]
-#[ignore]
-fn golden_scratch() {
-    use base64::Engine;
-    use std::io::Read;
-    let b64 = |s: &serde_json::Value| {
-        base64::engine::general_purpose::STANDARD
-            .decode(s.as_str().unwrap())
-            .unwrap()
-    };
-    for kind in DmcTaskKind::ALL {
-        let path = format!(
-            "{}/tests/golden/{}.json.gz",
-            env!("CARGO_MANIFEST_DIR"),
-            kind.name().replace('/', "-")
-        );
-        let Ok(file) = std::fs::File::open(&path) else {
-            println!("{path}: missing");
-            continue;
-        };
-        let mut text = String::new();
-        flate2::read::GzDecoder::new(file)
-            .read_to_string(&mut text)
-            .unwrap();
-        let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
-        let (qposes, qvels, rewardss) = (
-            exact_arrays(&text, "qpos"),
-            exact_arrays(&text, "qvel"),
-            exact_arrays(&text, "reward"),
-        );
-        let mut env = make(kind);
-        let nu = env.spec().action_dim();
-        let d = env.spec().obs_dim();
-        assert_eq!(doc["obs_dim"].as_u64().unwrap() as usize, d);
-        assert_eq!(
-            doc["episode_limit"].as_u64().unwrap() as usize,
-            env.spec().episode_limit
-        );
-        for (i, case) in doc["cases"].as_array().unwrap().iter().enumerate() {
-            let steps = case["steps"].as_u64().unwrap() as usize;
-            let actions: Vec<f64> = b64(&case["actions"])
-                .chunks(8)
-                .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                .collect();
-            let obs: Vec<f64> = b64(&case["obs"])
-                .chunks(4)
-                .map(|c| f64::from(f32::from_le_bytes(c.try_into().unwrap())))
-                .collect();
-            let rewards = &rewardss[i];
-            env.reset(Some(case["reset_seed"].as_u64().unwrap()));
-            let state = PhysicsState {
-                qpos: qposes[i].clone(),
-                qvel: qvels[i].clone(),
-            };
-            env.set_physics_state(&state).unwrap();
-            let (mut max_obs, mut max_rew, mut first_bad) = (0.0f64, 0.0f64, None);
-            let mut check_obs =
-                |t: usize, got: &[f64], max_obs: &mut f64, first_bad: &mut Option<usize>| {
-                    for (a, b) in got.iter().zip(&obs[t * d..(t + 1) * d]) {
-                        let a32 = f64::from(*a as f32);
-                        let err = (a32 - b).abs() / b.abs().max(1.0);
-                        *max_obs = max_obs.max(err);
-                        if err > 1e-6 && first_bad.is_none() {
-                            *first_bad = Some(t);
-                        }
-                    }
-                };
-            check_obs(0, env.observation(), &mut max_obs, &mut first_bad);
-            let mut trunc_ok = true;
-            for t in 0..steps {
-                let step = env.step(&actions[t * nu..(t + 1) * nu]).unwrap();
-                check_obs(t + 1, env.observation(), &mut max_obs, &mut first_bad);
-                max_rew = max_rew.max((step.reward - rewards[t]).abs());
-                trunc_ok &= step.truncated == case["truncated"][t].as_bool().unwrap();
-                trunc_ok &= step.terminated == case["terminated"][t].as_bool().unwrap();
-            }
-            println!(
-                "{} {}: max obs rel err {:.3e}, max reward err {:.3e}, first obs step > 1e-6: {:?}, flags ok {}",
-                kind.name(),
-                case["name"].as_str().unwrap(),
-                max_obs,
-                max_rew,
-                first_bad,
-                trunc_ok
-            );
-        }
-    }
-}
-
-/// Temporary: dumps qpos, qvel, qacc_warmstart per step of one golden case
-/// to /tmp/dmccheck/rs.bin (DMC_DUMP="task case").
-#[test]
-#[ignore]
-fn golden_dump() {
-    use base64::Engine;
-    use std::io::Read;
-    let spec = std::env::var("DMC_DUMP").unwrap();
-    let (task, cname) = spec.split_once(' ').unwrap();
-    let kind = DmcTaskKind::ALL
-        .into_iter()
-        .find(|k| k.name() == task)
-        .unwrap();
-    let path = format!(
-        "{}/tests/golden/{}.json.gz",
-        env!("CARGO_MANIFEST_DIR"),
-        task.replace('/', "-")
-    );
-    let mut text = String::new();
-    flate2::read::GzDecoder::new(std::fs::File::open(path).unwrap())
-        .read_to_string(&mut text)
-        .unwrap();
-    let doc: serde_json::Value = serde_json::from_str(&text).unwrap();
-    let i = doc["cases"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .position(|c| c["name"] == cname)
-        .unwrap();
-    let case = &doc["cases"][i];
-    let actions: Vec<f64> = base64::engine::general_purpose::STANDARD
-        .decode(case["actions"].as_str().unwrap())
-        .unwrap()
-        .chunks(8)
-        .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-        .collect();
-    let mut env = make(kind);
-    let nu = env.spec().action_dim();
-    env.reset(Some(case["reset_seed"].as_u64().unwrap()));
-    env.set_physics_state(&PhysicsState {
-        qpos: exact_arrays(&text, "qpos")[i].clone(),
-        qvel: exact_arrays(&text, "qvel")[i].clone(),
-    })
-    .unwrap();
-    let mut out = Vec::new();
-    let mut row = |env: &TaskEnv<DmcTask>| {
-        let data = env.sim().unwrap().data();
-        for v in data
-            .qpos()
-            .iter()
-            .chain(data.qvel())
-            .chain(data.qacc_warmstart())
-        {
-            out.extend_from_slice(&v.to_le_bytes());
-        }
-    };
-    row(&env);
-    for a in actions.chunks(nu) {
-        env.step(a).unwrap();
-        row(&env);
-    }
-    std::fs::write("/tmp/dmccheck/rs.bin", out).unwrap();
 }

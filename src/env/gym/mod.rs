@@ -10,7 +10,7 @@
 use rand::RngExt;
 use rand_distr::{Distribution, StandardNormal};
 
-use super::{ActionSpace, EnvError, EnvSpec, FieldKind, MjSim, ObsField, Task, TaskRng};
+use super::{ActionSpace, EnvError, EnvSpec, FieldKind, MjSim, ObsField, ObsWriter, Task, TaskRng};
 
 /// The Gymnasium v4 tasks delaylab offers.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -132,10 +132,7 @@ impl GymTask {
             episode_limit: kind.episode_limit(),
         };
         let reacher_bodies = match kind {
-            GymTaskKind::Reacher => Some((
-                sim.body_id(name, "fingertip")?,
-                sim.body_id(name, "target")?,
-            )),
+            GymTaskKind::Reacher => Some((sim.body_id(name, "fingertip")?, sim.body_id(name, "target")?)),
             _ => None,
         };
         let init_qpos = sim.data().qpos().to_vec();
@@ -156,10 +153,7 @@ impl GymTask {
         match self.kind {
             GymTaskKind::Hopper => {
                 let qvel = self.sim.data().qvel();
-                let state_ok = qpos[2..]
-                    .iter()
-                    .chain(qvel)
-                    .all(|&s| -100.0 < s && s < 100.0);
+                let state_ok = qpos[2..].iter().chain(qvel).all(|&s| -100.0 < s && s < 100.0);
                 state_ok && 0.7 < z && -0.2 < angle && angle < 0.2
             }
             GymTaskKind::Walker2d => 0.8 < z && z < 2.0 && -1.0 < angle && angle < 1.0,
@@ -169,9 +163,7 @@ impl GymTask {
 
     /// fingertip - target, from the body positions of the last forward pass.
     fn reacher_offset(&self) -> [f64; 3] {
-        let (tip, target) = self
-            .reacher_bodies
-            .expect("Reacher bodies looked up at construction");
+        let (tip, target) = self.reacher_bodies.expect("Reacher bodies looked up at construction");
         let xpos = self.sim.data().xpos();
         [
             xpos[tip][0] - xpos[target][0],
@@ -251,10 +243,7 @@ impl Task for GymTask {
     fn step(&mut self, action: &[f64], _rng: &mut TaskRng) -> (f64, bool) {
         let dt = self.spec.dt;
         match self.kind {
-            GymTaskKind::HalfCheetah
-            | GymTaskKind::Hopper
-            | GymTaskKind::Walker2d
-            | GymTaskKind::Swimmer => {
+            GymTaskKind::HalfCheetah | GymTaskKind::Hopper | GymTaskKind::Walker2d | GymTaskKind::Swimmer => {
                 let x_before = self.sim.data().qpos()[0];
                 self.simulate(action);
                 let x_velocity = (self.sim.data().qpos()[0] - x_before) / dt;
@@ -332,38 +321,5 @@ impl Task for GymTask {
 
     fn sim_mut(&mut self) -> Option<&mut MjSim> {
         Some(&mut self.sim)
-    }
-}
-
-/// Fills an observation buffer part by part and checks, in debug builds,
-/// that the parts add up to its length.
-pub(crate) struct ObsWriter<'a> {
-    obs: &'a mut [f64],
-    at: usize,
-}
-
-impl<'a> ObsWriter<'a> {
-    pub(crate) fn new(obs: &'a mut [f64]) -> Self {
-        Self { obs, at: 0 }
-    }
-
-    pub(crate) fn put(&mut self, values: &[f64]) {
-        self.obs[self.at..self.at + values.len()].copy_from_slice(values);
-        self.at += values.len();
-    }
-
-    pub(crate) fn put_iter(&mut self, values: impl IntoIterator<Item = f64>) {
-        for v in values {
-            self.obs[self.at] = v;
-            self.at += 1;
-        }
-    }
-
-    pub(crate) fn finish(self) {
-        debug_assert_eq!(
-            self.at,
-            self.obs.len(),
-            "observation layout and writer disagree"
-        );
     }
 }

@@ -31,11 +31,7 @@ impl HardnessMdp {
         Self {
             spec: EnvSpec {
                 name: Self::NAME.to_string(),
-                obs_fields: vec![ObsField::new(
-                    "state (one-hot)",
-                    STATES,
-                    FieldKind::Position,
-                )],
+                obs_fields: vec![ObsField::new("state (one-hot)", STATES, FieldKind::Position)],
                 action: ActionSpace::Discrete { n: ACTIONS },
                 dt: 1.0,
                 episode_limit: 200,
@@ -178,8 +174,7 @@ impl HardnessValues {
                 let b = belief(*s, pending);
                 let best = (0..ACTIONS)
                     .map(|a| {
-                        let reward: f64 =
-                            (0..STATES).map(|c| b[c] * HardnessMdp::reward(c, a)).sum();
+                        let reward: f64 = (0..STATES).map(|c| b[c] * HardnessMdp::reward(c, a)).sum();
                         let future = if pending.len() < delay {
                             let mut next = pending.clone();
                             next.push(a);
@@ -225,9 +220,7 @@ mod tests {
                 let undelayed = HardnessValues::solve(gamma, delta, 0);
                 let delayed = HardnessValues::solve(gamma, delta, 1);
                 let tol = 1e-9 * undelayed.max(1.0);
-                assert!(
-                    (undelayed - HardnessValues::closed_form_undelayed(gamma, delta)).abs() < tol
-                );
+                assert!((undelayed - HardnessValues::closed_form_undelayed(gamma, delta)).abs() < tol);
                 assert!((delayed - HardnessValues::closed_form_delayed(gamma, delta)).abs() < tol);
                 let ratio = delayed / undelayed;
                 assert!((ratio - HardnessValues::closed_form_ratio(gamma, delta)).abs() < 1e-9);
@@ -238,17 +231,12 @@ mod tests {
     #[test]
     fn longer_delays_are_never_better() {
         let (gamma, delta) = (0.95, 0.3);
-        let values: Vec<f64> = (0..4)
-            .map(|d| HardnessValues::solve(gamma, delta, d))
-            .collect();
+        let values: Vec<f64> = (0..4).map(|d| HardnessValues::solve(gamma, delta, d)).collect();
         for pair in values.windows(2) {
             assert!(pair[1] <= pair[0] + 1e-12, "{values:?}");
         }
         // Without stochasticity delay costs nothing.
-        assert!(
-            (HardnessValues::solve(gamma, 0.0, 3) - HardnessValues::solve(gamma, 0.0, 0)).abs()
-                < 1e-9
-        );
+        assert!((HardnessValues::solve(gamma, 0.0, 3) - HardnessValues::solve(gamma, 0.0, 0)).abs() < 1e-9);
     }
 
     #[test]

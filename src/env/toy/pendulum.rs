@@ -76,9 +76,7 @@ impl Task for Pendulum {
         let u = action[0].clamp(-MAX_TORQUE, MAX_TORQUE);
         let (th, thdot) = (self.theta, self.theta_dot);
         let cost = normalize_angle(th).powi(2) + 0.1 * thdot * thdot + 0.001 * u * u;
-        let thdot = (thdot
-            + (3.0 * GRAVITY / (2.0 * LENGTH) * th.sin() + 3.0 / (MASS * LENGTH * LENGTH) * u)
-                * DT)
+        let thdot = (thdot + (3.0 * GRAVITY / (2.0 * LENGTH) * th.sin() + 3.0 / (MASS * LENGTH * LENGTH) * u) * DT)
             .clamp(-MAX_SPEED, MAX_SPEED);
         self.theta = th + thdot * DT;
         self.theta_dot = thdot;

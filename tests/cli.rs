@@ -1,0 +1,346 @@
+//! The `delaylab` binary on valid and invalid input.
+
+use std::io::Write;
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+fn delaylab() -> Command {
+    Command::cargo_bin("delaylab").unwrap()
+}
+
+fn stdout_of(args: &[&str]) -> String {
+    let output = delaylab().args(args).output().unwrap();
+    assert!(
+        output.status.success(),
+        "delaylab {args:?} failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap()
+}
+
+/// Runs and expects failure; returns stderr.
+fn stderr_of_failure(args: &[&str]) -> String {
+    let output = delaylab().args(args).output().unwrap();
+    assert!(!output.status.success(), "delaylab {args:?} should have failed");
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+fn temp_file(content: &str) -> tempfile::NamedTempFile {
+    let mut f = tempfile::NamedTempFile::new().unwrap();
+    f.write_all(content.as_bytes()).unwrap();
+    f
+}
+
+fn jsonl(text: &str) -> Vec<Value> {
+    text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+#[test]
+fn help_and_version() {
+    let help = stdout_of(&["--help"]);
+    assert!(help.contains("env"), "{help}");
+    let version = stdout_of(&["--version"]);
+    assert_eq!(version.trim(), format!("delaylab {}", env!("CARGO_PKG_VERSION")));
+    assert!(stdout_of(&["env", "rollout", "--help"]).contains("--init-state"));
+}
+
+#[test]
+fn env_list_shows_every_task() {
+    let table = stdout_of(&["env", "list"]);
+    for task in delaylab::env::task_names() {
+        assert!(table.contains(task), "{task} missing:\n{table}");
+    }
+    assert!(table.contains("[-0.4, 0.4]"), "HumanoidStandup's bounds:\n{table}");
+    let rows: Vec<Value> = serde_json::from_str(&stdout_of(&["env", "list", "--format", "json"])).unwrap();
+    let cheetah = rows.iter().find(|r| r["task"] == "gym/HalfCheetah-v4").unwrap();
+    assert_eq!(cheetah["obs_dim"], 17);
+    assert_eq!(cheetah["action_dim"], 6);
+    assert_eq!(cheetah["episode_limit"], 1000);
+    assert_eq!(cheetah["dt"], 0.05);
+}
+
+#[test]
+fn rollout_jsonl_has_the_documented_shape() {
+    let text = stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/HalfCheetah-v4",
+        "--random",
+        "3",
+        "--format",
+        "jsonl",
+    ]);
+    let lines = jsonl(&text);
+    assert_eq!(lines.len(), 4);
+    assert_eq!(lines[0].as_object().unwrap().len(), 2);
+    assert_eq!(lines[0]["obs"].as_array().unwrap().len(), 17);
+    // Keys in the documented order.
+    let key_order = |line: &str, keys: &[&str]| {
+        let at: Vec<usize> = keys.iter().map(|k| line.find(&format!("\"{k}\":")).unwrap()).collect();
+        at.windows(2).all(|w| w[0] < w[1])
+    };
+    let raw: Vec<&str> = text.lines().collect();
+    assert!(raw[0].starts_with("{\"t\":0,\"obs\":["), "{}", raw[0]);
+    for (k, line) in lines.iter().enumerate().skip(1) {
+        assert_eq!(line.as_object().unwrap().len(), 5);
+        assert!(
+            key_order(raw[k], &["t", "obs", "reward", "terminated", "truncated"]),
+            "{}",
+            raw[k]
+        );
+        assert_eq!(line["t"], k);
+    }
+}
+
+#[test]
+fn the_same_seed_gives_the_same_rollout() {
+    let args = [
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--random",
+        "20",
+        "--format",
+        "jsonl",
+        "--seed",
+        "4",
+    ];
+    assert_eq!(stdout_of(&args), stdout_of(&args));
+    let mut other = args;
+    other[9] = "5";
+    assert_ne!(stdout_of(&args), stdout_of(&other));
+}
+
+#[test]
+fn init_state_and_actions_files_drive_a_rollout() {
+    let state = temp_file(r#"{"qpos": [0.1, 0.2], "qvel": [0.0, 0.5]}"#);
+    let actions = temp_file("[0.5]\n[-0.5]\n\n[2.0]\n");
+    let lines = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cartpole-balance",
+        "--init-state",
+        state.path().to_str().unwrap(),
+        "--actions",
+        actions.path().to_str().unwrap(),
+        "--format",
+        "jsonl",
+    ]));
+    assert_eq!(lines.len(), 4);
+    // cartpole's observation: cart position, cos and sin of the pole angle, velocities.
+    let obs0: Vec<f64> = lines[0]["obs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!((obs0[0] - 0.1).abs() < 1e-12, "{obs0:?}");
+    assert!((obs0[1] - 0.2f64.cos()).abs() < 1e-12, "{obs0:?}");
+    assert!((obs0[4] - 0.5).abs() < 1e-12, "{obs0:?}");
+}
+
+#[test]
+fn action_repeat_shortens_the_episode() {
+    let lines = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--action-repeat",
+        "4",
+        "--format",
+        "jsonl",
+    ]));
+    assert_eq!(lines.len(), 1 + 50);
+    assert_eq!(lines.last().unwrap()["truncated"], true);
+}
+
+#[test]
+fn an_episode_stops_at_its_end_unless_asked_to_go_on() {
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "env",
+            "rollout",
+            "--task",
+            "gym/Reacher-v4",
+            "--random",
+            "60",
+            "--format",
+            "jsonl",
+        ];
+        args.extend_from_slice(extra);
+        jsonl(&stdout_of(&args))
+    };
+    let stopped = run(&[]);
+    assert_eq!(stopped.len(), 51);
+    assert_eq!(stopped[50]["truncated"], true);
+    let past = run(&["--past-end"]);
+    assert_eq!(past.len(), 61);
+    assert_eq!(past[60]["truncated"], true);
+}
+
+#[test]
+fn unknown_task_lists_the_known_ones() {
+    let err = stderr_of_failure(&["env", "rollout", "--task", "gym/HalfCheetah-v9"]);
+    assert!(err.contains("unknown task `gym/HalfCheetah-v9`"), "{err}");
+    assert!(
+        err.contains("gym/HalfCheetah-v4") && err.contains("toy/pendulum"),
+        "{err}"
+    );
+}
+
+#[test]
+fn bad_actions_files_name_the_line() {
+    let wrong_length = temp_file("[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]\n[0.1, 0.2]\n");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/HalfCheetah-v4",
+        "--actions",
+        wrong_length.path().to_str().unwrap(),
+    ]);
+    assert!(err.contains(":2: action has 2 components, the task expects 6"), "{err}");
+
+    let nan = temp_file("[NaN, 0]\n");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--actions",
+        nan.path().to_str().unwrap(),
+    ]);
+    assert!(err.contains(":1:") && err.contains("must be finite"), "{err}");
+
+    let garbage = temp_file("[0.1, 0.2]\n{\"a\": 1}\n");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--actions",
+        garbage.path().to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains(":2:1:") && err.contains("expected a JSON array of 2 numbers"),
+        "{err}"
+    );
+
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--actions",
+        "/nonexistent/actions.jsonl",
+    ]);
+    assert!(err.contains("/nonexistent/actions.jsonl: cannot read"), "{err}");
+}
+
+#[test]
+fn bad_initial_states_say_what_is_wrong() {
+    let short = temp_file(r#"{"qpos": [0.1], "qvel": [0.0, 0.5]}"#);
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cartpole-balance",
+        "--init-state",
+        short.path().to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("qpos") && err.contains("1 values") && err.contains("expects 2"),
+        "{err}"
+    );
+
+    let typo = temp_file("{\"qpos\": [0.1, 0],\n \"qvel\": [0.0, 0.5], \"qacc\": []}");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cartpole-balance",
+        "--init-state",
+        typo.path().to_str().unwrap(),
+    ]);
+    assert!(err.contains(":2:") && err.contains("unknown field `qacc`"), "{err}");
+
+    let state = temp_file(r#"{"qpos": [0.1], "qvel": [0.0]}"#);
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--init-state",
+        state.path().to_str().unwrap(),
+    ]);
+    assert!(err.contains("no physics state"), "{err}");
+}
+
+#[test]
+fn bad_flags_are_refused_without_a_panic() {
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--action-repeat", "0"]);
+    assert!(err.contains("--action-repeat") && err.contains("at least 1"), "{err}");
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/hardness-mdp", "--param", "delta=0.9"]);
+    assert!(err.contains("0 <= delta <= 0.5"), "{err}");
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/hardness-mdp", "--param", "delta"]);
+    assert!(err.contains("NAME=VALUE"), "{err}");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--random",
+        "3",
+        "--actions",
+        "x",
+    ]);
+    assert!(err.contains("cannot be used with"), "{err}");
+}
+
+#[test]
+fn out_of_bound_actions_are_passed_on_as_the_references_do() {
+    // HalfCheetah's control cost uses the raw action, while MuJoCo clamps
+    // the control it applies: twice the bound costs four times as much.
+    let at_bound = temp_file(&format!("{:?}\n", [1.0; 6]));
+    let beyond = temp_file(&format!("{:?}\n", [2.0; 6]));
+    let reward = |file: &tempfile::NamedTempFile| {
+        let lines = jsonl(&stdout_of(&[
+            "env",
+            "rollout",
+            "--task",
+            "gym/HalfCheetah-v4",
+            "--actions",
+            file.path().to_str().unwrap(),
+            "--format",
+            "jsonl",
+        ]));
+        (lines[1]["reward"].as_f64().unwrap(), lines[1]["obs"].clone())
+    };
+    let (r1, obs1) = reward(&at_bound);
+    let (r2, obs2) = reward(&beyond);
+    assert_eq!(obs1, obs2, "the physics sees the clamped control");
+    assert!(((r1 - r2) - (0.1 * 6.0 * (4.0 - 1.0))).abs() < 1e-9, "{r1} {r2}");
+}
+
+#[test]
+fn demo_runs_every_task() {
+    let out = stdout_of(&["env", "demo"]);
+    for task in delaylab::env::task_names() {
+        assert!(out.contains(task), "{task}:\n{out}");
+    }
+}
+
+#[test]
+fn bench_env_prints_ratios() {
+    let out = stdout_of(&["bench", "env", "gym/Swimmer-v4", "--steps", "200", "--rounds", "1"]);
+    assert!(out.contains("gym/Swimmer-v4") && out.contains("ratio"), "{out}");
+    let err = stderr_of_failure(&["bench", "env", "toy/pendulum", "--steps", "10"]);
+    assert!(err.contains("not a MuJoCo task"), "{err}");
+}
