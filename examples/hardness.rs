@@ -2,52 +2,73 @@
 //! which one step of observation delay can make the optimal value
 //! arbitrarily worse.
 //!
-//!     cargo run --release --example hardness [GAMMA]
+//!     cargo run --release --example hardness [-- --gamma G --delta D --delay N]
 //!
-//! Prints the optimal values from s1 without delay and with delay 1 (the
-//! paper's closed forms next to value iteration over the delayed extended
-//! state), their ratio, what longer delays cost, and a Monte Carlo check of
-//! the undelayed value on the environment itself.
+//! Prints gamma, delta, the optimal value V*(s1) without delay and the
+//! delayed optimal value (value iteration over the d-step extended state
+//! space), their ratio and the paper's closed form for d = 1, for a grid of
+//! gamma and delta or the values the flags select; then a Monte Carlo check
+//! of the undelayed value on the environment itself.
 
+use clap::Parser;
 use delaylab::env::toy::HardnessValues;
 use delaylab::env::{Env, TaskParams, make_with};
 
+/// Each flag picks one value; without it a grid is shown.
+#[derive(Parser)]
+struct Args {
+    /// Discount factor, in [0, 1).
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Stochasticity of the MDP, in [0, 1/2].
+    #[arg(long)]
+    delta: Option<f64>,
+    /// Observation delay of the delayed value, in steps (default 1, the
+    /// paper's case).
+    #[arg(long, default_value_t = 1)]
+    delay: usize,
+}
+
 fn main() {
-    let gamma: f64 = match std::env::args().nth(1) {
-        None => 0.99,
-        Some(text) => match text.parse() {
-            Ok(g) if (0.0..1.0).contains(&g) => g,
-            _ => {
-                eprintln!("GAMMA must be a number in [0, 1), got `{text}`");
-                std::process::exit(2);
-            }
-        },
-    };
-    println!("Three-state MDP, gamma = {gamma}: reward 1 for a1 in s1; a wrong action leads to absorbing s3.");
-    println!("V*: optimal value from s1 undelayed; V~*: with observations one step late.\n");
-    println!(
-        "{:>6} {:>10} {:>10} {:>10} {:>10} {:>8} {:>8}",
-        "delta", "V* paper", "V* solved", "V~* paper", "V~* solved", "ratio", "d=3"
-    );
-    for delta in [0.0, 0.05, 0.1, 0.2, 0.3, 0.4, 0.5] {
-        let v = HardnessValues::solve(gamma, delta, 0);
-        let v1 = HardnessValues::solve(gamma, delta, 1);
-        let v3 = HardnessValues::solve(gamma, delta, 3);
-        println!(
-            "{delta:>6.2} {:>10.3} {v:>10.3} {:>10.3} {v1:>10.3} {:>8.4} {:>8.4}",
-            HardnessValues::closed_form_undelayed(gamma, delta),
-            HardnessValues::closed_form_delayed(gamma, delta),
-            v1 / v,
-            v3 / v,
-        );
+    let args = Args::parse();
+    if args.gamma.is_some_and(|g| !(0.0..1.0).contains(&g)) {
+        eprintln!("--gamma must lie in [0, 1)");
+        std::process::exit(2);
     }
+    if args.delta.is_some_and(|d| !(0.0..=0.5).contains(&d)) {
+        eprintln!("--delta must lie in [0, 0.5]");
+        std::process::exit(2);
+    }
+    if args.delay > 8 {
+        eprintln!("--delay: the extended state space has 3 x 2^d states; keep d <= 8");
+        std::process::exit(2);
+    }
+    let gammas = args.gamma.map_or(vec![0.9, 0.95, 0.99], |g| vec![g]);
+    let deltas = args.delta.map_or(vec![0.0, 0.1, 0.25, 0.4, 0.5], |d| vec![d]);
+    let d = args.delay;
+    println!("Three-state MDP: reward 1 for a1 in s1; a wrong action leads to absorbing s3.");
+    println!("V*: optimal value from s1 without delay; V~*: with observations {d} step(s) late,");
+    println!("both by value iteration over the (observed state, pending actions) extended state.\n");
     println!(
-        "\nratio = V~*/V* = (1 - gamma) / ((1 - gamma delta)(1 - gamma (1 - delta))); at delta = 1/2 it is {:.4},",
-        HardnessValues::closed_form_ratio(gamma, 0.5)
+        "{:>6} {:>6} {:>10} {:>10} {:>8} {:>14} {:>14}",
+        "gamma", "delta", "V*(s1)", "V~*(s1)", "ratio", "ratio d=1 paper", "V~* d=1 paper"
     );
-    println!("and it goes to 0 as gamma goes to 1. Column d=3: the ratio for a delay of 3 steps. It equals");
-    println!("delay 1's: once the agent cannot see the current state it can only keep playing a1 and hope,");
-    println!("and more delay takes nothing more away from that.\n");
+    for &gamma in &gammas {
+        for &delta in &deltas {
+            let v = HardnessValues::solve(gamma, delta, 0);
+            let vd = HardnessValues::solve(gamma, delta, d);
+            println!(
+                "{gamma:>6.3} {delta:>6.2} {v:>10.3} {vd:>10.3} {:>8.4} {:>14.4} {:>14.3}",
+                vd / v,
+                HardnessValues::closed_form_ratio(gamma, delta),
+                HardnessValues::closed_form_delayed(gamma, delta),
+            );
+        }
+    }
+    println!("\nThe paper: ratio = (1 - gamma) / ((1 - gamma delta)(1 - gamma (1 - delta))), smallest at");
+    println!("delta = 1/2, where it goes to 0 as gamma goes to 1. For any delay >= 1 the delayed value is");
+    println!("the same here: once the agent cannot see the current state it can only keep playing a1.\n");
+    let gamma = gammas[gammas.len() - 1];
 
     // Monte Carlo: the undelayed optimal policy (a1 in s1, a2 in s2) on the
     // environment, discounted returns averaged over episodes.

@@ -135,3 +135,89 @@ pub fn format_env_step_costs(rows: &[EnvStepCost]) -> String {
     }
     out
 }
+
+/// What the delayed-environment wrapper adds to a step.
+#[derive(Clone, Debug, Serialize)]
+pub struct DelayOverhead {
+    pub task: String,
+    pub delay: usize,
+    /// Nanoseconds per step of the bare environment.
+    pub plain_ns: f64,
+    /// Nanoseconds per step through the wrapper, handing every transition
+    /// to the trainer as it completes.
+    pub delayed_ns: f64,
+    pub added_ns: f64,
+}
+
+/// Measures the wrapper on `task` at each delay: `steps` steps of the same
+/// actions through the bare environment and through the wrapper (episodes
+/// restarted outside the timed spans), the fastest of `rounds` rounds each.
+pub fn delay_overhead(
+    task: &str,
+    delays: &[usize],
+    steps: usize,
+    rounds: usize,
+) -> Result<Vec<DelayOverhead>, crate::delay::DelayError> {
+    use crate::delay::{DelayedEnv, Transition};
+    let mut rows = Vec::new();
+    let spec = env::make(task)?.spec().clone();
+    let mut rng = TaskRng::seed_from_u64(5);
+    let actions: Vec<Vec<f64>> = (0..steps).map(|_| spec.action.sample(&mut rng)).collect();
+    for &delay in delays {
+        let (mut best_plain, mut best_delayed) = (Duration::MAX, Duration::MAX);
+        for _ in 0..rounds.max(1) {
+            let mut plain = env::make(task)?;
+            plain.reset(Some(1));
+            let mut elapsed = Duration::ZERO;
+            for action in &actions {
+                let start = Instant::now();
+                let step = plain.step(action)?;
+                elapsed += start.elapsed();
+                if step.is_last() {
+                    plain.reset(None);
+                }
+            }
+            best_plain = best_plain.min(elapsed);
+
+            let inner = env::make(task)?;
+            let mut delayed = DelayedEnv::constant(inner, delay)?;
+            delayed.reset(Some(1));
+            let mut elapsed = Duration::ZERO;
+            let mut stored = 0usize;
+            for action in &actions {
+                let start = Instant::now();
+                delayed.step(action)?;
+                delayed.drain_transitions(|t: &Transition<'_>| stored += t.delay + 1);
+                elapsed += start.elapsed();
+                if delayed.is_over() {
+                    delayed.reset(None);
+                }
+            }
+            std::hint::black_box(stored);
+            best_delayed = best_delayed.min(elapsed);
+        }
+        let per_step = |d: Duration| d.as_secs_f64() * 1e9 / steps as f64;
+        rows.push(DelayOverhead {
+            task: task.to_string(),
+            delay,
+            plain_ns: per_step(best_plain),
+            delayed_ns: per_step(best_delayed),
+            added_ns: per_step(best_delayed) - per_step(best_plain),
+        });
+    }
+    Ok(rows)
+}
+
+pub fn format_delay_overhead(rows: &[DelayOverhead]) -> String {
+    let mut out = format!(
+        "{:<24} {:>6} {:>10} {:>11} {:>10}\n",
+        "task", "delay", "plain ns", "delayed ns", "added ns"
+    );
+    for r in rows {
+        out.push_str(&format!(
+            "{:<24} {:>6} {:>10.1} {:>11.1} {:>10.1}\n",
+            r.task, r.delay, r.plain_ns, r.delayed_ns, r.added_ns
+        ));
+    }
+    out
+}

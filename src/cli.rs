@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use delaylab::delay::MaskMode;
 
 #[derive(Debug, Parser)]
 #[command(
@@ -38,7 +39,7 @@ pub enum EnvCommand {
     },
     /// Run one episode of a task with random actions or actions from a file,
     /// printing every step.
-    Rollout(RolloutArgs),
+    Rollout(Box<RolloutArgs>),
     /// A short demonstration: one random-action episode of every task.
     Demo,
 }
@@ -69,15 +70,45 @@ pub struct RolloutArgs {
     #[arg(long = "param", value_name = "NAME=VALUE", value_parser = parse_param)]
     pub params: Vec<(String, f64)>,
     /// Keep stepping after the episode ends (as the references' raw
-    /// environments allow) instead of stopping there.
-    #[arg(long)]
+    /// environments allow) instead of stopping there. Not with a delay.
+    #[arg(long, conflicts_with_all = ["delay", "delay_dist"])]
     pub past_end: bool,
+    /// Observations arrive D steps late (0 = undelayed, shown with the
+    /// delay fields). The first D actions are random, as in the paper.
+    #[arg(long, value_name = "D")]
+    pub delay: Option<usize>,
+    /// A random delay per observation: uniform:MIN-MAX, weights:D=W,D=W,...
+    /// or hist:FILE (lines of `delay count`). Observations arrive in order.
+    #[arg(long, value_name = "SPEC", conflicts_with = "delay")]
+    pub delay_dist: Option<String>,
+    /// Remove a fraction RHO of the velocity components from the
+    /// observation (the paper's partial-observability study).
+    #[arg(long, value_name = "RHO")]
+    pub mask_velocities: Option<f64>,
+    /// Drop the masked components or set them to zero.
+    #[arg(long, value_enum, default_value_t = MaskMode::Drop, requires = "mask_velocities")]
+    pub mask_mode: MaskMode,
+    /// Seed of the permutation that chooses the masked components.
+    #[arg(long, default_value_t = 0, requires = "mask_velocities")]
+    pub mask_seed: u64,
     #[arg(long, value_enum, default_value_t = RolloutFormat::Table)]
     pub format: RolloutFormat,
 }
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
+    /// What the delayed-environment wrapper adds per step, at several
+    /// delays, on a cheap task so that the wrapper's cost shows.
+    Delay {
+        #[arg(long, default_value = "toy/pendulum")]
+        task: String,
+        #[arg(long, value_delimiter = ',', default_values_t = [0, 5, 20])]
+        delays: Vec<usize>,
+        #[arg(long, default_value_t = 200_000)]
+        steps: usize,
+        #[arg(long, default_value_t = 5)]
+        rounds: usize,
+    },
     /// Per-step cost of every MuJoCo task against raw mj_step x substeps,
     /// measured in the same run.
     Env {

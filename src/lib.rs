@@ -5,5 +5,7 @@
 //! line over it.
 
 pub mod bench;
+pub mod delay;
 pub mod env;
 pub mod input;
+pub mod strategy;

@@ -344,3 +344,139 @@ fn bench_env_prints_ratios() {
     let err = stderr_of_failure(&["bench", "env", "toy/pendulum", "--steps", "10"]);
     assert!(err.contains("not a MuJoCo task"), "{err}");
 }
+
+#[test]
+fn delayed_rollouts_show_what_the_agent_sees_beside_the_truth() {
+    let lines = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--delay",
+        "3",
+        "--format",
+        "jsonl",
+    ]));
+    // The end reaches the agent 3 steps late: 50 + 3 steps, plus the reset line.
+    assert_eq!(lines.len(), 1 + 53);
+    assert_eq!(lines.last().unwrap()["truncated"], true);
+    for (t, line) in lines.iter().enumerate() {
+        let obs_time = line["obs_time"].as_u64().unwrap() as usize;
+        assert_eq!(obs_time, t.saturating_sub(3).min(50));
+        assert_eq!(line["is_new"], t == 0 || t > 3);
+        assert_eq!(line["pending"].as_array().unwrap().len(), t - obs_time);
+        // What the agent sees at t is the truth at obs_time.
+        assert_eq!(line["obs"], lines[obs_time.min(50)]["true_obs"], "t = {t}");
+    }
+    let total: f64 = lines.iter().skip(1).map(|l| l["reward"].as_f64().unwrap()).sum();
+    let plain = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--delay",
+        "0",
+        "--format",
+        "jsonl",
+    ]));
+    assert_eq!(plain.len(), 51);
+    assert!(total.is_finite());
+
+    let table = stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/Reacher-v4",
+        "--delay",
+        "2",
+        "--random",
+        "4",
+    ]);
+    assert!(
+        table.contains("agent sees") && table.contains("truth") && table.contains("rand"),
+        "{table}"
+    );
+}
+
+#[test]
+fn random_delays_and_masks_from_the_command_line() {
+    let lines = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "gym/HalfCheetah-v4",
+        "--delay-dist",
+        "uniform:1-4",
+        "--mask-velocities",
+        "0.5",
+        "--random",
+        "30",
+        "--format",
+        "jsonl",
+    ]));
+    assert_eq!(lines[0]["obs"].as_array().unwrap().len(), 17 - 5);
+    let mut last = 0;
+    for line in &lines {
+        let k = line["obs_time"].as_u64().unwrap();
+        assert!(k >= last);
+        last = k;
+    }
+    let hist = temp_file("# delay count\n2 3\n5, 1\n");
+    let out = stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--delay-dist",
+        &format!("hist:{}", hist.path().display()),
+        "--random",
+        "5",
+        "--format",
+        "jsonl",
+    ]);
+    assert_eq!(out.lines().count(), 6);
+
+    let bad = temp_file("2 3\n5 lots\n");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--delay-dist",
+        &format!("hist:{}", bad.path().display()),
+    ]);
+    assert!(err.contains(":2: `lots` is not a count"), "{err}");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--delay-dist",
+        "uniform:5-2",
+    ]);
+    assert!(err.contains("empty"), "{err}");
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay-dist", "sometimes"]);
+    assert!(err.contains("uniform:MIN-MAX"), "{err}");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/hardness-mdp",
+        "--mask-velocities",
+        "0.5",
+    ]);
+    assert!(
+        err.contains("does not say which of its observation components are velocities"),
+        "{err}"
+    );
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay", "5000"]);
+    assert!(err.contains("at most 1000"), "{err}");
+    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay", "2", "--past-end"]);
+    assert!(err.contains("cannot be used with"), "{err}");
+}
+
+#[test]
+fn bench_delay_prints_the_added_cost() {
+    let out = stdout_of(&["bench", "delay", "--steps", "1000", "--rounds", "1", "--delays", "0,5"]);
+    assert!(out.contains("added ns") && out.lines().count() == 3, "{out}");
+}

@@ -7,6 +7,20 @@ use crate::cli::{BenchCommand, ListFormat};
 
 pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
     match command {
+        BenchCommand::Delay {
+            task,
+            delays,
+            steps,
+            rounds,
+        } => {
+            anyhow::ensure!(steps > 0, "--steps must be at least 1");
+            if let Some(d) = delays.iter().find(|d| **d > delaylab::delay::MAX_DELAY) {
+                anyhow::bail!("--delays: {d} exceeds the maximum delay {}", delaylab::delay::MAX_DELAY);
+            }
+            let rows = bench::delay_overhead(&task, &delays, steps, rounds)?;
+            write!(out, "{}", bench::format_delay_overhead(&rows))?;
+            Ok(())
+        }
         BenchCommand::Env {
             tasks,
             steps,

@@ -2,6 +2,7 @@ use std::io::Write;
 use std::time::Instant;
 
 use anyhow::Context;
+use delaylab::delay::{DelaySampler, DelaySpec, DelayedEnv, VelocityMask};
 use delaylab::env::{self, ActionRepeat, ActionSpace, Env, EnvSpec, TaskParams, TaskRng};
 use delaylab::input;
 use rand::SeedableRng;
@@ -89,10 +90,27 @@ fn action_rng(seed: u64) -> TaskRng {
 
 fn make_env(args: &RolloutArgs) -> anyhow::Result<Box<dyn Env>> {
     let env = env::make_with(&args.task, TaskParams(args.params.clone()))?;
-    Ok(match args.action_repeat {
+    let env: Box<dyn Env> = match args.action_repeat {
         None => env,
         Some(k) => Box::new(ActionRepeat::new(env, k).context("--action-repeat")?),
+    };
+    Ok(match args.mask_velocities {
+        None => env,
+        Some(rho) => {
+            Box::new(VelocityMask::new(env, rho, args.mask_mode, args.mask_seed).context("--mask-velocities")?)
+        }
     })
+}
+
+/// The delay the flags ask for, if any.
+fn delay_sampler(args: &RolloutArgs) -> anyhow::Result<Option<DelaySampler>> {
+    let spec = match (args.delay, &args.delay_dist) {
+        (Some(d), _) => DelaySpec::Constant(d),
+        (None, Some(text)) => DelaySpec::parse_cli(text).context("--delay-dist")?,
+        (None, None) => return Ok(None),
+    };
+    let spec = spec.load(std::path::Path::new(".")).context("--delay")?;
+    Ok(Some(DelaySampler::new(&spec)?))
 }
 
 fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
@@ -102,6 +120,9 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         Some(path) => Some(input::read_actions(path, spec.action_dim())?),
         None => None,
     };
+    if let Some(sampler) = delay_sampler(args)? {
+        return delayed_rollout(args, env, sampler, file_actions, out);
+    }
     env.reset(Some(args.seed));
     if let Some(path) = &args.init_state {
         let state = input::read_physics_state(path)?;
@@ -152,6 +173,18 @@ struct RolloutLine<'a> {
     terminated: Option<bool>,
     #[serde(skip_serializing_if = "Option::is_none")]
     truncated: Option<bool>,
+    #[serde(flatten, skip_serializing_if = "Option::is_none")]
+    delayed: Option<DelayedFields<'a>>,
+}
+
+/// What a delayed rollout adds to each line.
+#[derive(Serialize)]
+struct DelayedFields<'a> {
+    /// The env time of the delivered observation.
+    obs_time: usize,
+    is_new: bool,
+    pending: Vec<&'a [f64]>,
+    true_obs: &'a [f64],
 }
 
 impl<'a> RolloutLine<'a> {
@@ -162,6 +195,7 @@ impl<'a> RolloutLine<'a> {
             reward: None,
             terminated: None,
             truncated: None,
+            delayed: None,
         }
     }
 
@@ -172,7 +206,139 @@ impl<'a> RolloutLine<'a> {
             reward: Some(step.reward),
             terminated: Some(step.terminated),
             truncated: Some(step.truncated),
+            delayed: None,
         }
+    }
+}
+
+/// A rollout seen through observation delay.
+fn delayed_rollout(
+    args: &RolloutArgs,
+    env: Box<dyn Env>,
+    sampler: DelaySampler,
+    file_actions: Option<Vec<Vec<f64>>>,
+    out: &mut impl Write,
+) -> anyhow::Result<()> {
+    let max_delay = sampler.max();
+    let mut env = DelayedEnv::new(env, sampler, max_delay)?;
+    let spec = env.spec().clone();
+    env.reset_with(Some(args.seed), |inner| match &args.init_state {
+        None => Ok(()),
+        Some(path) => {
+            let state = input::read_physics_state(path).map_err(|e| env::EnvError::Model {
+                task: spec.name.clone(),
+                message: e.to_string(),
+            })?;
+            inner.set_physics_state(&state)
+        }
+    })
+    .with_context(|| {
+        format!(
+            "{}: cannot use this initial state",
+            args.init_state.as_deref().unwrap_or(std::path::Path::new("")).display()
+        )
+    })?;
+    let steps = match (&file_actions, args.random) {
+        (Some(actions), _) => actions.len(),
+        (None, Some(n)) => n,
+        (None, None) => spec.episode_limit + max_delay,
+    };
+    let mut rng = action_rng(args.seed);
+    let dim = spec.action_dim();
+    let line = |t: usize, env: &DelayedEnv<Box<dyn Env>>, step: Option<(&delaylab::delay::DelayedStep, bool)>| {
+        let delayed = Some(DelayedFields {
+            obs_time: env.obs_time(),
+            is_new: step.is_none_or(|(s, _)| s.is_new),
+            pending: env.history().pending.chunks(dim).collect(),
+            true_obs: env.true_observation(),
+        });
+        let (reward, terminated, truncated) = match step {
+            None => (None, None, None),
+            Some((s, _)) => (Some(s.reward), Some(s.is_terminal), Some(s.is_last && !s.is_terminal)),
+        };
+        serde_json::to_string(&RolloutLine {
+            t,
+            obs: env.observation(),
+            reward,
+            terminated,
+            truncated,
+            delayed,
+        })
+    };
+    if args.format == RolloutFormat::Table {
+        writeln!(
+            out,
+            "{}: obs {}, action {}, delay up to {max_delay}; the agent sees o[obs t] while the truth is o[t]",
+            spec.name,
+            spec.obs_dim(),
+            spec.action_dim()
+        )?;
+        writeln!(
+            out,
+            "{:>5} {:>6} {:<3} {:>10} {:>11} {:<5} {:<40} truth",
+            "t", "obs t", "new", "reward", "return", "end", "agent sees"
+        )?;
+        writeln!(
+            out,
+            "{:>5} {:>6} {:<3} {:>10} {:>11} {:<5} {:<40} {}",
+            0,
+            0,
+            "yes",
+            "",
+            "",
+            "",
+            format_obs_short(env.observation()),
+            format_obs_short(env.true_observation())
+        )?;
+    } else {
+        writeln!(out, "{}", line(0, &env, None)?)?;
+    }
+    let mut total = 0.0;
+    for t in 0..steps {
+        let proposed = match &file_actions {
+            Some(actions) => actions[t].clone(),
+            None => spec.action.sample(&mut rng),
+        };
+        let step = env.step(&proposed).with_context(|| format!("step {}", t + 1))?;
+        total += step.reward;
+        match args.format {
+            RolloutFormat::Jsonl => writeln!(out, "{}", line(t + 1, &env, Some((&step, false)))?)?,
+            RolloutFormat::Table => writeln!(
+                out,
+                "{:>5} {:>6} {:<3} {:>10.4} {:>11.4} {:<5} {:<40} {}",
+                t + 1,
+                env.obs_time(),
+                if step.is_new { "yes" } else { "" },
+                step.reward,
+                total,
+                match (step.is_terminal, step.is_last) {
+                    (true, _) => "term",
+                    (false, true) => "trunc",
+                    _ =>
+                        if step.random_action {
+                            "rand"
+                        } else {
+                            ""
+                        },
+                },
+                format_obs_short(env.observation()),
+                format_obs_short(env.true_observation())
+            )?,
+        }
+        if env.is_over() {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// The first few components, for side-by-side tables.
+fn format_obs_short(obs: &[f64]) -> String {
+    let shown: Vec<String> = obs.iter().take(4).map(|v| format!("{v:>8.3}")).collect();
+    if obs.len() > 4 {
+        format!("{} ..", shown.join(" "))
+    } else {
+        shown.join(" ")
     }
 }
 

@@ -1,0 +1,188 @@
+//! How a delay is described: in scenario files (RON), on the command line,
+//! and when the TUI changes it.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::input::InputError;
+
+/// The largest delay delaylab accepts, in agent steps.
+pub const MAX_DELAY: usize = 1000;
+
+/// A delay distribution, in agent steps.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum DelaySpec {
+    /// Every observation arrives `d` steps late.
+    Constant(usize),
+    /// A delay drawn per observation uniformly from `min..=max`.
+    Uniform { min: usize, max: usize },
+    /// A delay drawn per observation from the given values with the given
+    /// (relative, non-negative) weights.
+    Weighted(Vec<(usize, f64)>),
+    /// An empirical histogram read from a file: one `delay count` (or
+    /// `delay,count`) pair per line, `#` starts a comment.
+    Histogram(PathBuf),
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DelaySpecError {
+    #[error("delay {got} is out of range: at most {MAX_DELAY}")]
+    TooLarge { got: usize },
+    #[error("uniform delay range {min}..={max} is empty (min > max)")]
+    EmptyRange { min: usize, max: usize },
+    #[error("delay weights must be finite and non-negative, with a positive total; got {0:?}")]
+    BadWeights(Vec<(usize, f64)>),
+    #[error("`{text}` is not a delay: expected D (constant), uniform:MIN-MAX, weights:D=W,D=W,... or hist:FILE")]
+    Syntax { text: String },
+    #[error(transparent)]
+    File(#[from] InputError),
+}
+
+impl DelaySpec {
+    /// The largest delay the distribution can produce (for a histogram,
+    /// after it has been read: see [`DelaySpec::load`]).
+    pub fn max_delay(&self) -> usize {
+        match self {
+            DelaySpec::Constant(d) => *d,
+            DelaySpec::Uniform { max, .. } => *max,
+            DelaySpec::Weighted(w) => w.iter().filter(|(_, p)| *p > 0.0).map(|(d, _)| *d).max().unwrap_or(0),
+            DelaySpec::Histogram(_) => MAX_DELAY,
+        }
+    }
+
+    /// Checks the values; a histogram is read and turned into `Weighted`.
+    pub fn load(&self, base: &Path) -> Result<DelaySpec, DelaySpecError> {
+        let spec = match self {
+            DelaySpec::Histogram(path) => DelaySpec::Weighted(read_histogram(&base.join(path))?),
+            other => other.clone(),
+        };
+        spec.validate()?;
+        Ok(spec)
+    }
+
+    /// Checks ranges and weights (not files).
+    pub fn validate(&self) -> Result<(), DelaySpecError> {
+        match self {
+            DelaySpec::Constant(d) if *d > MAX_DELAY => Err(DelaySpecError::TooLarge { got: *d }),
+            DelaySpec::Uniform { min, max } if min > max => Err(DelaySpecError::EmptyRange { min: *min, max: *max }),
+            DelaySpec::Uniform { max, .. } if *max > MAX_DELAY => Err(DelaySpecError::TooLarge { got: *max }),
+            DelaySpec::Weighted(w) => {
+                let bad = w.is_empty()
+                    || w.iter().any(|(_, p)| !p.is_finite() || *p < 0.0)
+                    || w.iter().map(|(_, p)| p).sum::<f64>() <= 0.0;
+                if bad {
+                    return Err(DelaySpecError::BadWeights(w.clone()));
+                }
+                match w.iter().map(|(d, _)| *d).max() {
+                    Some(d) if d > MAX_DELAY => Err(DelaySpecError::TooLarge { got: d }),
+                    _ => Ok(()),
+                }
+            }
+            _ => Ok(()),
+        }
+    }
+
+    /// Parses the command-line form: `D`, `uniform:MIN-MAX`,
+    /// `weights:D=W,D=W,...` or `hist:FILE`.
+    pub fn parse_cli(text: &str) -> Result<DelaySpec, DelaySpecError> {
+        let syntax = || DelaySpecError::Syntax { text: text.to_string() };
+        let number = |s: &str| s.trim().parse::<usize>().map_err(|_| syntax());
+        let spec = if let Some(range) = text.strip_prefix("uniform:") {
+            let (min, max) = range.split_once('-').ok_or_else(syntax)?;
+            DelaySpec::Uniform {
+                min: number(min)?,
+                max: number(max)?,
+            }
+        } else if let Some(list) = text.strip_prefix("weights:") {
+            let pairs = list
+                .split(',')
+                .map(|pair| {
+                    let (d, w) = pair.split_once('=').ok_or_else(syntax)?;
+                    Ok((number(d)?, w.trim().parse::<f64>().map_err(|_| syntax())?))
+                })
+                .collect::<Result<Vec<_>, DelaySpecError>>()?;
+            DelaySpec::Weighted(pairs)
+        } else if let Some(path) = text.strip_prefix("hist:") {
+            DelaySpec::Histogram(PathBuf::from(path))
+        } else {
+            DelaySpec::Constant(number(text)?)
+        };
+        if !matches!(spec, DelaySpec::Histogram(_)) {
+            spec.validate()?;
+        }
+        Ok(spec)
+    }
+}
+
+/// Reads `delay count` pairs, one per line.
+pub fn read_histogram(path: &Path) -> Result<Vec<(usize, f64)>, InputError> {
+    let text = std::fs::read_to_string(path).map_err(|e| InputError {
+        path: path.to_path_buf(),
+        line: None,
+        column: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    let mut pairs = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let content = line.split('#').next().unwrap_or("").trim();
+        if content.is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = content
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|f| !f.is_empty())
+            .collect();
+        let error = |message: String| InputError {
+            path: path.to_path_buf(),
+            line: Some(i + 1),
+            column: None,
+            message,
+        };
+        let [delay, count] = fields[..] else {
+            return Err(error(format!("expected `delay count`, got `{content}`")));
+        };
+        let delay: usize = delay
+            .parse()
+            .map_err(|_| error(format!("`{delay}` is not a delay (a whole number of steps)")))?;
+        let count: f64 = count.parse().map_err(|_| error(format!("`{count}` is not a count")))?;
+        if !count.is_finite() || count < 0.0 {
+            return Err(error(format!("count {count} must be finite and non-negative")));
+        }
+        pairs.push((delay, count));
+    }
+    if pairs.is_empty() || pairs.iter().all(|(_, c)| *c == 0.0) {
+        return Err(InputError {
+            path: path.to_path_buf(),
+            line: None,
+            column: None,
+            message: "the histogram is empty: expected `delay count` lines with a positive total".into(),
+        });
+    }
+    Ok(pairs)
+}
+
+/// Which observations the agent gets (before any delay).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Observability {
+    /// The task's whole observation.
+    Full,
+    /// A fraction `rho` of the velocity components removed, chosen by a
+    /// permutation seeded with `seed`; `mode` drops them or zeroes them.
+    VelocityMask {
+        rho: f64,
+        #[serde(default)]
+        mode: MaskMode,
+        #[serde(default)]
+        seed: u64,
+    },
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum MaskMode {
+    /// Remove the components: the observation gets shorter.
+    #[default]
+    Drop,
+    /// Set the components to zero: the observation keeps its length.
+    Zero,
+}
