@@ -480,3 +480,41 @@ fn bench_delay_prints_the_added_cost() {
     let out = stdout_of(&["bench", "delay", "--steps", "1000", "--rounds", "1", "--delays", "0,5"]);
     assert!(out.contains("added ns") && out.lines().count() == 3, "{out}");
 }
+
+#[test]
+fn a_delayed_rollout_starts_from_the_given_state() {
+    let state = temp_file(r#"{"qpos": [0.1, 0.2], "qvel": [0.0, 0.5]}"#);
+    let lines = jsonl(&stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cartpole-balance",
+        "--delay",
+        "2",
+        "--random",
+        "3",
+        "--init-state",
+        state.path().to_str().unwrap(),
+        "--format",
+        "jsonl",
+    ]));
+    let obs0 = lines[0]["obs"].as_array().unwrap();
+    assert!((obs0[0].as_f64().unwrap() - 0.1).abs() < 1e-12);
+    // The agent still sees o_0 at t = 2.
+    assert_eq!(lines[2]["obs"], lines[0]["obs"]);
+    let short = temp_file(r#"{"qpos": [0.1], "qvel": [0.0, 0.5]}"#);
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cartpole-balance",
+        "--delay",
+        "2",
+        "--init-state",
+        short.path().to_str().unwrap(),
+    ]);
+    assert!(
+        err.contains("cannot use this initial state") && err.contains("expects 2"),
+        "{err}"
+    );
+}

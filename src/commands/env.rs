@@ -222,21 +222,17 @@ fn delayed_rollout(
     let max_delay = sampler.max();
     let mut env = DelayedEnv::new(env, sampler, max_delay)?;
     let spec = env.spec().clone();
-    env.reset_with(Some(args.seed), |inner| match &args.init_state {
+    let init_state = args.init_state.as_deref().map(input::read_physics_state).transpose()?;
+    env.reset_with(Some(args.seed), |inner| match &init_state {
         None => Ok(()),
-        Some(path) => {
-            let state = input::read_physics_state(path).map_err(|e| env::EnvError::Model {
-                task: spec.name.clone(),
-                message: e.to_string(),
-            })?;
-            inner.set_physics_state(&state)
-        }
+        Some(state) => inner.set_physics_state(state),
     })
     .with_context(|| {
-        format!(
-            "{}: cannot use this initial state",
-            args.init_state.as_deref().unwrap_or(std::path::Path::new("")).display()
-        )
+        let path = args
+            .init_state
+            .as_deref()
+            .unwrap_or(std::path::Path::new("--init-state"));
+        format!("{}: cannot use this initial state", path.display())
     })?;
     let steps = match (&file_actions, args.random) {
         (Some(actions), _) => actions.len(),
