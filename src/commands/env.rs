@@ -88,6 +88,36 @@ fn action_rng(seed: u64) -> TaskRng {
     TaskRng::seed_from_u64(seed ^ 0x5eed_ac71_0000_0000)
 }
 
+/// Where a rollout's actions come from: a file, or uniform random draws.
+enum ActionSource {
+    File(Vec<Vec<f64>>),
+    Random(TaskRng),
+}
+
+impl ActionSource {
+    fn new(file_actions: Option<Vec<Vec<f64>>>, seed: u64) -> Self {
+        match file_actions {
+            Some(actions) => ActionSource::File(actions),
+            None => ActionSource::Random(action_rng(seed)),
+        }
+    }
+
+    /// Steps to take: the file's length, `--random N`, or `default`.
+    fn steps(&self, random: Option<usize>, default: usize) -> usize {
+        match self {
+            ActionSource::File(actions) => actions.len(),
+            ActionSource::Random(_) => random.unwrap_or(default),
+        }
+    }
+
+    fn action(&mut self, t: usize, spec: &EnvSpec) -> Vec<f64> {
+        match self {
+            ActionSource::File(actions) => actions[t].clone(),
+            ActionSource::Random(rng) => spec.action.sample(rng),
+        }
+    }
+}
+
 fn make_env(args: &RolloutArgs) -> anyhow::Result<Box<dyn Env>> {
     let env = env::make_with(&args.task, TaskParams(args.params.clone()))?;
     let env: Box<dyn Env> = match args.action_repeat {
@@ -129,20 +159,13 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
         env.set_physics_state(&state)
             .with_context(|| format!("{}: cannot use this initial state", path.display()))?;
     }
-    let steps = match (&file_actions, args.random) {
-        (Some(actions), _) => actions.len(),
-        (None, Some(n)) => n,
-        (None, None) => spec.episode_limit,
-    };
-    let mut rng = action_rng(args.seed);
+    let mut actions = ActionSource::new(file_actions, args.seed);
+    let steps = actions.steps(args.random, spec.episode_limit);
     let mut printer = Printer::new(args.format, &spec, out)?;
     printer.reset(env.observation())?;
     let mut total = 0.0;
     for t in 0..steps {
-        let action = match &file_actions {
-            Some(actions) => actions[t].clone(),
-            None => spec.action.sample(&mut rng),
-        };
+        let action = actions.action(t, &spec);
         let step = env.step(&action).with_context(|| format!("step {}", t + 1))?;
         total += step.reward;
         printer.step(t + 1, env.observation(), &step, total)?;
@@ -234,12 +257,8 @@ fn delayed_rollout(
             .unwrap_or(std::path::Path::new("--init-state"));
         format!("{}: cannot use this initial state", path.display())
     })?;
-    let steps = match (&file_actions, args.random) {
-        (Some(actions), _) => actions.len(),
-        (None, Some(n)) => n,
-        (None, None) => spec.episode_limit + max_delay,
-    };
-    let mut rng = action_rng(args.seed);
+    let mut actions = ActionSource::new(file_actions, args.seed);
+    let steps = actions.steps(args.random, spec.episode_limit + max_delay);
     let dim = spec.action_dim();
     let line = |t: usize, env: &DelayedEnv<Box<dyn Env>>, step: Option<(&delaylab::delay::DelayedStep, bool)>| {
         let delayed = Some(DelayedFields {
@@ -291,10 +310,7 @@ fn delayed_rollout(
     }
     let mut total = 0.0;
     for t in 0..steps {
-        let proposed = match &file_actions {
-            Some(actions) => actions[t].clone(),
-            None => spec.action.sample(&mut rng),
-        };
+        let proposed = actions.action(t, &spec);
         let step = env.step(&proposed).with_context(|| format!("step {}", t + 1))?;
         total += step.reward;
         match args.format {
