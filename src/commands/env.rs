@@ -91,14 +91,14 @@ fn action_rng(seed: u64) -> TaskRng {
 /// Where a rollout's actions come from: a file, or uniform random draws.
 enum ActionSource {
     File(Vec<Vec<f64>>),
-    Random(TaskRng),
+    Random(Box<TaskRng>),
 }
 
 impl ActionSource {
     fn new(file_actions: Option<Vec<Vec<f64>>>, seed: u64) -> Self {
         match file_actions {
             Some(actions) => ActionSource::File(actions),
-            None => ActionSource::Random(action_rng(seed)),
+            None => ActionSource::Random(Box::new(action_rng(seed))),
         }
     }
 
@@ -113,7 +113,7 @@ impl ActionSource {
     fn action(&mut self, t: usize, spec: &EnvSpec) -> Vec<f64> {
         match self {
             ActionSource::File(actions) => actions[t].clone(),
-            ActionSource::Random(rng) => spec.action.sample(rng),
+            ActionSource::Random(rng) => spec.action.sample(rng.as_mut()),
         }
     }
 }
