@@ -211,8 +211,8 @@ pub trait Env: Send {
     /// qpos and qvel, for MuJoCo tasks.
     fn physics_state(&self) -> Option<PhysicsState>;
     /// Overwrites qpos and qvel, recomputes the derived quantities (forward
-    /// kinematics) and the observation. The solver's warm start is cleared
-    /// so that the state alone determines what follows.
+    /// kinematics) and the observation. The solver's warm start and the
+    /// controls are cleared so that the state alone determines what follows.
     fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError>;
     /// The MuJoCo simulation behind the task, for analysis and drawing.
     fn sim(&self) -> Option<&MjSim>;

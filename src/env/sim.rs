@@ -198,8 +198,8 @@ impl MjSim {
         }
     }
 
-    /// Writes qpos and qvel, clears the solver warm start and runs
-    /// `mj_forward`. Checked: lengths and finiteness.
+    /// Writes qpos and qvel, clears the solver warm start and the controls,
+    /// and runs `mj_forward`. Checked: lengths and finiteness.
     pub fn set_state(&mut self, task: &str, state: &PhysicsState) -> Result<(), EnvError> {
         for (field, values, expected) in [("qpos", &state.qpos, self.nq()), ("qvel", &state.qvel, self.nv())] {
             if values.len() != expected {
@@ -220,7 +220,11 @@ impl MjSim {
         }
         self.data.qpos_mut().copy_from_slice(&state.qpos);
         self.data.qvel_mut().copy_from_slice(&state.qvel);
+        // Neither the warm start nor the last control may leak into what
+        // follows: acceleration-level observations (touch sensors) depend on
+        // the control, so it is zero until the next step, as after a reset.
         self.data.qacc_warmstart_mut().fill(0.0);
+        self.data.ctrl_mut().fill(0.0);
         self.data.forward();
         Ok(())
     }
