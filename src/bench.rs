@@ -221,3 +221,109 @@ pub fn format_delay_overhead(rows: &[DelayOverhead]) -> String {
     }
     out
 }
+
+/// Seconds per training update (world model, then actor and critic on
+/// imagination from every replayed state) for one preset and device.
+#[derive(Clone, Debug, Serialize)]
+pub struct UpdateCost {
+    pub preset: String,
+    pub device: String,
+    pub batch: usize,
+    pub seq_len: usize,
+    pub horizon: usize,
+    pub world_model_params: usize,
+    /// Median seconds per update after a warm-up update.
+    pub seconds: f64,
+    /// The first update, warm-up included (burn compiles nothing ahead).
+    pub first_seconds: f64,
+}
+
+/// Times `updates` full updates on random data of HalfCheetah's shapes
+/// (17 observations, 6 actions).
+pub fn update_cost(
+    preset: crate::model::Preset,
+    device: crate::model::device::DeviceKind,
+    batch: usize,
+    seq_len: usize,
+    horizon: usize,
+    updates: usize,
+) -> Result<UpdateCost, crate::model::device::DeviceError> {
+    use crate::model::behavior::{Actor, BehaviorNets, Critic, behavior_loss};
+    use crate::model::dist::ReturnScale;
+    use crate::model::optim::{clip_global_norm, ema_update};
+    use crate::model::world_model::{SequenceBatch, WorldModel};
+    use burn::module::Module;
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Distribution, Tensor};
+
+    let dev = device.training_device()?;
+    let config = crate::model::ModelConfig {
+        horizon,
+        ..preset.config()
+    };
+    let (obs_dim, action_dim) = (17, 6);
+    let mut rng = TaskRng::seed_from_u64(0);
+    let mut world_model = WorldModel::new(&config, obs_dim, action_dim, &mut rng, &dev);
+    let features = world_model.rssm.feature_size();
+    let mut actor = Actor::new(&config, features, action_dim, &mut rng, &dev);
+    let mut critic = Critic::new(&config, features, &mut rng, &dev);
+    let mut slow = critic.clone();
+    let mut wm_opt = AdamConfig::new().with_epsilon(config.model_eps as f32).init();
+    let mut actor_opt = AdamConfig::new().with_epsilon(config.actor_critic_eps as f32).init();
+    let mut critic_opt = AdamConfig::new().with_epsilon(config.actor_critic_eps as f32).init();
+    let mut scale = ReturnScale::default();
+    let mut times = Vec::new();
+    for _ in 0..updates.max(1) + 1 {
+        let data = SequenceBatch {
+            obs: Tensor::random([batch, seq_len, obs_dim], Distribution::Normal(0.0, 1.0), &dev),
+            action: Tensor::random([batch, seq_len, action_dim], Distribution::Uniform(-1.0, 1.0), &dev),
+            reward: Tensor::random([batch, seq_len], Distribution::Normal(0.0, 1.0), &dev),
+            is_first: Tensor::zeros([batch, seq_len], &dev),
+            is_terminal: Tensor::zeros([batch, seq_len], &dev),
+        };
+        let start = Instant::now();
+        let (loss, posts) = world_model.loss(&data);
+        let grads = GradientsParams::from_grads(loss.total.backward(), &world_model);
+        let (grads, _) = clip_global_norm(&world_model, grads, config.model_clip as f32);
+        world_model = wm_opt.step(config.model_lr, world_model, grads);
+        // Imagination starts from every posterior of the batch.
+        let starts = crate::model::rssm::LatentState {
+            deter: Tensor::cat(posts.iter().map(|p| p.deter.clone()).collect(), 0),
+            stoch: Tensor::cat(posts.iter().map(|p| p.stoch.clone()).collect(), 0),
+            probs: Tensor::cat(posts.iter().map(|p| p.probs.clone()).collect(), 0),
+        }
+        .detach();
+        let n = batch * seq_len;
+        let nets = BehaviorNets {
+            world_model: &world_model,
+            actor: &actor,
+            critic: &critic,
+            slow_critic: &slow,
+        };
+        let behavior = behavior_loss(&config, nets, starts, Tensor::ones([n], &dev), &mut scale);
+        let actor_grads = GradientsParams::from_grads(behavior.actor.backward(), &actor);
+        let (actor_grads, _) = clip_global_norm(&actor, actor_grads, config.actor_critic_clip as f32);
+        actor = actor_opt.step(config.actor_critic_lr, actor, actor_grads);
+        let critic_grads = GradientsParams::from_grads(behavior.critic.backward(), &critic);
+        let (critic_grads, _) = clip_global_norm(&critic, critic_grads, config.actor_critic_clip as f32);
+        critic = critic_opt.step(config.actor_critic_lr, critic, critic_grads);
+        slow = ema_update(slow, &critic, config.slow_critic_mix as f32);
+        // Wait for the work to finish before stopping the clock.
+        let _ = critic.clone().into_record();
+        let _: f32 = loss.decoder.into_scalar();
+        times.push(start.elapsed().as_secs_f64());
+    }
+    let first_seconds = times[0];
+    let mut rest = times[1..].to_vec();
+    rest.sort_by(f64::total_cmp);
+    Ok(UpdateCost {
+        preset: preset.name().to_string(),
+        device: device.name().to_string(),
+        batch,
+        seq_len,
+        horizon,
+        world_model_params: world_model.num_params(),
+        seconds: rest[rest.len() / 2],
+        first_seconds,
+    })
+}

@@ -27,6 +27,26 @@ pub enum Command {
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(BenchCommand),
+    /// Scenario files (RON): check one and list its runs, or start from a template.
+    #[command(subcommand)]
+    Scenario(ScenarioCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ScenarioCommand {
+    /// Validate a scenario file and print its expanded list of runs, numbered
+    /// in the order --run-index and --shard use.
+    Check {
+        /// The scenario file (RON).
+        file: PathBuf,
+        #[arg(long, value_enum, default_value_t = ListFormat::Table)]
+        format: ListFormat,
+    },
+    /// Print an annotated template with every field and its default.
+    New {
+        #[arg(value_enum, default_value_t = delaylab::scenario::ScenarioKind::Study)]
+        kind: delaylab::scenario::ScenarioKind,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -97,6 +117,24 @@ pub struct RolloutArgs {
 
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
+    /// Seconds per training update (world model, actor, critic) on random
+    /// data of HalfCheetah's shapes, per preset and device.
+    Update {
+        #[arg(long, value_delimiter = ',', default_values_t = [String::from("tiny"), String::from("small")])]
+        presets: Vec<String>,
+        #[arg(long, value_delimiter = ',', default_values_t = [String::from("flex"), String::from("ndarray")])]
+        devices: Vec<String>,
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        #[arg(long, default_value_t = 64)]
+        seq_len: usize,
+        /// Imagination horizon (15 in the paper; Extended at d = 5 imagines 20).
+        #[arg(long, default_value_t = 15)]
+        horizon: usize,
+        /// Timed updates after the first (warm-up) one; the median is shown.
+        #[arg(long, default_value_t = 3)]
+        updates: usize,
+    },
     /// What the delayed-environment wrapper adds per step, at several
     /// delays, on a cheap task so that the wrapper's cost shows.
     Delay {

@@ -8,4 +8,7 @@ pub mod bench;
 pub mod delay;
 pub mod env;
 pub mod input;
+pub mod model;
+pub mod replay;
+pub mod scenario;
 pub mod strategy;

@@ -7,6 +7,44 @@ use crate::cli::{BenchCommand, ListFormat};
 
 pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
     match command {
+        BenchCommand::Update {
+            presets,
+            devices,
+            batch,
+            seq_len,
+            horizon,
+            updates,
+        } => {
+            anyhow::ensure!(
+                batch > 0 && seq_len > 0 && horizon > 0,
+                "--batch, --seq-len and --horizon must be at least 1"
+            );
+            writeln!(
+                out,
+                "{:<7} {:<8} {:>10} {:>13} {:>11} {:>12}",
+                "preset", "device", "shape", "wm params", "s/update", "first (s)"
+            )?;
+            for preset in &presets {
+                let preset: delaylab::model::Preset =
+                    preset.parse().map_err(anyhow::Error::msg).context("--presets")?;
+                for device in &devices {
+                    let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
+                    let cost = bench::update_cost(preset, device, batch, seq_len, horizon, updates)?;
+                    writeln!(
+                        out,
+                        "{:<7} {:<8} {:>10} {:>13} {:>11.3} {:>12.3}",
+                        cost.preset,
+                        cost.device,
+                        format!("{batch}x{seq_len}+{horizon}"),
+                        cost.world_model_params,
+                        cost.seconds,
+                        cost.first_seconds
+                    )?;
+                    out.flush()?;
+                }
+            }
+            Ok(())
+        }
         BenchCommand::Delay {
             task,
             delays,

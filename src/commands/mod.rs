@@ -2,6 +2,7 @@
 
 mod bench;
 mod env;
+mod scenario;
 
 use std::io::{self, Write};
 
@@ -13,6 +14,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     let result = match cli.command {
         Command::Env(command) => env::run(command, &mut out),
         Command::Bench(command) => bench::run(command, &mut out),
+        Command::Scenario(command) => scenario::run(command, &mut out),
     }
     .and_then(|()| Ok(out.flush()?));
     match result {

@@ -99,7 +99,10 @@ impl Node {
     /// Reads the text's top-level value (after `#![enable(...)]`
     /// attributes, whitespace and comments).
     pub fn parse(text: &str) -> Node {
-        let mut reader = Reader { src: text.as_bytes(), at: 0 };
+        let mut reader = Reader {
+            src: text.as_bytes(),
+            at: 0,
+        };
         reader.skip_trivia();
         while reader.peek() == Some(b'#') {
             reader.skip_attribute();
@@ -113,7 +116,9 @@ impl Node {
         let mut node = self;
         for seg in &path.0 {
             node = match (seg, &node.body) {
-                (Seg::Field(name), Body::Fields(fields)) => fields.iter().rev().find(|(n, _)| n == name).map(|(_, v)| v)?,
+                (Seg::Field(name), Body::Fields(fields)) => {
+                    fields.iter().rev().find(|(n, _)| n == name).map(|(_, v)| v)?
+                }
                 (Seg::Index(i), Body::Items(items) | Body::Map(items)) => items.get(*i)?,
                 _ => return None,
             };
@@ -340,7 +345,10 @@ impl Reader<'_> {
 
     /// Whether the text at the reader is `identifier :` (and not `::`).
     fn starts_field(&self) -> bool {
-        let mut probe = Reader { src: self.src, at: self.at };
+        let mut probe = Reader {
+            src: self.src,
+            at: self.at,
+        };
         probe.skip_trivia();
         if !probe.peek().is_some_and(|c| c.is_ascii_alphabetic() || c == b'_') {
             return false;
@@ -423,7 +431,11 @@ impl Reader<'_> {
                 }
             }
         };
-        Node { start, end: self.at.max(start), body }
+        Node {
+            start,
+            end: self.at.max(start),
+            body,
+        }
     }
 
     /// `r#"..."#` (as opposed to the raw identifier `r#name`).
@@ -437,6 +449,17 @@ impl Reader<'_> {
         }
         k > 1 && self.peek_at(k) == Some(b'"')
     }
+}
+
+/// The offset of the first character at or after `offset` that is not
+/// whitespace or inside a comment.
+pub fn skip_trivia(text: &str, offset: usize) -> usize {
+    let mut reader = Reader {
+        src: text.as_bytes(),
+        at: offset.min(text.len()),
+    };
+    reader.skip_trivia();
+    reader.at
 }
 
 /// 1-based line and column (in characters, as ron counts them) of a byte
@@ -484,11 +507,14 @@ mod tests {
     fn finds_fields_elements_and_variant_contents() {
         let text = "// c\n#![enable(implicit_some)]\nStudy(\n  tasks: [\"a\", \"b\"], /* x */\n  delays: [Constant(5), Uniform(min: 2, max: 8)],\n  train: (env_steps: 1_000),\n)";
         let root = Path::root();
+        let place = |needle: &str| Some(line_col(text, text.find(needle).unwrap()));
         assert_eq!(at(text, &root), Some((3, 1)));
-        assert_eq!(at(text, &root.field("tasks").index(1)), Some((4, 15)));
-        assert_eq!(at(text, &root.field("delays").index(0).index(0)), Some((5, 21)));
-        assert_eq!(at(text, &root.field("delays").index(1).field("max")), Some((5, 44)));
-        assert_eq!(at(text, &root.field("train").field("env_steps")), Some((6, 22)));
+        assert_eq!(at(text, &root.field("tasks").index(1)), place("\"b\""));
+        assert_eq!(at(text, &root.field("tasks").index(1)), Some((4, 16)));
+        assert_eq!(at(text, &root.field("delays").index(0)), place("Constant"));
+        assert_eq!(at(text, &root.field("delays").index(0).index(0)), place("5)"));
+        assert_eq!(at(text, &root.field("delays").index(1).field("max")), place("8)"));
+        assert_eq!(at(text, &root.field("train").field("env_steps")), place("1_000"));
         assert_eq!(at(text, &root.field("seeds")), None);
         assert_eq!(at(text, &root.field("tasks").index(2)), None);
     }
@@ -522,7 +548,18 @@ mod tests {
 
     #[test]
     fn broken_text_does_not_stall() {
-        for text in ["(", "[[[", "Study(a: [1, (2, ]", "\"abc", "/* open", "r#", "#![", "(a: b: c)", "]]]", "é(ü: [ß"] {
+        for text in [
+            "(",
+            "[[[",
+            "Study(a: [1, (2, ]",
+            "\"abc",
+            "/* open",
+            "r#",
+            "#![",
+            "(a: b: c)",
+            "]]]",
+            "é(ü: [ß",
+        ] {
             let node = Node::parse(text);
             let _ = node.path_at(text.len() / 2);
         }

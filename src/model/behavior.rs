@@ -1,0 +1,307 @@
+//! Actor and critic of DreamerV3 (2023) for continuous actions, trained on
+//! imagined trajectories: the actor by backpropagation through the learned
+//! dynamics with return normalisation and an entropy bonus, the critic on
+//! two-hot lambda returns regularised towards a slow copy of itself.
+//!
+//! Actions live in [-1, 1] per component here; environments with other
+//! bounds are reached through [`to_env_action`].
+
+use burn::module::Module;
+use burn::tensor::activation::sigmoid;
+use burn::tensor::{Device, Distribution, Tensor};
+
+use super::ModelConfig;
+use super::dist::{ReturnScale, TwoHot, lambda_returns};
+use super::rssm::LatentState;
+use super::world_model::{Head, WorldModel};
+use crate::env::TaskRng;
+
+/// Maps an agent action in [-1, 1] (clipped first) to the environment's
+/// bounds [low, high].
+pub fn to_env_action(action: &[f32], low: &[f64], high: &[f64]) -> Vec<f64> {
+    action
+        .iter()
+        .zip(low.iter().zip(high))
+        .map(|(a, (l, h))| l + (f64::from(a.clamp(-1.0, 1.0)) + 1.0) / 2.0 * (h - l))
+        .collect()
+}
+
+/// The policy: Normal(tanh(mu), sigma) per action component, with
+/// sigma = 0.9 sigmoid(s + 2) + 0.1.
+#[derive(Module, Debug)]
+pub struct Actor {
+    head: Head,
+    action_dim: usize,
+}
+
+/// The policy's distribution for a batch: means and standard deviations
+/// [B, action_dim].
+#[derive(Clone, Debug)]
+pub struct ActionDist {
+    pub mean: Tensor<2>,
+    pub std: Tensor<2>,
+}
+
+impl ActionDist {
+    /// A reparameterised sample (gradients flow to mean and std).
+    pub fn sample(&self) -> Tensor<2> {
+        let noise = Tensor::random(self.mean.dims(), Distribution::Normal(0.0, 1.0), &self.mean.device());
+        self.mean.clone() + self.std.clone() * noise
+    }
+
+    /// Entropy summed over action components [B].
+    pub fn entropy(&self) -> Tensor<1> {
+        let [b, _] = self.std.dims();
+        let half_log_two_pi_e = 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
+        self.std
+            .clone()
+            .log()
+            .add_scalar(half_log_two_pi_e)
+            .sum_dim(1)
+            .reshape([b])
+    }
+}
+
+impl Actor {
+    pub fn new(config: &ModelConfig, features: usize, action_dim: usize, rng: &mut TaskRng, device: &Device) -> Self {
+        Self {
+            head: Head::new(features, config.units, config.layers, 2 * action_dim, 1.0, rng, device),
+            action_dim,
+        }
+    }
+
+    pub fn forward(&self, features: Tensor<2>) -> ActionDist {
+        let [b, _] = features.dims();
+        let out = self.head.forward(features);
+        let mean = out.clone().slice([0..b, 0..self.action_dim]).tanh();
+        let raw_std = out.slice([0..b, self.action_dim..2 * self.action_dim]);
+        let std = sigmoid(raw_std.add_scalar(2.0)).mul_scalar(0.9).add_scalar(0.1);
+        ActionDist { mean, std }
+    }
+}
+
+/// The critic: a two-hot distribution over symlog-spaced returns.
+#[derive(Module, Debug)]
+pub struct Critic {
+    head: Head,
+    bins: usize,
+}
+
+impl Critic {
+    pub fn new(config: &ModelConfig, features: usize, rng: &mut TaskRng, device: &Device) -> Self {
+        // The output layer starts at zero, as the reference's.
+        Self {
+            head: Head::new(features, config.units, config.layers, config.bins, 0.0, rng, device),
+            bins: config.bins,
+        }
+    }
+
+    pub fn two_hot(&self) -> TwoHot {
+        TwoHot::new(self.bins, -20.0, 20.0)
+    }
+
+    pub fn logits(&self, features: Tensor<2>) -> Tensor<2> {
+        self.head.forward(features)
+    }
+
+    /// Expected return [B].
+    pub fn value(&self, features: Tensor<2>) -> Tensor<1> {
+        self.two_hot().mean(self.logits(features))
+    }
+}
+
+/// An imagined trajectory, time-major: states s_0 .. s_H and the actions
+/// taken in s_0 .. s_{H-1} with their distributions.
+pub struct Imagined {
+    pub states: Vec<LatentState>,
+    pub dists: Vec<ActionDist>,
+}
+
+/// Rolls the world model's prior `horizon` steps from `start` (detached),
+/// acting with `actor` in each state.
+pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, horizon: usize) -> Imagined {
+    let mut states = vec![start.detach()];
+    let mut dists = Vec::with_capacity(horizon);
+    for _ in 0..horizon {
+        let state = states.last().expect("at least the start");
+        let dist = actor.forward(state.features().detach());
+        let action = dist.sample();
+        let next = world_model.rssm.img_step(state, action);
+        dists.push(dist);
+        states.push(next);
+    }
+    Imagined { states, dists }
+}
+
+/// The losses and statistics of one behaviour update.
+pub struct BehaviorLoss {
+    pub actor: Tensor<1>,
+    pub critic: Tensor<1>,
+    /// Mean lambda return, mean entropy and the return scale's divisor.
+    pub mean_return: f32,
+    pub entropy: f32,
+    pub return_scale: f32,
+}
+
+/// The networks a behaviour update reads.
+#[derive(Clone, Copy)]
+pub struct BehaviorNets<'a> {
+    pub world_model: &'a WorldModel,
+    pub actor: &'a Actor,
+    pub critic: &'a Critic,
+    pub slow_critic: &'a Critic,
+}
+
+/// DreamerV3's actor and critic losses on an imagined trajectory.
+/// `first_continue` [N] is 1 - is_terminal of the start states.
+pub fn behavior_loss(
+    config: &ModelConfig,
+    nets: BehaviorNets<'_>,
+    start: LatentState,
+    first_continue: Tensor<1>,
+    scale: &mut ReturnScale,
+) -> BehaviorLoss {
+    let BehaviorNets {
+        world_model,
+        actor,
+        critic,
+        slow_critic,
+    } = nets;
+    let imagined = imagine(world_model, actor, start, config.horizon);
+    let horizon = config.horizon;
+    let n = imagined.states[0].batch();
+    let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
+    let all = Tensor::cat(features.clone(), 0); // [(H + 1) N, F]
+    let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
+    let continues = world_model
+        .predict_continue(all.clone())
+        .reshape([horizon + 1, n])
+        .greater_elem(0.5)
+        .float();
+    // The start state's continue is known from the data.
+    let continues = Tensor::cat(
+        vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
+        0,
+    );
+    // Values keep their gradient with respect to the imagined states, so the
+    // actor also learns through the bootstrapped returns (the critic's own
+    // parameters are stepped by its optimiser only).
+    let values = critic.value(all.clone()).reshape([horizon + 1, n]);
+    let returns = lambda_returns(
+        rewards.clone().slice([1..horizon + 1, 0..n]),
+        continues.clone().slice([1..horizon + 1, 0..n]),
+        values.clone(),
+        config.gamma,
+        config.lambda,
+    ); // [H, N]
+    // w_t = prod_{i <= t} (gamma c_i) / gamma: how much state t still counts.
+    let discounts = continues.mul_scalar(config.gamma);
+    let weight = discounts.cumprod(0).div_scalar(config.gamma).detach(); // [H + 1, N]
+    let weight_h = weight.clone().slice([0..horizon, 0..n]);
+
+    let returns_cpu: Vec<f32> = returns
+        .clone()
+        .detach()
+        .into_data()
+        .try_to_vec::<f32>()
+        .unwrap_or_default();
+    let divisor = scale.update(&returns_cpu);
+    let baseline = values.clone().slice([0..horizon, 0..n]).detach();
+    let advantage = (returns.clone() - baseline).div_scalar(divisor);
+    let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [H, N]
+    let actor_loss = (weight_h.clone() * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
+        .neg()
+        .mean();
+
+    // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
+    let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [H N, F]
+    let logits = critic.logits(critic_features.clone());
+    let two_hot = critic.two_hot();
+    let target = returns.clone().detach().reshape([horizon * n]);
+    let slow_target = slow_critic.value(critic_features).detach();
+    let w = weight_h.reshape([horizon * n]);
+    let critic_loss =
+        (w * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg())).mean();
+    BehaviorLoss {
+        actor: actor_loss,
+        critic: critic_loss,
+        mean_return: returns_cpu.iter().sum::<f32>() / returns_cpu.len().max(1) as f32,
+        entropy: entropy.detach().mean().into_scalar::<f32>(),
+        return_scale: divisor,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Preset;
+    use burn::optim::GradientsParams;
+    use rand::SeedableRng;
+
+    #[test]
+    fn env_actions_are_mapped_from_the_unit_box() {
+        assert_eq!(
+            to_env_action(&[-1.0, 0.0, 1.0, 3.0], &[-0.4, 0.0, -2.0, 0.0], &[0.4, 1.0, 2.0, 1.0]),
+            vec![-0.4, 0.5, 2.0, 1.0]
+        );
+    }
+
+    #[test]
+    fn entropy_of_a_normal_by_hand() {
+        let device = Device::flex();
+        let dist = ActionDist {
+            mean: Tensor::zeros([1, 2], &device),
+            std: Tensor::ones([1, 2], &device).mul_scalar(0.5),
+        };
+        let want = 2.0 * (0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln() + 0.5f64.ln());
+        let got = dist.entropy().into_scalar::<f32>();
+        assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
+    }
+
+    #[test]
+    fn behavior_losses_are_finite_and_train_actor_and_critic() {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig {
+            deter: 32,
+            units: 32,
+            layers: 1,
+            stoch: 4,
+            classes: 4,
+            encoder_units: 16,
+            encoder_layers: 1,
+            horizon: 5,
+            ..Preset::Tiny.config()
+        };
+        let mut rng = TaskRng::seed_from_u64(3);
+        let world_model = WorldModel::new(&config, 5, 2, &mut rng, &device);
+        let features = world_model.rssm.feature_size();
+        let actor = Actor::new(&config, features, 2, &mut rng, &device);
+        let critic = Critic::new(&config, features, &mut rng, &device);
+        let slow = critic.clone();
+        let start = world_model.rssm.initial(6);
+        let mut scale = ReturnScale::default();
+        let nets = BehaviorNets {
+            world_model: &world_model,
+            actor: &actor,
+            critic: &critic,
+            slow_critic: &slow,
+        };
+        let loss = behavior_loss(&config, nets, start, Tensor::ones([6], &device), &mut scale);
+        let actor_loss = loss.actor.clone().into_scalar::<f32>();
+        let critic_loss = loss.critic.clone().into_scalar::<f32>();
+        assert!(actor_loss.is_finite() && critic_loss.is_finite());
+        // A zero-initialised critic has uniform logits: each of its two
+        // log-likelihood terms is ln(255) per step, weighted by w_t in
+        // [0, 1] with w_0 = 1; so the mean lies in [2 ln 255 / H, 2 ln 255].
+        let per_step = 2.0 * 255f32.ln();
+        assert!(
+            critic_loss >= per_step / 5.0 - 1e-4 && critic_loss <= per_step + 1e-4,
+            "{critic_loss}"
+        );
+        let actor_grads = GradientsParams::from_grads(loss.actor.backward(), &actor);
+        assert!(!actor_grads.is_empty());
+        let critic_grads = GradientsParams::from_grads(loss.critic.backward(), &critic);
+        assert!(!critic_grads.is_empty());
+        assert!(loss.entropy.is_finite() && loss.return_scale >= 1.0);
+    }
+}

@@ -1,0 +1,407 @@
+//! The distributions and transforms of DreamerV3 (2023): symlog, two-hot
+//! targets over symlog-spaced bins, categorical latents with 1% unimix and
+//! straight-through samples, balanced KL, and the return helpers (lambda
+//! returns, percentile normalisation).
+
+use burn::tensor::activation::{log_softmax, softmax};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+
+/// sign(x) ln(1 + |x|): squashes large magnitudes, near identity at 0.
+pub fn symlog<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    x.clone().sign() * x.abs().log1p()
+}
+
+/// The inverse of [`symlog`]: sign(x) (exp(|x|) - 1).
+pub fn symexp<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    x.clone().sign() * x.abs().exp().sub_scalar(1.0)
+}
+
+/// Scalar versions, for CPU-side bookkeeping and tests.
+pub fn symlog_f32(x: f32) -> f32 {
+    x.signum() * x.abs().ln_1p()
+}
+
+pub fn symexp_f32(x: f32) -> f32 {
+    x.signum() * x.abs().exp_m1()
+}
+
+/// The reward and critic heads' output: `bins` values evenly spaced in
+/// symlog space (DreamerV3: 255 in [-20, 20]); the prediction is the
+/// expected bin under softmax(logits), mapped back with symexp; the
+/// target of a value x is the two-hot vector of symlog(x).
+#[derive(Clone, Debug)]
+pub struct TwoHot {
+    bins: Vec<f32>,
+}
+
+impl TwoHot {
+    pub fn new(count: usize, low: f32, high: f32) -> Self {
+        assert!(
+            count >= 2 && low < high,
+            "two-hot needs at least two bins in a non-empty range"
+        );
+        let step = (high - low) / (count - 1) as f32;
+        Self {
+            bins: (0..count).map(|i| low + step * i as f32).collect(),
+        }
+    }
+
+    /// DreamerV3's 255 bins over [-20, 20].
+    pub fn dreamer() -> Self {
+        Self::new(255, -20.0, 20.0)
+    }
+
+    pub fn len(&self) -> usize {
+        self.bins.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.bins.is_empty()
+    }
+
+    pub fn bins(&self) -> &[f32] {
+        &self.bins
+    }
+
+    fn bins_tensor(&self, device: &Device) -> Tensor<1> {
+        Tensor::from_data(TensorData::new(self.bins.clone(), [self.bins.len()]), device)
+    }
+
+    /// Two-hot targets [N, bins] of values `x` [N] that are already in
+    /// symlog space: the weight splits between the two bins around x in
+    /// proportion to closeness; beyond the outer bins it all goes to the
+    /// outer bin.
+    pub fn encode(&self, x: Tensor<1>) -> Tensor<2> {
+        let device = x.device();
+        let k = self.bins.len();
+        let n = x.dims()[0];
+        let bins = self.bins_tensor(&device);
+        let xe = x.clone().unsqueeze_dim::<2>(1).expand([n, k]);
+        let be = bins.clone().unsqueeze_dim::<2>(0).expand([n, k]);
+        let below: Tensor<1, Int> = be
+            .clone()
+            .lower_equal(xe.clone())
+            .int()
+            .sum_dim(1)
+            .reshape([n])
+            .sub_scalar(1)
+            .clamp(0, k as i64 - 1);
+        let above: Tensor<1, Int> =
+            (be.greater(xe).int().sum_dim(1).reshape([n]).neg().add_scalar(k as i64)).clamp(0, k as i64 - 1);
+        let equal = below.clone().equal(above.clone()).float();
+        let bin_below = bins.clone().select(0, below.clone());
+        let bin_above = bins.select(0, above.clone());
+        // Where both indices coincide the distances are set to 1 (weights 1/2 each on the same bin).
+        let not_equal = equal.clone().neg().add_scalar(1.0);
+        let to_below = (bin_below - x.clone()).abs() * not_equal.clone() + equal.clone();
+        let to_above = (bin_above - x).abs() * not_equal + equal;
+        let total = to_below.clone() + to_above.clone();
+        let weight_below = (to_above / total.clone()).unsqueeze_dim::<2>(1);
+        let weight_above = (to_below / total).unsqueeze_dim::<2>(1);
+        below.one_hot::<2>(k).float() * weight_below + above.one_hot::<2>(k).float() * weight_above
+    }
+
+    /// The prediction of logits [N, bins]: symexp of the expected bin.
+    pub fn mean(&self, logits: Tensor<2>) -> Tensor<1> {
+        let n = logits.dims()[0];
+        let bins = self.bins_tensor(&logits.device()).unsqueeze_dim::<2>(0);
+        symexp((softmax(logits, 1) * bins).sum_dim(1).reshape([n]))
+    }
+
+    /// log p(x) of values `x` [N] (in the original space) under logits
+    /// [N, bins]: the two-hot cross-entropy.
+    pub fn log_prob(&self, logits: Tensor<2>, x: Tensor<1>) -> Tensor<1> {
+        let n = logits.dims()[0];
+        let target = self.encode(symlog(x)).detach();
+        (target * log_softmax(logits, 1)).sum_dim(1).reshape([n])
+    }
+}
+
+/// Mixes softmax probabilities with a uniform distribution:
+/// (1 - mix) softmax(logits) + mix / classes, over the last dimension.
+pub fn unimix_probs<const D: usize>(logits: Tensor<D>, mix: f64) -> Tensor<D> {
+    let classes = logits.dims()[D - 1] as f64;
+    softmax(logits, D - 1).mul_scalar(1.0 - mix).add_scalar(mix / classes)
+}
+
+/// A one-hot sample of each categorical (probabilities over the last
+/// dimension of [N, classes]) with straight-through gradients: the value is
+/// the one-hot sample, the gradient that of the probabilities.
+pub fn straight_through_sample(probs: Tensor<2>) -> Tensor<2> {
+    let [n, classes] = probs.dims();
+    let index = probs.clone().detach().categorical(1).reshape([n]);
+    let one_hot = index.one_hot::<2>(classes).float();
+    // (p - sg(p)) is exactly zero, so the value stays exactly one-hot;
+    // (one_hot + p) - sg(p) would not, after rounding.
+    one_hot + (probs.clone() - probs.detach())
+}
+
+/// KL(p || q) of categoricals given as probabilities [.., classes] (last
+/// dimension), summed over the last `sum_dims` dimensions (DreamerV3 sums
+/// over the 32 latents and their classes).
+pub fn categorical_kl<const D: usize>(p: Tensor<D>, q: Tensor<D>) -> Tensor<D> {
+    // The probabilities come from unimix, so neither side is ever 0.
+    (p.clone() * (p.log() - q.log())).sum_dim(D - 1)
+}
+
+/// DreamerV3's KL loss terms for posterior and prior probabilities
+/// [N, latents, classes]: the dynamics loss KL[sg(post) || prior] and the
+/// representation loss KL[post || sg(prior)], each summed over latents and
+/// clipped below at `free_bits` (free bits). Returns (dynamics,
+/// representation, raw KL) per row [N].
+pub fn balanced_kl(post: Tensor<3>, prior: Tensor<3>, free_bits: f64) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
+    let n = post.dims()[0];
+    let per_row = |t: Tensor<3>| t.sum_dim(1).reshape([n]);
+    let raw = per_row(categorical_kl(post.clone(), prior.clone()));
+    let dynamics = per_row(categorical_kl(post.clone().detach(), prior.clone())).clamp_min(free_bits);
+    let representation = per_row(categorical_kl(post, prior.detach())).clamp_min(free_bits);
+    (dynamics, representation, raw.detach())
+}
+
+/// Lambda returns over an imagined trajectory, time-major: `rewards`,
+/// `continues` [T, B] are those received on entering states 1..=T, and
+/// `values` [T + 1, B] are V(s_0) .. V(s_T). Returns R_0 .. R_{T-1} [T, B]
+/// with R_t = r_{t+1} + gamma c_{t+1} ((1 - lambda) V(s_{t+1}) + lambda
+/// R_{t+1}) and R_T = V(s_T).
+pub fn lambda_returns(
+    rewards: Tensor<2>,
+    continues: Tensor<2>,
+    values: Tensor<2>,
+    gamma: f64,
+    lambda: f64,
+) -> Tensor<2> {
+    let [t, b] = rewards.dims();
+    let row = |x: &Tensor<2>, i: usize| x.clone().slice([i..i + 1, 0..b]);
+    let mut next = row(&values, t);
+    let mut out = Vec::with_capacity(t);
+    for i in (0..t).rev() {
+        let bootstrap = row(&values, i + 1).mul_scalar(1.0 - lambda) + next.mul_scalar(lambda);
+        next = row(&rewards, i) + row(&continues, i).mul_scalar(gamma) * bootstrap;
+        out.push(next.clone());
+    }
+    out.reverse();
+    Tensor::cat(out, 0)
+}
+
+/// The `q`-th percentile (0..=100) with linear interpolation between order
+/// statistics, as numpy's default.
+pub fn percentile(values: &[f32], q: f64) -> f32 {
+    assert!(!values.is_empty(), "percentile of nothing");
+    let mut sorted = values.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let position = q.clamp(0.0, 100.0) / 100.0 * (sorted.len() - 1) as f64;
+    let (low, high) = (position.floor() as usize, position.ceil() as usize);
+    let fraction = (position - low as f64) as f32;
+    sorted[low] + (sorted[high] - sorted[low]) * fraction
+}
+
+/// The return scale of the actor loss: an exponential moving average of
+/// the 95th minus the 5th percentile of lambda returns (DreamerV3 2023:
+/// decay 0.99, started at zero); advantages are divided by max(1, scale).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ReturnScale {
+    pub low: f32,
+    pub high: f32,
+    pub decay: f32,
+}
+
+impl Default for ReturnScale {
+    fn default() -> Self {
+        Self {
+            low: 0.0,
+            high: 0.0,
+            decay: 0.99,
+        }
+    }
+}
+
+impl ReturnScale {
+    /// Folds in a batch of returns; returns the divisor max(1, high - low).
+    pub fn update(&mut self, returns: &[f32]) -> f32 {
+        let (p5, p95) = (percentile(returns, 5.0), percentile(returns, 95.0));
+        self.low = self.decay * self.low + (1.0 - self.decay) * p5;
+        self.high = self.decay * self.high + (1.0 - self.decay) * p95;
+        self.divisor()
+    }
+
+    pub fn divisor(&self) -> f32 {
+        (self.high - self.low).max(1.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn device() -> Device {
+        Device::flex()
+    }
+
+    fn tensor1(values: &[f32]) -> Tensor<1> {
+        Tensor::from_data(TensorData::new(values.to_vec(), [values.len()]), &device())
+    }
+
+    fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_to_vec::<f32>().unwrap()
+    }
+
+    fn assert_close(got: &[f32], want: &[f32], tol: f32) {
+        assert_eq!(got.len(), want.len(), "{got:?} vs {want:?}");
+        for (g, w) in got.iter().zip(want) {
+            assert!((g - w).abs() <= tol, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn symlog_and_symexp_by_hand() {
+        let e1 = std::f32::consts::E - 1.0;
+        let x = tensor1(&[0.0, e1, -e1, 99.0]);
+        assert_close(&values(symlog(x.clone())), &[0.0, 1.0, -1.0, 100f32.ln()], 1e-6);
+        assert_close(&values(symexp(symlog(x))), &[0.0, e1, -e1, 99.0], 1e-4);
+        assert!((symlog_f32(-e1) + 1.0).abs() < 1e-6);
+        assert!((symexp_f32(symlog_f32(1234.5)) - 1234.5).abs() < 1e-2);
+    }
+
+    #[test]
+    fn two_hot_splits_between_neighbouring_bins() {
+        let two_hot = TwoHot::new(4, -1.0, 2.0); // bins -1, 0, 1, 2
+        assert_eq!(two_hot.bins(), &[-1.0, 0.0, 1.0, 2.0]);
+        let encoded = values(two_hot.encode(tensor1(&[0.25, 1.0, -0.5, 2.0])));
+        #[rustfmt::skip]
+        let want = [
+            0.0, 0.75, 0.25, 0.0,  // 0.25: a quarter of the way from 0 to 1
+            0.0, 0.0, 1.0, 0.0,    // exactly on a bin
+            0.5, 0.5, 0.0, 0.0,    // half way
+            0.0, 0.0, 0.0, 1.0,    // the last bin
+        ];
+        assert_close(&encoded, &want, 1e-6);
+    }
+
+    #[test]
+    fn two_hot_puts_values_beyond_the_bins_on_the_outer_bin() {
+        let two_hot = TwoHot::new(4, -1.0, 2.0);
+        let encoded = values(two_hot.encode(tensor1(&[7.0, -3.0])));
+        assert_close(&encoded, &[0.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0], 1e-6);
+    }
+
+    #[test]
+    fn two_hot_mean_and_log_prob() {
+        let two_hot = TwoHot::new(4, -1.0, 2.0);
+        // Nearly all mass on bin 1 (symlog value 1): the mean is symexp(1) = e - 1.
+        let logits = Tensor::<2>::from_data(TensorData::new(vec![-50.0f32, -50.0, 50.0, -50.0], [1, 4]), &device());
+        assert_close(&values(two_hot.mean(logits)), &[std::f32::consts::E - 1.0], 1e-4);
+        // Uniform logits: log p of any in-range target is ln(1/4).
+        let uniform = Tensor::<2>::zeros([2, 4], &device());
+        let x = tensor1(&[0.5, 3.0]);
+        assert_close(
+            &values(two_hot.log_prob(uniform, x)),
+            &[0.25f32.ln(), 0.25f32.ln()],
+            1e-6,
+        );
+        // The dreamer bins are symmetric and include 0.
+        let dreamer = TwoHot::dreamer();
+        assert_eq!(dreamer.len(), 255);
+        assert_eq!(dreamer.bins()[127], 0.0);
+    }
+
+    #[test]
+    fn unimix_keeps_every_class_possible() {
+        let logits = Tensor::<2>::from_data(
+            TensorData::new(vec![100.0f32, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0], [2, 4]),
+            &device(),
+        );
+        let probs = values(unimix_probs(logits, 0.01));
+        assert_close(
+            &probs,
+            &[0.99 + 0.0025, 0.0025, 0.0025, 0.0025, 0.25, 0.25, 0.25, 0.25],
+            1e-6,
+        );
+    }
+
+    #[test]
+    fn the_straight_through_gradient_is_that_of_the_probabilities() {
+        let device = Device::flex().autodiff();
+        let logits = Tensor::<2>::from_data(TensorData::new(vec![0.3f32, -0.2, 1.0], [1, 3]), &device).require_grad();
+        let weights = Tensor::<2>::from_data(TensorData::new(vec![1.0f32, 2.0, 3.0], [1, 3]), &device);
+        let sample = straight_through_sample(softmax(logits.clone(), 1));
+        // The value is one-hot.
+        let sample_values = values(sample.clone().detach());
+        assert_eq!(sample_values.iter().filter(|v| **v == 1.0).count(), 1);
+        assert_eq!(sample_values.iter().sum::<f32>(), 1.0);
+        let grads = (sample * weights.clone()).sum().backward();
+        let through_sample = values(logits.grad(&grads).unwrap());
+        let logits2 = logits.clone().detach().require_grad();
+        let grads2 = (softmax(logits2.clone(), 1) * weights).sum().backward();
+        let through_probs = values(logits2.grad(&grads2).unwrap());
+        assert_close(&through_sample, &through_probs, 1e-6);
+    }
+
+    #[test]
+    fn balanced_kl_applies_free_bits_to_the_sum_over_latents() {
+        // Two latents of two classes; post = prior: KL 0, clipped up to the free bits.
+        let same = Tensor::<3>::from_data(TensorData::new(vec![0.5f32, 0.5, 0.9, 0.1], [1, 2, 2]), &device());
+        let (dynamics, representation, raw) = balanced_kl(same.clone(), same, 1.0);
+        assert_close(&values(dynamics), &[1.0], 1e-6);
+        assert_close(&values(representation), &[1.0], 1e-6);
+        assert_close(&values(raw), &[0.0], 1e-6);
+        // KL([0.9, 0.1] || [0.5, 0.5]) = 0.9 ln 1.8 + 0.1 ln 0.2, once per latent.
+        let post = Tensor::<3>::from_data(TensorData::new(vec![0.9f32, 0.1, 0.9, 0.1], [1, 2, 2]), &device());
+        let prior = Tensor::<3>::from_data(TensorData::new(vec![0.5f32, 0.5, 0.5, 0.5], [1, 2, 2]), &device());
+        let kl = 2.0 * (0.9 * 1.8f32.ln() + 0.1 * 0.2f32.ln());
+        let (dynamics, _, raw) = balanced_kl(post, prior, 0.1);
+        assert_close(&values(raw), &[kl], 1e-6);
+        assert_close(&values(dynamics), &[kl], 1e-6);
+    }
+
+    #[test]
+    fn lambda_returns_by_hand() {
+        let t = |v: Vec<f32>, rows: usize| Tensor::<2>::from_data(TensorData::new(v, [rows, 1]), &device());
+        // r = [1, 2], c = [1, 0], V = [0, 10, 20], gamma = lambda = 0.5:
+        // R_1 = 2 + 0.5 * 0 * (...) = 2; R_0 = 1 + 0.5 * 1 * (0.5 * 10 + 0.5 * 2) = 4.
+        let returns = lambda_returns(
+            t(vec![1.0, 2.0], 2),
+            t(vec![1.0, 0.0], 2),
+            t(vec![0.0, 10.0, 20.0], 3),
+            0.5,
+            0.5,
+        );
+        assert_close(&values(returns), &[4.0, 2.0], 1e-6);
+        // lambda = 1, continues 1: the discounted sum bootstrapped with V(s_T).
+        let returns = lambda_returns(
+            t(vec![1.0, 1.0], 2),
+            t(vec![1.0, 1.0], 2),
+            t(vec![0.0, 0.0, 8.0], 3),
+            0.5,
+            1.0,
+        );
+        assert_close(
+            &values(returns),
+            &[1.0 + 0.5 * (1.0 + 0.5 * 8.0), 1.0 + 0.5 * 8.0],
+            1e-6,
+        );
+    }
+
+    #[test]
+    fn percentiles_interpolate_like_numpy() {
+        let v = [4.0, 1.0, 3.0, 2.0];
+        assert_eq!(percentile(&v, 50.0), 2.5);
+        assert!((percentile(&v, 5.0) - 1.15).abs() < 1e-6);
+        assert!((percentile(&v, 95.0) - 3.85).abs() < 1e-6);
+        assert_eq!(percentile(&v, 0.0), 1.0);
+        assert_eq!(percentile(&v, 100.0), 4.0);
+        assert_eq!(percentile(&[7.0], 42.0), 7.0);
+    }
+
+    #[test]
+    fn the_return_scale_is_an_ema_of_the_percentile_range() {
+        let mut scale = ReturnScale::default();
+        let returns: Vec<f32> = (0..=100).map(|i| i as f32).collect();
+        // p5 = 5, p95 = 95: after one update low = 0.05, high = 0.95; the divisor is at least 1.
+        assert_eq!(scale.update(&returns), 1.0);
+        assert!((scale.low - 0.05).abs() < 1e-6 && (scale.high - 0.95).abs() < 1e-6);
+        for _ in 0..2000 {
+            scale.update(&returns);
+        }
+        assert!((scale.divisor() - 90.0).abs() < 1e-2);
+    }
+}

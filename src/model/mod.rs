@@ -1,0 +1,12 @@
+//! The world model and its building blocks (DreamerV3, 2023, in burn).
+
+pub mod behavior;
+pub mod device;
+pub mod dist;
+pub mod nets;
+pub mod optim;
+pub mod preset;
+pub mod rssm;
+pub mod world_model;
+
+pub use preset::{ModelConfig, Preset};

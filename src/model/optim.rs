@@ -1,0 +1,160 @@
+//! Optimiser helpers: gradient clipping by the global norm over all of a
+//! module's parameters, as DreamerV3 does (burn's own `GradientClipping`
+//! clips each tensor by its own norm), and slow-copy (EMA) updates.
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::optim::GradientsParams;
+use burn::tensor::Tensor;
+
+/// Sums the squares of every gradient of a module.
+struct SquaredNorm<'a> {
+    grads: &'a GradientsParams,
+    total: Option<Tensor<1>>,
+}
+
+impl ModuleVisitor for SquaredNorm<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(grad) = self.grads.get::<D>(param.id) {
+            let squares = grad.square().sum();
+            self.total = Some(match self.total.take() {
+                Some(total) => total + squares,
+                None => squares,
+            });
+        }
+    }
+}
+
+/// Multiplies every gradient of a module by a factor.
+struct Scale<'a> {
+    grads: &'a mut GradientsParams,
+    factor: f32,
+}
+
+impl ModuleVisitor for Scale<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        if let Some(grad) = self.grads.remove::<D>(param.id) {
+            self.grads.register(param.id, grad.mul_scalar(self.factor));
+        }
+    }
+}
+
+/// The global L2 norm of a module's gradients.
+pub fn global_norm<M: Module>(module: &M, grads: &GradientsParams) -> f32 {
+    let mut visitor = SquaredNorm { grads, total: None };
+    module.visit(&mut visitor);
+    visitor.total.map_or(0.0, |total| total.sqrt().into_scalar::<f32>())
+}
+
+/// Scales all gradients down together when their global norm exceeds
+/// `max_norm`. Returns the norm before clipping (for metrics and for
+/// catching non-finite gradients).
+pub fn clip_global_norm<M: Module>(module: &M, mut grads: GradientsParams, max_norm: f32) -> (GradientsParams, f32) {
+    let norm = global_norm(module, &grads);
+    if norm.is_finite() && norm > max_norm {
+        let mut scale = Scale {
+            grads: &mut grads,
+            factor: max_norm / norm,
+        };
+        module.visit(&mut scale);
+    }
+    (grads, norm)
+}
+
+/// Moves every parameter of `slow` a fraction `mix` towards the same
+/// parameter of `fast`: slow <- (1 - mix) slow + mix fast (the slow
+/// critic: mix 0.02 each update). Both must have the same structure.
+pub fn ema_update<M: Module>(slow: M, fast: &M, mix: f32) -> M {
+    let mut collect = Collect { values: Vec::new() };
+    fast.visit(&mut collect);
+    let mut mapper = Blend {
+        values: collect.values.into_iter(),
+        mix,
+    };
+    slow.map(&mut mapper)
+}
+
+/// The fast module's parameters, flattened, in visiting order.
+struct Collect {
+    values: Vec<Tensor<1>>,
+}
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let value = param.val().detach();
+        let n = value.shape().num_elements();
+        self.values.push(value.reshape([n]));
+    }
+}
+
+struct Blend<I: Iterator<Item = Tensor<1>>> {
+    values: I,
+    mix: f32,
+}
+
+impl<I: Iterator<Item = Tensor<1>>> ModuleMapper for Blend<I> {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let fast = self
+            .values
+            .next()
+            .expect("the slow and fast modules have the same parameters");
+        let (id, value, mapper) = param.consume();
+        let shape = value.shape();
+        let blended = value.clone().detach().mul_scalar(1.0 - self.mix) + fast.reshape(shape).mul_scalar(self.mix);
+        Param::from_mapped_value(id, blended, mapper)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::nn::Linear;
+    use burn::tensor::{Device, TensorData};
+
+    fn linear_with(weights: [f32; 2], device: &Device) -> Linear {
+        Linear {
+            weight: Param::from_tensor(Tensor::<2>::from_data(
+                TensorData::new(weights.to_vec(), [2, 1]),
+                device,
+            )),
+            bias: None,
+        }
+    }
+
+    #[test]
+    fn clipping_scales_all_gradients_by_the_global_norm() {
+        let device = Device::flex().autodiff();
+        let layer = linear_with([0.0, 0.0], &device);
+        // d/dw sum(x w) = x = [3, 4]: global norm 5.
+        let x = Tensor::<2>::from_data(TensorData::new(vec![3.0f32, 4.0], [1, 2]), &device);
+        let grads = GradientsParams::from_grads(layer.forward(x.clone()).sum().backward(), &layer);
+        let (clipped, norm) = clip_global_norm(&layer, grads, 1.0);
+        assert!((norm - 5.0).abs() < 1e-6);
+        let g: Vec<f32> = clipped
+            .get::<2>(layer.weight.id)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert!((g[0] - 0.6).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6, "{g:?}");
+        // Under the limit nothing changes.
+        let grads = GradientsParams::from_grads(layer.forward(x).sum().backward(), &layer);
+        let (kept, _) = clip_global_norm(&layer, grads, 10.0);
+        let g: Vec<f32> = kept
+            .get::<2>(layer.weight.id)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(g, vec![3.0, 4.0]);
+    }
+
+    #[test]
+    fn the_slow_copy_moves_two_percent_towards_the_fast_one() {
+        let device = Device::flex();
+        let slow = linear_with([0.0, 1.0], &device);
+        let fast = linear_with([1.0, 1.0], &device);
+        let slow = ema_update(slow, &fast, 0.02);
+        let w: Vec<f32> = slow.weight.val().into_data().try_to_vec::<f32>().unwrap();
+        assert!((w[0] - 0.02).abs() < 1e-7 && (w[1] - 1.0).abs() < 1e-7, "{w:?}");
+    }
+}

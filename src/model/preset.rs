@@ -1,0 +1,124 @@
+//! World-model and behaviour sizes and hyperparameters, with named presets.
+//! Every field can be overridden (scenario files will).
+
+use serde::{Deserialize, Serialize};
+
+/// Sizes and hyperparameters of the agent (DreamerV3, 2023).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ModelConfig {
+    /// GRU state size.
+    pub deter: usize,
+    /// Width of the hidden layers of the RSSM, heads, actor and critic.
+    pub units: usize,
+    /// Hidden layers of the heads, actor and critic.
+    pub layers: usize,
+    /// Categorical latents and classes per latent.
+    pub stoch: usize,
+    pub classes: usize,
+    /// The vector encoder and decoder (the reference keeps them at 5 x 1024
+    /// even in "small").
+    pub encoder_units: usize,
+    pub encoder_layers: usize,
+    /// Channels of the first convolution (pixel observations).
+    pub cnn_depth: usize,
+    /// Uniform mixture of the latent categoricals.
+    pub unimix: f64,
+    /// Two-hot bins of the reward and critic heads, over [-20, 20] in symlog space.
+    pub bins: usize,
+    pub free_bits: f64,
+    pub kl_dynamics_scale: f64,
+    pub kl_representation_scale: f64,
+    /// Imagination horizon.
+    pub horizon: usize,
+    pub gamma: f64,
+    pub lambda: f64,
+    pub actor_entropy: f64,
+    pub return_ema_decay: f64,
+    pub slow_critic_mix: f64,
+    pub model_lr: f64,
+    pub model_eps: f64,
+    pub model_clip: f64,
+    pub actor_critic_lr: f64,
+    pub actor_critic_eps: f64,
+    pub actor_critic_clip: f64,
+}
+
+impl Default for ModelConfig {
+    fn default() -> Self {
+        Preset::Small.config()
+    }
+}
+
+/// Named starting points.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Preset {
+    /// For CPUs: small enough to learn cartpole-balance in tens of minutes
+    /// on 2 cores (sizes to be confirmed by the learning benchmark).
+    Tiny,
+    /// The paper's model (deter 512, units 512, 2 layers; encoder 5 x 1024).
+    Small,
+    Medium,
+    Large,
+}
+
+impl Preset {
+    pub const ALL: [Preset; 4] = [Preset::Tiny, Preset::Small, Preset::Medium, Preset::Large];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Tiny => "tiny",
+            Preset::Small => "small",
+            Preset::Medium => "medium",
+            Preset::Large => "large",
+        }
+    }
+
+    pub fn config(self) -> ModelConfig {
+        let (deter, units, layers, cnn_depth, encoder_units, encoder_layers, stoch) = match self {
+            Preset::Tiny => (128, 128, 2, 16, 128, 2, 16),
+            Preset::Small => (512, 512, 2, 32, 1024, 5, 32),
+            Preset::Medium => (1024, 640, 3, 48, 1024, 5, 32),
+            Preset::Large => (2048, 768, 4, 64, 1024, 5, 32),
+        };
+        ModelConfig {
+            deter,
+            units,
+            layers,
+            stoch,
+            classes: stoch,
+            encoder_units,
+            encoder_layers,
+            cnn_depth,
+            unimix: 0.01,
+            bins: 255,
+            free_bits: 1.0,
+            kl_dynamics_scale: 0.5,
+            kl_representation_scale: 0.1,
+            horizon: 15,
+            gamma: 1.0 - 1.0 / 333.0,
+            lambda: 0.95,
+            actor_entropy: 3e-4,
+            return_ema_decay: 0.99,
+            slow_critic_mix: 0.02,
+            model_lr: 1e-4,
+            model_eps: 1e-8,
+            model_clip: 1000.0,
+            actor_critic_lr: 3e-5,
+            actor_critic_eps: 1e-5,
+            actor_critic_clip: 100.0,
+        }
+    }
+}
+
+impl std::str::FromStr for Preset {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Preset::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown preset `{s}`; expected tiny, small, medium or large"))
+    }
+}

@@ -1,0 +1,220 @@
+//! The recurrent state-space model of DreamerV3 (2023): a LayerNorm GRU
+//! for the deterministic state h and categorical latents z (with unimix and
+//! straight-through samples), a learned initial state, the prior
+//! (`img_step`) and the posterior (`obs_step`).
+
+use burn::module::{Module, Param};
+use burn::nn::{LayerNorm, Linear};
+use burn::tensor::activation::sigmoid;
+use burn::tensor::{Device, Tensor};
+
+use super::dist::{straight_through_sample, unimix_probs};
+use super::nets::{DenseLayer, layer_norm, linear};
+use crate::env::TaskRng;
+
+/// The model state m = (h, z) of a batch.
+#[derive(Clone, Debug)]
+pub struct LatentState {
+    /// h [B, deter].
+    pub deter: Tensor<2>,
+    /// z [B, stoch * classes]: one-hot per latent, flattened.
+    pub stoch: Tensor<2>,
+    /// The distribution z was drawn from, [B, stoch, classes] (with unimix).
+    pub probs: Tensor<3>,
+}
+
+impl LatentState {
+    /// concat(h, z): what the heads, the actor and the critic read.
+    pub fn features(&self) -> Tensor<2> {
+        Tensor::cat(vec![self.deter.clone(), self.stoch.clone()], 1)
+    }
+
+    pub fn batch(&self) -> usize {
+        self.deter.dims()[0]
+    }
+
+    /// Stops gradients through the state.
+    pub fn detach(self) -> Self {
+        Self {
+            deter: self.deter.detach(),
+            stoch: self.stoch.detach(),
+            probs: self.probs.detach(),
+        }
+    }
+
+    /// Rows taken from `other` where `mask` [B, 1] is 1, from `self` where 0.
+    fn blend(self, other: &LatentState, mask: &Tensor<2>) -> Self {
+        let keep = mask.clone().neg().add_scalar(1.0);
+        let b = self.batch();
+        let mask3 = mask.clone().reshape([b, 1, 1]);
+        let keep3 = keep.clone().reshape([b, 1, 1]);
+        Self {
+            deter: self.deter * keep.clone() + other.deter.clone() * mask.clone(),
+            stoch: self.stoch * keep + other.stoch.clone() * mask.clone(),
+            probs: self.probs * keep3 + other.probs.clone() * mask3,
+        }
+    }
+}
+
+/// A GRU cell with LayerNorm on its gates and the update gate biased
+/// towards keeping the state (DreamerV3: update = sigmoid(u - 1)).
+#[derive(Module, Debug)]
+pub struct NormGru {
+    gates: Linear,
+    norm: LayerNorm,
+    deter: usize,
+}
+
+impl NormGru {
+    pub fn new(input: usize, deter: usize, rng: &mut TaskRng, device: &Device) -> Self {
+        Self {
+            gates: linear(input + deter, 3 * deter, false, 1.0, rng, device),
+            norm: layer_norm(3 * deter, device),
+            deter,
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
+        let parts = self
+            .norm
+            .forward(self.gates.forward(Tensor::cat(vec![x, h.clone()], 1)));
+        let [reset, candidate, update]: [Tensor<2>; 3] = parts
+            .chunk(3, 1)
+            .try_into()
+            .expect("the gates split into three equal parts");
+        let reset = sigmoid(reset);
+        let candidate = (reset * candidate).tanh();
+        let update = sigmoid(update.sub_scalar(1.0));
+        update.clone() * candidate + update.neg().add_scalar(1.0) * h
+    }
+}
+
+#[derive(Module, Debug)]
+pub struct Rssm {
+    img_in: DenseLayer,
+    gru: NormGru,
+    img_out: DenseLayer,
+    prior_logits: Linear,
+    obs_out: DenseLayer,
+    post_logits: Linear,
+    /// h_0 = tanh(initial).
+    initial: Param<Tensor<1>>,
+    deter: usize,
+    stoch: usize,
+    classes: usize,
+    unimix: f64,
+}
+
+/// The sizes an [`Rssm`] is built with.
+#[derive(Clone, Copy, Debug)]
+pub struct RssmSizes {
+    pub deter: usize,
+    pub units: usize,
+    pub stoch: usize,
+    pub classes: usize,
+    pub action_dim: usize,
+    pub embed: usize,
+    pub unimix: f64,
+}
+
+impl Rssm {
+    pub fn new(sizes: RssmSizes, rng: &mut TaskRng, device: &Device) -> Self {
+        let latent = sizes.stoch * sizes.classes;
+        Self {
+            img_in: DenseLayer::new(latent + sizes.action_dim, sizes.units, rng, device),
+            gru: NormGru::new(sizes.units, sizes.deter, rng, device),
+            img_out: DenseLayer::new(sizes.deter, sizes.units, rng, device),
+            prior_logits: linear(sizes.units, latent, true, 1.0, rng, device),
+            obs_out: DenseLayer::new(sizes.deter + sizes.embed, sizes.units, rng, device),
+            post_logits: linear(sizes.units, latent, true, 1.0, rng, device),
+            initial: Param::from_tensor(Tensor::zeros([sizes.deter], device)),
+            deter: sizes.deter,
+            stoch: sizes.stoch,
+            classes: sizes.classes,
+            unimix: sizes.unimix,
+        }
+    }
+
+    pub fn deter_size(&self) -> usize {
+        self.deter
+    }
+
+    /// Size of z (stoch x classes).
+    pub fn stoch_size(&self) -> usize {
+        self.stoch * self.classes
+    }
+
+    /// (latents, classes) of z.
+    pub fn latent_shape(&self) -> (usize, usize) {
+        (self.stoch, self.classes)
+    }
+
+    /// Size of concat(h, z).
+    pub fn feature_size(&self) -> usize {
+        self.deter + self.stoch * self.classes
+    }
+
+    /// Unimix probabilities [B, stoch, classes] of logits [B, stoch * classes].
+    fn probs(&self, logits: Tensor<2>) -> Tensor<3> {
+        let b = logits.dims()[0];
+        unimix_probs(logits.reshape([b, self.stoch, self.classes]), self.unimix)
+    }
+
+    /// A straight-through sample of z, flattened.
+    fn sample(&self, probs: Tensor<3>) -> Tensor<2> {
+        let b = probs.dims()[0];
+        straight_through_sample(probs.reshape([b * self.stoch, self.classes])).reshape([b, self.stoch * self.classes])
+    }
+
+    /// The learned initial state: h_0 = tanh(w), z_0 = the mode of the
+    /// prior at h_0.
+    pub fn initial(&self, batch: usize) -> LatentState {
+        let deter = self.initial.val().tanh().unsqueeze_dim::<2>(0).repeat_dim(0, batch);
+        let probs = self.probs(self.prior_logits.forward(self.img_out.forward(deter.clone())));
+        let mode = probs.clone().argmax(2).reshape([batch * self.stoch]);
+        let stoch = mode
+            .one_hot::<2>(self.classes)
+            .float()
+            .reshape([batch, self.stoch * self.classes]);
+        LatentState { deter, stoch, probs }
+    }
+
+    /// The prior step: from m_{t-1} and a_{t-1} to the predicted m_t.
+    pub fn img_step(&self, previous: &LatentState, action: Tensor<2>) -> LatentState {
+        let x = self
+            .img_in
+            .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));
+        let deter = self.gru.forward(x, previous.deter.clone());
+        let probs = self.probs(self.prior_logits.forward(self.img_out.forward(deter.clone())));
+        let stoch = self.sample(probs.clone());
+        LatentState { deter, stoch, probs }
+    }
+
+    /// The posterior step: the prior from (m_{t-1}, a_{t-1}), then z_t from
+    /// h_t and the embedded observation. Where `is_first` [B, 1] is 1 the
+    /// previous state and action are replaced by the initial state and zero.
+    /// Returns (posterior, prior).
+    pub fn obs_step(
+        &self,
+        previous: &LatentState,
+        action: Tensor<2>,
+        embed: Tensor<2>,
+        is_first: &Tensor<2>,
+    ) -> (LatentState, LatentState) {
+        let b = previous.batch();
+        let previous = previous.clone().blend(&self.initial(b), is_first);
+        let action = action * is_first.clone().neg().add_scalar(1.0);
+        let prior = self.img_step(&previous, action);
+        let x = self.obs_out.forward(Tensor::cat(vec![prior.deter.clone(), embed], 1));
+        let probs = self.probs(self.post_logits.forward(x));
+        let stoch = self.sample(probs.clone());
+        (
+            LatentState {
+                deter: prior.deter.clone(),
+                stoch,
+                probs,
+            },
+            prior,
+        )
+    }
+}

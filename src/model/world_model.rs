@@ -1,0 +1,333 @@
+//! The world model for vector observations: symlog MLP encoder, RSSM,
+//! symlog-MSE decoder, two-hot reward head and Bernoulli continue head,
+//! trained with DreamerV3's balanced KL and free bits.
+
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::tensor::activation::log_sigmoid;
+use burn::tensor::{Device, Tensor};
+
+use super::ModelConfig;
+use super::dist::{TwoHot, balanced_kl, symlog};
+use super::nets::{Mlp, linear};
+use super::rssm::{LatentState, Rssm, RssmSizes};
+use crate::env::TaskRng;
+
+/// A batch of replayed sequences, batch-major: [B, T, ...].
+#[derive(Clone, Debug)]
+pub struct SequenceBatch {
+    pub obs: Tensor<3>,
+    /// a_t, the action taken at o_t.
+    pub action: Tensor<3>,
+    /// r_t, the reward that came with o_t.
+    pub reward: Tensor<2>,
+    /// 1 where o_t starts an episode (forced on t = 0).
+    pub is_first: Tensor<2>,
+    /// 1 where o_t is terminal.
+    pub is_terminal: Tensor<2>,
+}
+
+/// An MLP followed by a linear output layer.
+#[derive(Module, Debug)]
+pub struct Head {
+    body: Mlp,
+    out: Linear,
+}
+
+impl Head {
+    pub fn new(
+        input: usize,
+        units: usize,
+        layers: usize,
+        output: usize,
+        outscale: f64,
+        rng: &mut TaskRng,
+        device: &Device,
+    ) -> Self {
+        let body = Mlp::new(input, units, layers, rng, device);
+        let width = if layers == 0 { input } else { units };
+        Self {
+            body,
+            out: linear(width, output, true, outscale, rng, device),
+        }
+    }
+
+    pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
+        self.out.forward(self.body.forward(x))
+    }
+}
+
+/// Per-term losses of one update, averaged over the batch and time (for
+/// metrics; `total` carries the gradient).
+#[derive(Clone, Debug)]
+pub struct WorldModelLoss {
+    pub total: Tensor<1>,
+    pub decoder: Tensor<1>,
+    pub reward: Tensor<1>,
+    pub cont: Tensor<1>,
+    pub dynamics: Tensor<1>,
+    pub representation: Tensor<1>,
+    pub kl: Tensor<1>,
+}
+
+#[derive(Module, Debug)]
+pub struct WorldModel {
+    encoder: Mlp,
+    pub rssm: Rssm,
+    decoder: Head,
+    reward: Head,
+    cont: Head,
+    obs_dim: usize,
+    action_dim: usize,
+    embed_size: usize,
+    free_bits: f64,
+    kl_dynamics_scale: f64,
+    kl_representation_scale: f64,
+    bins: usize,
+}
+
+impl WorldModel {
+    pub fn new(config: &ModelConfig, obs_dim: usize, action_dim: usize, rng: &mut TaskRng, device: &Device) -> Self {
+        let rssm = Rssm::new(
+            RssmSizes {
+                deter: config.deter,
+                units: config.units,
+                stoch: config.stoch,
+                classes: config.classes,
+                action_dim,
+                embed: config.encoder_units,
+                unimix: config.unimix,
+            },
+            rng,
+            device,
+        );
+        let features = rssm.feature_size();
+        Self {
+            encoder: Mlp::new(obs_dim, config.encoder_units, config.encoder_layers.max(1), rng, device),
+            decoder: Head::new(
+                features,
+                config.encoder_units,
+                config.encoder_layers,
+                obs_dim,
+                1.0,
+                rng,
+                device,
+            ),
+            // The reward head starts at zero (outscale 0), as in the reference.
+            reward: Head::new(features, config.units, config.layers, config.bins, 0.0, rng, device),
+            cont: Head::new(features, config.units, config.layers, 1, 1.0, rng, device),
+            rssm,
+            obs_dim,
+            action_dim,
+            embed_size: config.encoder_units,
+            free_bits: config.free_bits,
+            kl_dynamics_scale: config.kl_dynamics_scale,
+            kl_representation_scale: config.kl_representation_scale,
+            bins: config.bins,
+        }
+    }
+
+    pub fn two_hot(&self) -> TwoHot {
+        TwoHot::new(self.bins, -20.0, 20.0)
+    }
+
+    /// Embeds observations [N, obs_dim] (symlog first).
+    pub fn embed(&self, obs: Tensor<2>) -> Tensor<2> {
+        self.encoder.forward(symlog(obs))
+    }
+
+    /// Predicted rewards [N] of features [N, F].
+    pub fn predict_reward(&self, features: Tensor<2>) -> Tensor<1> {
+        self.two_hot().mean(self.reward.forward(features))
+    }
+
+    /// Continue probabilities [N] of features [N, F].
+    pub fn predict_continue(&self, features: Tensor<2>) -> Tensor<1> {
+        let n = features.dims()[0];
+        burn::tensor::activation::sigmoid(self.cont.forward(features)).reshape([n])
+    }
+
+    /// Runs the posterior over the sequences: returns the posteriors and
+    /// priors, time-major (one state per step, batch B each).
+    pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Vec<LatentState>) {
+        let [b, t, _] = batch.obs.dims();
+        let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
+        let embed = embed.reshape([b, t, self.embed_size]);
+        let mut state = start.unwrap_or_else(|| self.rssm.initial(b));
+        let (mut posts, mut priors) = (Vec::with_capacity(t), Vec::with_capacity(t));
+        for step in 0..t {
+            let previous_action = if step == 0 {
+                Tensor::zeros([b, self.action_dim], &batch.obs.device())
+            } else {
+                batch
+                    .action
+                    .clone()
+                    .slice([0..b, step - 1..step])
+                    .reshape([b, self.action_dim])
+            };
+            let e = embed
+                .clone()
+                .slice([0..b, step..step + 1])
+                .reshape([b, self.embed_size]);
+            let first = batch.is_first.clone().slice([0..b, step..step + 1]);
+            let (post, prior) = self.rssm.obs_step(&state, previous_action, e, &first);
+            state = post.clone();
+            posts.push(post);
+            priors.push(prior);
+        }
+        (posts, priors)
+    }
+
+    /// The loss of one batch: decoder (symlog squared error summed over
+    /// the observation), reward (two-hot), continue (Bernoulli on
+    /// 1 - is_terminal), and the balanced KL with free bits, each averaged
+    /// over batch and time. Also returns the posteriors for imagination.
+    pub fn loss(&self, batch: &SequenceBatch) -> (WorldModelLoss, Vec<LatentState>) {
+        let [b, t, _] = batch.obs.dims();
+        let n = b * t;
+        let (posts, priors) = self.observe(batch, None);
+        // [B, T, ...] in the same (batch-major) order as the batch.
+        let stack2 = |parts: Vec<Tensor<2>>, width: usize| Tensor::stack::<3>(parts, 1).reshape([n, width]);
+        let features = stack2(
+            posts.iter().map(LatentState::features).collect(),
+            self.rssm.feature_size(),
+        );
+        let latents = self.rssm.latent_shape();
+        let stack3 = |parts: Vec<Tensor<3>>| Tensor::stack::<4>(parts, 1).reshape([n, latents.0, latents.1]);
+        let post_probs = stack3(posts.iter().map(|p| p.probs.clone()).collect());
+        let prior_probs = stack3(priors.iter().map(|p| p.probs.clone()).collect());
+
+        let target = symlog(batch.obs.clone().reshape([n, self.obs_dim]));
+        let decoder = (self.decoder.forward(features.clone()) - target)
+            .square()
+            .sum_dim(1)
+            .mean();
+        let reward = self
+            .two_hot()
+            .log_prob(self.reward.forward(features.clone()), batch.reward.clone().reshape([n]))
+            .mean()
+            .neg();
+        let cont_target = batch.is_terminal.clone().reshape([n]).neg().add_scalar(1.0);
+        let logits = self.cont.forward(features).reshape([n]);
+        // -log p of a Bernoulli: -(c log sigmoid(l) + (1 - c) log sigmoid(-l)).
+        let cont = (cont_target.clone() * log_sigmoid(logits.clone())
+            + cont_target.neg().add_scalar(1.0) * log_sigmoid(logits.neg()))
+        .mean()
+        .neg();
+        let (dynamics, representation, kl) = balanced_kl(post_probs, prior_probs, self.free_bits);
+        let (dynamics, representation, kl) = (dynamics.mean(), representation.mean(), kl.mean());
+        let total = decoder.clone()
+            + reward.clone()
+            + cont.clone()
+            + dynamics.clone().mul_scalar(self.kl_dynamics_scale)
+            + representation.clone().mul_scalar(self.kl_representation_scale);
+        (
+            WorldModelLoss {
+                total,
+                decoder,
+                reward,
+                cont,
+                dynamics,
+                representation,
+                kl,
+            },
+            posts,
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Preset;
+    use crate::model::optim::clip_global_norm;
+    use burn::optim::{AdamConfig, GradientsParams};
+    use burn::tensor::{Distribution, TensorData};
+    use rand::SeedableRng;
+
+    fn tiny() -> ModelConfig {
+        ModelConfig {
+            deter: 32,
+            units: 32,
+            layers: 1,
+            stoch: 4,
+            classes: 4,
+            encoder_units: 16,
+            encoder_layers: 1,
+            ..Preset::Tiny.config()
+        }
+    }
+
+    fn batch(b: usize, t: usize, obs_dim: usize, action_dim: usize, device: &Device) -> SequenceBatch {
+        let mut first = vec![0.0f32; b * t];
+        for row in 0..b {
+            first[row * t] = 1.0;
+        }
+        SequenceBatch {
+            obs: Tensor::random([b, t, obs_dim], Distribution::Normal(0.0, 1.0), device),
+            action: Tensor::random([b, t, action_dim], Distribution::Uniform(-1.0, 1.0), device),
+            reward: Tensor::random([b, t], Distribution::Normal(0.0, 1.0), device),
+            is_first: Tensor::from_data(TensorData::new(first, [b, t]), device),
+            is_terminal: Tensor::zeros([b, t], device),
+        }
+    }
+
+    #[test]
+    fn observe_gives_one_state_per_step() {
+        let device = Device::flex();
+        let model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let (posts, priors) = model.observe(&batch(3, 4, 5, 2, &device), None);
+        assert_eq!((posts.len(), priors.len()), (4, 4));
+        assert_eq!(posts[0].features().dims(), [3, 32 + 16]);
+        assert_eq!(priors[3].probs.dims(), [3, 4, 4]);
+        // Each latent's sample is one-hot.
+        let z: Vec<f32> = posts[2].stoch.clone().into_data().try_to_vec::<f32>().unwrap();
+        for latent in z.chunks(4) {
+            assert_eq!(latent.iter().sum::<f32>(), 1.0);
+        }
+    }
+
+    #[test]
+    fn is_first_restarts_from_the_initial_state() {
+        let device = Device::flex();
+        let model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let mut a = batch(2, 3, 5, 2, &device);
+        let b = batch(2, 3, 5, 2, &device);
+        // Same observations from step 1 on, with an episode start there: the
+        // deterministic state at step 1 must not depend on step 0.
+        let mut first = vec![1.0f32, 1.0, 0.0, 1.0, 1.0, 0.0];
+        a.obs = Tensor::cat(vec![a.obs.slice([0..2, 0..1]), b.obs.clone().slice([0..2, 1..3])], 1);
+        a.is_first = Tensor::from_data(TensorData::new(first.clone(), [2, 3]), &device);
+        first[1] = 1.0;
+        let b = SequenceBatch {
+            is_first: Tensor::from_data(TensorData::new(first, [2, 3]), &device),
+            ..b
+        };
+        let (posts_a, _) = model.observe(&a, None);
+        let (posts_b, _) = model.observe(&b, None);
+        assert_eq!(
+            posts_a[1].deter.clone().into_data(),
+            posts_b[1].deter.clone().into_data()
+        );
+    }
+
+    #[test]
+    fn training_on_one_batch_lowers_the_loss() {
+        let device = Device::flex().autodiff();
+        let mut model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let data = batch(4, 6, 5, 2, &device);
+        let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
+        let loss_of = |model: &WorldModel| model.loss(&data).0;
+        let before: f32 = loss_of(&model).decoder.into_scalar::<f32>();
+        for _ in 0..30 {
+            let loss = loss_of(&model);
+            assert!(loss.total.clone().into_scalar::<f32>().is_finite());
+            let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+            let (grads, norm) = clip_global_norm(&model, grads, 1000.0);
+            assert!(norm.is_finite() && norm > 0.0);
+            model = optimizer.step(1e-3, model, grads);
+        }
+        let after: f32 = loss_of(&model).decoder.into_scalar::<f32>();
+        assert!(after < 0.8 * before, "decoder loss {before} -> {after}");
+    }
+}

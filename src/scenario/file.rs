@@ -1,0 +1,245 @@
+//! The scenario file as written: serde types, with the defaults that let a
+//! minimal file be a few lines. Nothing here is checked beyond its type;
+//! [`super::Scenario`] holds the checked, expanded form.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use crate::delay::{DelaySpec, Observability};
+use crate::strategy::Strategy;
+
+/// The three kinds of scenario, written `Train(...)`, `Eval(...)` and
+/// `Study(...)` (ron's `unwrap_variant_newtypes` extension lets the
+/// variant's parentheses hold the struct's fields directly).
+#[derive(Clone, Debug, Deserialize)]
+pub enum ScenarioFile {
+    Train(TrainFile),
+    Eval(EvalFile),
+    Study(StudyFile),
+}
+
+/// One training run.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainFile {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub task: String,
+    #[serde(default = "default_strategy")]
+    pub strategy: Strategy,
+    #[serde(default = "no_delay")]
+    pub delay: DelaySpec,
+    #[serde(default = "full")]
+    pub observability: Observability,
+    #[serde(default)]
+    pub seed: u64,
+    #[serde(default)]
+    pub obs: Obs,
+    #[serde(default)]
+    pub model: ModelSection,
+    #[serde(default)]
+    pub train: TrainSection,
+    #[serde(default)]
+    pub eval: EvalSection,
+    #[serde(default)]
+    pub out_dir: Option<PathBuf>,
+}
+
+/// Evaluations of trained checkpoints over a grid.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EvalFile {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub checkpoints: Vec<PathBuf>,
+    /// `None`: each checkpoint's own strategy.
+    #[serde(default)]
+    pub strategies: Option<Vec<Strategy>>,
+    pub delays: Vec<DelaySpec>,
+    #[serde(default = "full_list")]
+    pub observability: Vec<Observability>,
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    #[serde(default)]
+    pub eval: EvalOnlySection,
+    #[serde(default)]
+    pub out_dir: Option<PathBuf>,
+}
+
+/// A grid of training runs.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyFile {
+    #[serde(default)]
+    pub name: Option<String>,
+    pub tasks: Vec<String>,
+    #[serde(default = "all_strategies")]
+    pub strategies: Vec<Strategy>,
+    pub delays: Vec<DelaySpec>,
+    #[serde(default = "full_list")]
+    pub observability: Vec<Observability>,
+    #[serde(default = "default_seeds")]
+    pub seeds: Vec<u64>,
+    #[serde(default)]
+    pub obs: Obs,
+    #[serde(default)]
+    pub model: ModelSection,
+    #[serde(default)]
+    pub train: TrainSection,
+    #[serde(default)]
+    pub eval: EvalSection,
+    #[serde(default)]
+    pub out_dir: Option<PathBuf>,
+}
+
+/// What the agent observes.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Obs {
+    /// The task's observation vector.
+    #[default]
+    Proprio,
+    /// Rendered RGB images, `size` x `size` (dmc/ tasks only).
+    Pixels {
+        #[serde(default = "default_pixels")]
+        size: u32,
+    },
+}
+
+/// The world model's size: a preset, optionally with some sizes replaced.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelSection {
+    pub preset: String,
+    pub deter: Option<usize>,
+    pub units: Option<usize>,
+    pub layers: Option<usize>,
+    pub stoch: Option<usize>,
+    pub classes: Option<usize>,
+    pub cnn_depth: Option<usize>,
+    pub horizon: Option<usize>,
+}
+
+impl Default for ModelSection {
+    fn default() -> Self {
+        Self {
+            preset: "small".into(),
+            deter: None,
+            units: None,
+            layers: None,
+            stoch: None,
+            classes: None,
+            cnn_depth: None,
+            horizon: None,
+        }
+    }
+}
+
+/// The training budget and cadence. Steps are agent steps: one action of
+/// the agent, which is `action_repeat` control steps (frames) of the task.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainSection {
+    pub env_steps: u64,
+    pub train_ratio: f64,
+    pub envs: usize,
+    pub batch: usize,
+    pub seq_len: usize,
+    pub prefill: u64,
+    /// `None`: 2 for dmc/ tasks, 1 otherwise.
+    pub action_repeat: Option<usize>,
+    pub checkpoint_every: u64,
+    /// `None`: the largest delay of the run.
+    pub max_delay: Option<usize>,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        Self {
+            env_steps: 500_000,
+            train_ratio: 512.0,
+            envs: 4,
+            batch: 16,
+            seq_len: 64,
+            prefill: 2_500,
+            action_repeat: None,
+            checkpoint_every: 50_000,
+            max_delay: None,
+        }
+    }
+}
+
+/// How actions are chosen when evaluating.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum EvalMode {
+    /// Sample from the policy, as the paper's code does.
+    #[default]
+    Sample,
+    /// Take the policy's mean (its mode for discrete actions).
+    Mean,
+}
+
+/// Evaluation during training.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalSection {
+    pub episodes: usize,
+    /// Agent steps between evaluations; 0: only at the end.
+    pub every: u64,
+    pub mode: EvalMode,
+}
+
+impl Default for EvalSection {
+    fn default() -> Self {
+        Self {
+            episodes: 10,
+            every: 10_000,
+            mode: EvalMode::Sample,
+        }
+    }
+}
+
+/// Evaluation of a checkpoint (no training, so no cadence).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvalOnlySection {
+    pub episodes: usize,
+    pub mode: EvalMode,
+}
+
+impl Default for EvalOnlySection {
+    fn default() -> Self {
+        let EvalSection { episodes, mode, .. } = EvalSection::default();
+        Self { episodes, mode }
+    }
+}
+
+pub const DEFAULT_OUT_DIR: &str = "runs";
+
+fn default_strategy() -> Strategy {
+    Strategy::Extended
+}
+
+fn no_delay() -> DelaySpec {
+    DelaySpec::Constant(0)
+}
+
+fn full() -> Observability {
+    Observability::Full
+}
+
+fn full_list() -> Vec<Observability> {
+    vec![Observability::Full]
+}
+
+fn default_seeds() -> Vec<u64> {
+    vec![0]
+}
+
+fn all_strategies() -> Vec<Strategy> {
+    Strategy::ALL.to_vec()
+}
+
+fn default_pixels() -> u32 {
+    64
+}

@@ -1,0 +1,159 @@
+//! Annotated templates: what `delaylab scenario new KIND` prints. Every
+//! field is shown with its default; each template passes
+//! `delaylab scenario check` as it is.
+
+use super::ScenarioKind;
+
+/// The annotated template of a kind of scenario.
+pub fn template(kind: ScenarioKind) -> &'static str {
+    match kind {
+        ScenarioKind::Train => TRAIN,
+        ScenarioKind::Eval => EVAL,
+        ScenarioKind::Study => STUDY,
+    }
+}
+
+const STUDY: &str = r#"// A delaylab study: a grid of training runs, tasks x strategies x delays x
+// observability x seeds, numbered in that order (seeds vary fastest).
+// Only `tasks` and `delays` are required; every other field is shown with
+// its default. Check it with `delaylab scenario check FILE`; the format is
+// described in delaylab-scenario(5).
+Study(
+    // Names the output folder (default: the file name without `.ron`).
+    name: "my-study",
+    // Task names as `delaylab env list` prints them.
+    tasks: ["gym/HalfCheetah-v4"],
+    // Extended, Memoryless, Latent, Agnostic (default: all four). Agnostic
+    // trains without delay and is evaluated at the grid's delay.
+    strategies: [Extended, Memoryless, Latent, Agnostic],
+    // Observation delays in agent steps, at most 1000: Constant(D),
+    // Uniform(min: A, max: B), Weighted([(D, WEIGHT), ...]) or
+    // Histogram("FILE") (`delay count` lines; relative to this file's folder).
+    delays: [Constant(2), Constant(5), Constant(10), Constant(20)],
+    // Full, or VelocityMask(rho: R): remove a fraction R of the velocity
+    // components (optional: mode: Drop or Zero, seed: S choosing which).
+    observability: [Full],
+    seeds: [0],
+    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only).
+    obs: Proprio,
+    model: (
+        // "tiny", "small", "medium" or "large" (DreamerV3's small, medium,
+        // large; tiny is for CPUs). Any size below overrides the preset.
+        preset: "small",
+        // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
+        // cnn_depth: 32, horizon: 15,
+    ),
+    train: (
+        // Agent steps; each is `action_repeat` control steps (frames).
+        env_steps: 500_000,
+        // Replayed steps per agent step (DreamerV3: 512).
+        train_ratio: 512,
+        envs: 4,
+        batch: 16,
+        seq_len: 64,
+        // Random-action steps before the first update.
+        prefill: 2_500,
+        // Default: 2 for dmc/ tasks, 1 otherwise.
+        // action_repeat: 1,
+        // Agent steps between checkpoints; 0: only at the end.
+        checkpoint_every: 50_000,
+        // The largest delay Extended's actor takes pending actions for;
+        // default: each run's largest delay.
+        // max_delay: 20,
+    ),
+    eval: (
+        episodes: 10,
+        // Agent steps between evaluations; 0: only at the end.
+        every: 10_000,
+        // Sample (as the paper's code) or Mean.
+        mode: Sample,
+    ),
+    // Runs write to OUT_DIR/NAME/INDEX-...; relative to the current directory.
+    out_dir: "runs",
+)
+"#;
+
+const TRAIN: &str = r#"// One delaylab training run. Only `task` is required; every other field
+// is shown with its default. Check it with `delaylab scenario check FILE`;
+// the format is described in delaylab-scenario(5).
+Train(
+    // Names the output folder (default: the file name without `.ron`).
+    name: "my-run",
+    // A task name as `delaylab env list` prints it.
+    task: "toy/pendulum",
+    // Extended, Memoryless, Latent or Agnostic (trains without delay and is
+    // evaluated at `delay`).
+    strategy: Extended,
+    // In agent steps, at most 1000: Constant(D), Uniform(min: A, max: B),
+    // Weighted([(D, WEIGHT), ...]) or Histogram("FILE") (relative to this
+    // file's folder).
+    delay: Constant(0),
+    // Full, or VelocityMask(rho: R) (optional: mode: Drop or Zero, seed: S).
+    observability: Full,
+    seed: 0,
+    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only).
+    obs: Proprio,
+    model: (
+        // "tiny", "small", "medium" or "large"; any size below overrides it.
+        preset: "small",
+        // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
+        // cnn_depth: 32, horizon: 15,
+    ),
+    train: (
+        // Agent steps; each is `action_repeat` control steps (frames).
+        env_steps: 500_000,
+        // Replayed steps per agent step (DreamerV3: 512).
+        train_ratio: 512,
+        envs: 4,
+        batch: 16,
+        seq_len: 64,
+        // Random-action steps before the first update.
+        prefill: 2_500,
+        // Default: 2 for dmc/ tasks, 1 otherwise.
+        // action_repeat: 1,
+        // Agent steps between checkpoints; 0: only at the end.
+        checkpoint_every: 50_000,
+        // Extended's action padding; default: the largest value of `delay`.
+        // max_delay: 0,
+    ),
+    eval: (
+        episodes: 10,
+        // Agent steps between evaluations; 0: only at the end.
+        every: 10_000,
+        // Sample (as the paper's code) or Mean.
+        mode: Sample,
+    ),
+    // The run writes to OUT_DIR/NAME/0000-...; relative to the current directory.
+    out_dir: "runs",
+)
+"#;
+
+const EVAL: &str = r#"// Evaluations of trained checkpoints: checkpoints x strategies x delays x
+// observability x seeds, numbered in that order (seeds vary fastest).
+// `checkpoints` and `delays` are required; every other field is shown with
+// its default. Check it with `delaylab scenario check FILE`; the format is
+// described in delaylab-scenario(5).
+Eval(
+    // Names the output folder (default: the file name without `.ron`).
+    name: "my-eval",
+    // Checkpoint directories (as training runs write them), relative to the
+    // current directory like out_dir. They are read when the evaluation
+    // runs, not by `scenario check`.
+    checkpoints: ["runs/my-run/0000-toy-pendulum-extended-d0-s0"],
+    // Act with these strategies instead of each checkpoint's own (which is
+    // the default, when the field is left out):
+    // strategies: [Latent, Agnostic],
+    // The delays to evaluate at, in agent steps (as in a study).
+    delays: [Constant(0), Constant(2), Constant(5)],
+    // Full, or VelocityMask(rho: R) (optional: mode: Drop or Zero, seed: S).
+    observability: [Full],
+    seeds: [0],
+    eval: (
+        episodes: 10,
+        // Sample (as the paper's code) or Mean.
+        mode: Sample,
+    ),
+    // Results go to OUT_DIR/NAME/INDEX-...; relative to the current directory.
+    out_dir: "runs",
+)
+"#;
