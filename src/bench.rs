@@ -234,6 +234,8 @@ pub struct UpdateCost {
     pub world_model_params: usize,
     /// Median seconds per update after a warm-up update.
     pub seconds: f64,
+    /// Of which the world model's loss, backward pass and step (median).
+    pub world_model_seconds: f64,
     /// The first update, warm-up included (burn compiles nothing ahead).
     pub first_seconds: f64,
 }
@@ -273,6 +275,7 @@ pub fn update_cost(
     let mut critic_opt = AdamConfig::new().with_epsilon(config.actor_critic_eps as f32).init();
     let mut scale = ReturnScale::default();
     let mut times = Vec::new();
+    let mut wm_times = Vec::new();
     for _ in 0..updates.max(1) + 1 {
         let data = SequenceBatch {
             obs: Tensor::random([batch, seq_len, obs_dim], Distribution::Normal(0.0, 1.0), &dev),
@@ -286,6 +289,8 @@ pub fn update_cost(
         let grads = GradientsParams::from_grads(loss.total.backward(), &world_model);
         let (grads, _) = clip_global_norm(&world_model, grads, config.model_clip as f32);
         world_model = wm_opt.step(config.model_lr, world_model, grads);
+        let _ = world_model.clone().into_record();
+        wm_times.push(start.elapsed().as_secs_f64());
         // Imagination starts from every posterior of the batch.
         let starts = crate::model::rssm::LatentState {
             deter: Tensor::cat(posts.iter().map(|p| p.deter.clone()).collect(), 0),
@@ -314,8 +319,11 @@ pub fn update_cost(
         times.push(start.elapsed().as_secs_f64());
     }
     let first_seconds = times[0];
-    let mut rest = times[1..].to_vec();
-    rest.sort_by(f64::total_cmp);
+    let median_after_warmup = |all: &[f64]| {
+        let mut rest = all[1..].to_vec();
+        rest.sort_by(f64::total_cmp);
+        rest[rest.len() / 2]
+    };
     Ok(UpdateCost {
         preset: preset.name().to_string(),
         device: device.name().to_string(),
@@ -323,7 +331,8 @@ pub fn update_cost(
         seq_len,
         horizon,
         world_model_params: world_model.num_params(),
-        seconds: rest[rest.len() / 2],
+        seconds: median_after_warmup(&times),
+        world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,
     })
 }

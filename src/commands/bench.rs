@@ -21,8 +21,8 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             );
             writeln!(
                 out,
-                "{:<7} {:<8} {:>10} {:>13} {:>11} {:>12}",
-                "preset", "device", "shape", "wm params", "s/update", "first (s)"
+                "{:<7} {:<8} {:>10} {:>13} {:>11} {:>10} {:>12}",
+                "preset", "device", "shape", "wm params", "s/update", "of it wm", "first (s)"
             )?;
             for preset in &presets {
                 let preset: delaylab::model::Preset =
@@ -32,12 +32,13 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     let cost = bench::update_cost(preset, device, batch, seq_len, horizon, updates)?;
                     writeln!(
                         out,
-                        "{:<7} {:<8} {:>10} {:>13} {:>11.3} {:>12.3}",
+                        "{:<7} {:<8} {:>10} {:>13} {:>11.3} {:>10.3} {:>12.3}",
                         cost.preset,
                         cost.device,
                         format!("{batch}x{seq_len}+{horizon}"),
                         cost.world_model_params,
                         cost.seconds,
+                        cost.world_model_seconds,
                         cost.first_seconds
                     )?;
                     out.flush()?;
