@@ -234,7 +234,6 @@ pub fn behavior_loss(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Preset;
     use burn::optim::GradientsParams;
     use rand::SeedableRng;
 
@@ -262,15 +261,8 @@ mod tests {
     fn behavior_losses_are_finite_and_train_actor_and_critic() {
         let device = Device::flex().autodiff();
         let config = ModelConfig {
-            deter: 32,
-            units: 32,
-            layers: 1,
-            stoch: 4,
-            classes: 4,
-            encoder_units: 16,
-            encoder_layers: 1,
             horizon: 5,
-            ..Preset::Tiny.config()
+            ..ModelConfig::for_tests()
         };
         let mut rng = TaskRng::seed_from_u64(3);
         let world_model = WorldModel::new(&config, 5, 2, &mut rng, &device);

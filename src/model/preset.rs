@@ -112,6 +112,24 @@ impl Preset {
     }
 }
 
+impl ModelConfig {
+    /// A model small enough for unit tests to build and train in
+    /// milliseconds (the tiny preset's hyperparameters, smaller sizes).
+    #[cfg(test)]
+    pub(crate) fn for_tests() -> Self {
+        ModelConfig {
+            deter: 32,
+            units: 32,
+            layers: 1,
+            stoch: 4,
+            classes: 4,
+            encoder_units: 16,
+            encoder_layers: 1,
+            ..Preset::Tiny.config()
+        }
+    }
+}
+
 impl std::str::FromStr for Preset {
     type Err = String;
 

@@ -239,23 +239,13 @@ impl WorldModel {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::Preset;
     use crate::model::optim::clip_global_norm;
     use burn::optim::{AdamConfig, GradientsParams};
     use burn::tensor::{Distribution, TensorData};
     use rand::SeedableRng;
 
     fn tiny() -> ModelConfig {
-        ModelConfig {
-            deter: 32,
-            units: 32,
-            layers: 1,
-            stoch: 4,
-            classes: 4,
-            encoder_units: 16,
-            encoder_layers: 1,
-            ..Preset::Tiny.config()
-        }
+        ModelConfig::for_tests()
     }
 
     fn batch(b: usize, t: usize, obs_dim: usize, action_dim: usize, device: &Device) -> SequenceBatch {
