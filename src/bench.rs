@@ -234,14 +234,17 @@ pub struct UpdateCost {
     pub world_model_params: usize,
     /// Median seconds per update after a warm-up update.
     pub seconds: f64,
-    /// Of which the world model's loss, backward pass and step (median).
+    /// The world model's loss and backward pass alone, timed apart from the
+    /// update (median): the rest of an update is imagination and behaviour.
     pub world_model_seconds: f64,
     /// The first update, warm-up included (burn compiles nothing ahead).
     pub first_seconds: f64,
 }
 
-/// Times `updates` full updates on random data of HalfCheetah's shapes
-/// (17 observations, 6 actions).
+/// Times `updates` full updates ([`Agent::update`]) on random data of
+/// HalfCheetah's shapes (17 observations, 6 actions).
+///
+/// [`Agent::update`]: crate::agent::Agent::update
 pub fn update_cost(
     preset: crate::model::Preset,
     device: crate::model::device::DeviceKind,
@@ -250,13 +253,10 @@ pub fn update_cost(
     horizon: usize,
     updates: usize,
 ) -> Result<UpdateCost, crate::model::device::DeviceError> {
-    use crate::model::behavior::{Actor, BehaviorNets, Critic, behavior_loss};
-    use crate::model::dist::ReturnScale;
-    use crate::model::optim::{clip_global_norm, ema_update};
-    use crate::model::world_model::{SequenceBatch, WorldModel};
+    use crate::agent::Agent;
+    use crate::replay::Batch;
     use burn::module::Module;
-    use burn::optim::{AdamConfig, GradientsParams};
-    use burn::tensor::{Distribution, Tensor};
+    use rand_distr::{Distribution, Normal, Uniform};
 
     let dev = device.training_device()?;
     let config = crate::model::ModelConfig {
@@ -264,58 +264,45 @@ pub fn update_cost(
         ..preset.config()
     };
     let (obs_dim, action_dim) = (17, 6);
+    let shape = crate::agent::Shape {
+        obs_dim,
+        action_dim,
+        strategy: crate::strategy::Strategy::Agnostic,
+        max_delay: 0,
+    };
+    let mut agent = Agent::new(config, shape, 0, 0, &dev);
     let mut rng = TaskRng::seed_from_u64(0);
-    let mut world_model = WorldModel::new(&config, obs_dim, action_dim, &mut rng, &dev);
-    let features = world_model.rssm.feature_size();
-    let mut actor = Actor::new(&config, features, action_dim, &mut rng, &dev);
-    let mut critic = Critic::new(&config, features, &mut rng, &dev);
-    let mut slow = critic.clone();
-    let mut wm_opt = AdamConfig::new().with_epsilon(config.model_eps as f32).init();
-    let mut actor_opt = AdamConfig::new().with_epsilon(config.actor_critic_eps as f32).init();
-    let mut critic_opt = AdamConfig::new().with_epsilon(config.actor_critic_eps as f32).init();
-    let mut scale = ReturnScale::default();
+    let normal = Normal::new(0.0f32, 1.0).expect("valid");
+    let uniform = Uniform::new_inclusive(-1.0f32, 1.0).expect("valid");
+    let steps = batch * seq_len;
     let mut times = Vec::new();
     let mut wm_times = Vec::new();
     for _ in 0..updates.max(1) + 1 {
-        let data = SequenceBatch {
-            obs: Tensor::random([batch, seq_len, obs_dim], Distribution::Normal(0.0, 1.0), &dev),
-            action: Tensor::random([batch, seq_len, action_dim], Distribution::Uniform(-1.0, 1.0), &dev),
-            reward: Tensor::random([batch, seq_len], Distribution::Normal(0.0, 1.0), &dev),
-            is_first: Tensor::zeros([batch, seq_len], &dev),
-            is_terminal: Tensor::zeros([batch, seq_len], &dev),
+        let data = Batch {
+            batch,
+            seq_len,
+            obs_dim,
+            action_dim,
+            max_delay: 0,
+            obs: (0..steps * obs_dim).map(|_| normal.sample(&mut rng)).collect(),
+            action: (0..steps * action_dim).map(|_| uniform.sample(&mut rng)).collect(),
+            reward: (0..steps).map(|_| normal.sample(&mut rng)).collect(),
+            is_first: (0..steps).map(|i| f32::from(u8::from(i % seq_len == 0))).collect(),
+            is_last: vec![0.0; steps],
+            is_terminal: vec![0.0; steps],
+            ..Batch::default()
         };
+        // The world model's share: its loss, backward pass and clipping.
         let start = Instant::now();
-        let (loss, posts) = world_model.loss(&data);
-        let grads = GradientsParams::from_grads(loss.total.backward(), &world_model);
-        let (grads, _) = clip_global_norm(&world_model, grads, config.model_clip as f32);
-        world_model = wm_opt.step(config.model_lr, world_model, grads);
-        let _ = world_model.clone().into_record();
+        let (loss, _) = agent.nets.world_model.loss(&agent.sequence_batch(&data));
+        let grads = burn::optim::GradientsParams::from_grads(loss.total.backward(), &agent.nets.world_model);
+        let _ = crate::model::optim::global_norm(&agent.nets.world_model, &grads);
         wm_times.push(start.elapsed().as_secs_f64());
-        // Imagination starts from every posterior of the batch.
-        let starts = crate::model::rssm::LatentState {
-            deter: Tensor::cat(posts.iter().map(|p| p.deter.clone()).collect(), 0),
-            stoch: Tensor::cat(posts.iter().map(|p| p.stoch.clone()).collect(), 0),
-            probs: Tensor::cat(posts.iter().map(|p| p.probs.clone()).collect(), 0),
-        }
-        .detach();
-        let n = batch * seq_len;
-        let nets = BehaviorNets {
-            world_model: &world_model,
-            actor: &actor,
-            critic: &critic,
-            slow_critic: &slow,
-        };
-        let behavior = behavior_loss(&config, nets, starts, Tensor::ones([n], &dev), &mut scale);
-        let actor_grads = GradientsParams::from_grads(behavior.actor.backward(), &actor);
-        let (actor_grads, _) = clip_global_norm(&actor, actor_grads, config.actor_critic_clip as f32);
-        actor = actor_opt.step(config.actor_critic_lr, actor, actor_grads);
-        let critic_grads = GradientsParams::from_grads(behavior.critic.backward(), &critic);
-        let (critic_grads, _) = clip_global_norm(&critic, critic_grads, config.actor_critic_clip as f32);
-        critic = critic_opt.step(config.actor_critic_lr, critic, critic_grads);
-        slow = ema_update(slow, &critic, config.slow_critic_mix as f32);
+
+        let start = Instant::now();
+        agent.update(&data).expect("random data gives finite losses");
         // Wait for the work to finish before stopping the clock.
-        let _ = critic.clone().into_record();
-        let _: f32 = loss.decoder.into_scalar();
+        let _ = agent.nets.critic.clone().into_record();
         times.push(start.elapsed().as_secs_f64());
     }
     let first_seconds = times[0];
@@ -330,7 +317,7 @@ pub fn update_cost(
         batch,
         seq_len,
         horizon,
-        world_model_params: world_model.num_params(),
+        world_model_params: agent.nets.world_model.num_params(),
         seconds: median_after_warmup(&times),
         world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,

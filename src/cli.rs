@@ -30,6 +30,88 @@ pub enum Command {
     /// Scenario files (RON): check one and list its runs, or start from a template.
     #[command(subcommand)]
     Scenario(ScenarioCommand),
+    /// Train the runs of a scenario file, or continue a stopped run. Ctrl-C
+    /// stops after saving a checkpoint.
+    Train(TrainArgs),
+    /// Evaluate trained checkpoints: one with --checkpoint, or the grid of an
+    /// Eval scenario file. Prints a table and writes CSV and JSON.
+    Eval(EvalArgs),
+}
+
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// An Eval scenario file (RON).
+    #[arg(required_unless_present = "checkpoint", conflicts_with = "checkpoint")]
+    pub scenario: Option<PathBuf>,
+    /// The checkpoint directory (a run's `checkpoint/`, or the run directory).
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// Constant delay D (default: the delay the checkpoint was evaluated at in training).
+    #[arg(long, value_name = "D", conflicts_with = "delay_dist")]
+    pub delay: Option<usize>,
+    /// A random delay: uniform:MIN-MAX, weights:D=W,D=W,... or hist:FILE.
+    #[arg(long, value_name = "SPEC")]
+    pub delay_dist: Option<String>,
+    /// extended, memoryless, latent or agnostic (default: the checkpoint's own).
+    #[arg(long)]
+    pub strategy: Option<String>,
+    /// Episodes, played in parallel.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// How actions are chosen: sample from the policy (the paper's code does)
+    /// or take its mean.
+    #[arg(long, value_enum, default_value_t = ActModeArg::Sample)]
+    pub mode: ActModeArg,
+    /// Seed of the evaluation episodes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// flex (default), ndarray, cuda or wgpu.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    /// Where the CSV and JSON go (default: beside the checkpoint, or the
+    /// scenario's output folder).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ActModeArg {
+    Sample,
+    Mean,
+}
+
+impl From<ActModeArg> for delaylab::scenario::EvalMode {
+    fn from(mode: ActModeArg) -> Self {
+        match mode {
+            ActModeArg::Sample => delaylab::scenario::EvalMode::Sample,
+            ActModeArg::Mean => delaylab::scenario::EvalMode::Mean,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// The scenario file (RON): a Train file, or a Study file whose runs are
+    /// trained one after another.
+    #[arg(required_unless_present = "resume", conflicts_with = "resume")]
+    pub scenario: Option<PathBuf>,
+    /// Continue the run in DIR (a run directory) from its checkpoint.
+    #[arg(long, value_name = "DIR")]
+    pub resume: Option<PathBuf>,
+    /// Train only run I of the scenario (numbered as `delaylab scenario check` lists them).
+    #[arg(long, value_name = "I")]
+    pub run_index: Option<usize>,
+    /// Where the networks compute: flex (default), ndarray, cuda or wgpu
+    /// (the last two need a build with the feature of that name).
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    /// Do not save the replay buffer with checkpoints: they get smaller, and
+    /// a resumed run collects random experience again first.
+    #[arg(long)]
+    pub no_replay: bool,
+    /// No progress bar: one line per evaluation and checkpoint instead.
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 #[derive(Debug, Subcommand)]

@@ -7,6 +7,7 @@ mod commands;
 use clap::Parser;
 
 fn main() -> std::process::ExitCode {
+    delaylab::keep_freed_memory();
     let cli = cli::Cli::parse();
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,

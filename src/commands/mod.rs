@@ -2,7 +2,9 @@
 
 mod bench;
 mod env;
+mod eval;
 mod scenario;
+mod train;
 
 use std::io::{self, Write};
 
@@ -15,6 +17,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Env(command) => env::run(command, &mut out),
         Command::Bench(command) => bench::run(command, &mut out),
         Command::Scenario(command) => scenario::run(command, &mut out),
+        Command::Train(args) => train::run(args, &mut out),
+        Command::Eval(args) => eval::run(args, &mut out),
     }
     .and_then(|()| Ok(out.flush()?));
     match result {

@@ -10,3 +10,44 @@ pub use delayed::{ActionHistory, DelayError, DelayedEnv, DelayedStep, Transition
 pub use mask::{MaskError, VelocityMask};
 pub use sampler::DelaySampler;
 pub use spec::{DelaySpec, DelaySpecError, MAX_DELAY, MaskMode, Observability};
+
+/// Why an agent's environment could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum StackError {
+    #[error(transparent)]
+    Env(#[from] crate::env::EnvError),
+    #[error(transparent)]
+    Mask(#[from] MaskError),
+    #[error(transparent)]
+    Delay(#[from] DelayError),
+    #[error(transparent)]
+    DelaySpec(#[from] DelaySpecError),
+}
+
+/// The environment an agent acts in, built in the one order every command
+/// uses: the task (with `params`), action repeat, the observability mask,
+/// then the delay (`max_delay` bounds what [`DelayedEnv::set_delay`] may
+/// set later).
+pub fn agent_env(
+    task: &str,
+    params: crate::env::TaskParams,
+    action_repeat: usize,
+    observability: &Observability,
+    delay: &DelaySpec,
+    max_delay: usize,
+) -> Result<DelayedEnv<Box<dyn crate::env::Env>>, StackError> {
+    use crate::env::{ActionRepeat, Env};
+    let env = crate::env::make_with(task, params)?;
+    let env: Box<dyn Env> = if action_repeat > 1 {
+        Box::new(ActionRepeat::new(env, action_repeat)?)
+    } else {
+        env
+    };
+    let env: Box<dyn Env> = match *observability {
+        Observability::Full => env,
+        Observability::VelocityMask { rho, mode, seed } => Box::new(VelocityMask::new(env, rho, mode, seed)?),
+    };
+    let sampler = DelaySampler::new(delay)?;
+    let max_delay = max_delay.max(sampler.max());
+    Ok(DelayedEnv::new(env, sampler, max_delay)?)
+}

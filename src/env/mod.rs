@@ -25,6 +25,19 @@ use serde::Serialize;
 /// The random number generator behind every reset: seeded, portable and fast.
 pub type TaskRng = rand_chacha::ChaCha8Rng;
 
+/// An independent seed for sub-stream `stream` of a run seeded `seed`
+/// (environments, evaluation, replay): splitmix64 of both, so nearby seeds
+/// and streams give unrelated values.
+pub fn stream_seed(seed: u64, stream: u64) -> u64 {
+    fn splitmix(mut z: u64) -> u64 {
+        z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    splitmix(seed ^ splitmix(stream))
+}
+
 /// Everything that can go wrong when making or driving an environment.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {

@@ -1,6 +1,5 @@
 //! The world model and its building blocks (DreamerV3, 2023, in burn).
 
-pub mod behavior;
 pub mod device;
 pub mod dist;
 pub mod nets;

@@ -31,6 +31,10 @@ pub struct ModelConfig {
     pub kl_representation_scale: f64,
     /// Imagination horizon.
     pub horizon: usize,
+    /// How many replayed posteriors imagination starts from, drawn at
+    /// random; `None`: all of them (batch x sequence length, DreamerV3's
+    /// choice). Fewer makes an update cheaper on CPUs.
+    pub imagination_starts: Option<usize>,
     pub gamma: f64,
     pub lambda: f64,
     pub actor_entropy: f64,
@@ -97,6 +101,7 @@ impl Preset {
             kl_dynamics_scale: 0.5,
             kl_representation_scale: 0.1,
             horizon: 15,
+            imagination_starts: None,
             gamma: 1.0 - 1.0 / 333.0,
             lambda: 0.95,
             actor_entropy: 3e-4,

@@ -43,7 +43,7 @@ impl LatentState {
     }
 
     /// Rows taken from `other` where `mask` [B, 1] is 1, from `self` where 0.
-    fn blend(self, other: &LatentState, mask: &Tensor<2>) -> Self {
+    pub fn blend(self, other: &LatentState, mask: &Tensor<2>) -> Self {
         let keep = mask.clone().neg().add_scalar(1.0);
         let b = self.batch();
         let mask3 = mask.clone().reshape([b, 1, 1]);

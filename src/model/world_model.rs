@@ -68,6 +68,10 @@ pub struct WorldModelLoss {
     pub dynamics: Tensor<1>,
     pub representation: Tensor<1>,
     pub kl: Tensor<1>,
+    /// Entropies of the posterior and the prior latents (summed over the
+    /// latents), for metrics only.
+    pub posterior_entropy: Tensor<1>,
+    pub prior_entropy: Tensor<1>,
 }
 
 #[derive(Module, Debug)]
@@ -214,6 +218,11 @@ impl WorldModel {
             + cont_target.neg().add_scalar(1.0) * log_sigmoid(logits.neg()))
         .mean()
         .neg();
+        let entropy = |p: &Tensor<3>| {
+            let p = p.clone().detach();
+            (p.clone() * p.log()).sum_dim(2).sum_dim(1).mean().neg()
+        };
+        let (posterior_entropy, prior_entropy) = (entropy(&post_probs), entropy(&prior_probs));
         let (dynamics, representation, kl) = balanced_kl(post_probs, prior_probs, self.free_bits);
         let (dynamics, representation, kl) = (dynamics.mean(), representation.mean(), kl.mean());
         let total = decoder.clone()
@@ -230,6 +239,8 @@ impl WorldModel {
                 dynamics,
                 representation,
                 kl,
+                posterior_entropy,
+                prior_entropy,
             },
             posts,
         )

@@ -106,7 +106,8 @@ pub enum Obs {
     },
 }
 
-/// The world model's size: a preset, optionally with some sizes replaced.
+/// The agent: a preset, optionally with some of its sizes and
+/// hyperparameters replaced (every field of [`crate::model::ModelConfig`]).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelSection {
@@ -116,8 +117,27 @@ pub struct ModelSection {
     pub layers: Option<usize>,
     pub stoch: Option<usize>,
     pub classes: Option<usize>,
+    pub encoder_units: Option<usize>,
+    pub encoder_layers: Option<usize>,
     pub cnn_depth: Option<usize>,
+    pub bins: Option<usize>,
     pub horizon: Option<usize>,
+    pub imagination_starts: Option<usize>,
+    pub unimix: Option<f64>,
+    pub free_bits: Option<f64>,
+    pub kl_dynamics_scale: Option<f64>,
+    pub kl_representation_scale: Option<f64>,
+    pub gamma: Option<f64>,
+    pub lambda: Option<f64>,
+    pub actor_entropy: Option<f64>,
+    pub return_ema_decay: Option<f64>,
+    pub slow_critic_mix: Option<f64>,
+    pub model_lr: Option<f64>,
+    pub model_eps: Option<f64>,
+    pub model_clip: Option<f64>,
+    pub actor_critic_lr: Option<f64>,
+    pub actor_critic_eps: Option<f64>,
+    pub actor_critic_clip: Option<f64>,
 }
 
 impl Default for ModelSection {
@@ -129,8 +149,27 @@ impl Default for ModelSection {
             layers: None,
             stoch: None,
             classes: None,
+            encoder_units: None,
+            encoder_layers: None,
             cnn_depth: None,
+            bins: None,
             horizon: None,
+            imagination_starts: None,
+            unimix: None,
+            free_bits: None,
+            kl_dynamics_scale: None,
+            kl_representation_scale: None,
+            gamma: None,
+            lambda: None,
+            actor_entropy: None,
+            return_ema_decay: None,
+            slow_critic_mix: None,
+            model_lr: None,
+            model_eps: None,
+            model_clip: None,
+            actor_critic_lr: None,
+            actor_critic_eps: None,
+            actor_critic_clip: None,
         }
     }
 }

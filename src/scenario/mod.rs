@@ -158,24 +158,13 @@ pub struct EvalJob {
     pub strategy: Option<Strategy>,
 }
 
-/// The world model's sizes, a preset with the file's overrides applied.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+/// The agent's configuration: a preset with the file's overrides applied.
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ModelConfig {
     pub preset: String,
-    /// GRU state size.
-    pub deter: usize,
-    /// Hidden units of the MLPs.
-    pub units: usize,
-    /// Hidden layers of the MLPs.
-    pub layers: usize,
-    /// Categorical latent variables.
-    pub stoch: usize,
-    /// Classes per latent variable.
-    pub classes: usize,
-    /// Channels of the first convolution (pixels).
-    pub cnn_depth: usize,
-    /// Imagination horizon.
-    pub horizon: usize,
+    /// Every size and hyperparameter (see [`crate::model::ModelConfig`]).
+    #[serde(flatten)]
+    pub config: crate::model::ModelConfig,
 }
 
 /// The presets' names, smallest first (the presets themselves are
@@ -183,42 +172,25 @@ pub struct ModelConfig {
 pub const PRESETS: [&str; 4] = ["tiny", "small", "medium", "large"];
 
 impl ModelConfig {
-    /// A preset's sizes, from [`crate::model::Preset`]: small, medium and
-    /// large are DreamerV3's (2023) sizes; tiny is delaylab's, for CPUs.
+    /// A preset, from [`crate::model::Preset`]: small, medium and large are
+    /// DreamerV3's (2023) sizes; tiny is delaylab's, for CPUs.
     pub fn preset(name: &str) -> Option<ModelConfig> {
         let preset: crate::model::Preset = name.parse().ok()?;
-        let c = preset.config();
         Some(ModelConfig {
             preset: name.to_string(),
-            deter: c.deter,
-            units: c.units,
-            layers: c.layers,
-            stoch: c.stoch,
-            classes: c.classes,
-            cnn_depth: c.cnn_depth,
-            horizon: c.horizon,
+            config: preset.config(),
         })
     }
 
-    /// The full model configuration: the preset's, with this file's sizes.
+    /// The full model configuration.
     pub fn resolve(&self) -> crate::model::ModelConfig {
-        let preset: crate::model::Preset = self.preset.parse().expect("checked when the scenario was read");
-        crate::model::ModelConfig {
-            deter: self.deter,
-            units: self.units,
-            layers: self.layers,
-            stoch: self.stoch,
-            classes: self.classes,
-            cnn_depth: self.cnn_depth,
-            horizon: self.horizon,
-            ..preset.config()
-        }
+        self.config.clone()
     }
 }
 
 /// Training budget and cadence, in agent steps (one agent step is
 /// `action_repeat` control steps of the task).
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
 pub struct TrainConfig {
     pub env_steps: u64,
     /// Replayed steps per agent step.
@@ -236,7 +208,7 @@ pub struct TrainConfig {
 }
 
 /// Evaluation settings.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
 pub struct EvalConfig {
     pub episodes: usize,
     /// Agent steps between evaluations while training; 0: only at the end

@@ -193,7 +193,14 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
     let _ = writeln!(
         out,
         "  model  {}: deter {}, units {}, layers {}, stoch {}, classes {}, cnn_depth {}, horizon {}",
-        m.preset, m.deter, m.units, m.layers, m.stoch, m.classes, m.cnn_depth, m.horizon
+        m.preset,
+        m.config.deter,
+        m.config.units,
+        m.config.layers,
+        m.config.stoch,
+        m.config.classes,
+        m.config.cnn_depth,
+        m.config.horizon
     );
     let _ = writeln!(
         out,

@@ -41,7 +41,13 @@ Study(
         // large; tiny is for CPUs). Any size below overrides the preset.
         preset: "small",
         // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
-        // cnn_depth: 32, horizon: 15,
+        // encoder_units: 1024, encoder_layers: 5, cnn_depth: 32, bins: 255,
+        // horizon: 15, imagination_starts: 256 (default: every replayed step),
+        // unimix: 0.01, free_bits: 1.0, kl_dynamics_scale: 0.5,
+        // kl_representation_scale: 0.1, gamma: 0.996996996996997, lambda: 0.95,
+        // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
+        // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
+        // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).
@@ -97,7 +103,13 @@ Train(
         // "tiny", "small", "medium" or "large"; any size below overrides it.
         preset: "small",
         // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
-        // cnn_depth: 32, horizon: 15,
+        // encoder_units: 1024, encoder_layers: 5, cnn_depth: 32, bins: 255,
+        // horizon: 15, imagination_starts: 256 (default: every replayed step),
+        // unimix: 0.01, free_bits: 1.0, kl_dynamics_scale: 0.5,
+        // kl_representation_scale: 0.1, gamma: 0.996996996996997, lambda: 0.95,
+        // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
+        // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
+        // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).

@@ -179,7 +179,7 @@ fn model_presets_and_overrides() {
     let m = &train_job(&s.runs[0]).model;
     let tiny = crate::model::Preset::Tiny.config();
     assert_eq!(
-        (m.preset.as_str(), m.deter, m.units, m.horizon),
+        (m.preset.as_str(), m.config.deter, m.config.units, m.config.horizon),
         ("tiny", 32, tiny.units, 5)
     );
     let resolved = m.resolve();

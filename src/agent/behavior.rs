@@ -10,11 +10,11 @@ use burn::module::Module;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Distribution, Tensor};
 
-use super::ModelConfig;
-use super::dist::{ReturnScale, TwoHot, lambda_returns};
-use super::rssm::LatentState;
-use super::world_model::{Head, WorldModel};
 use crate::env::TaskRng;
+use crate::model::ModelConfig;
+use crate::model::dist::{ReturnScale, TwoHot, lambda_returns};
+use crate::model::rssm::LatentState;
+use crate::model::world_model::{Head, WorldModel};
 
 /// Maps an agent action in [-1, 1] (clipped first) to the environment's
 /// bounds [low, high].
@@ -26,12 +26,24 @@ pub fn to_env_action(action: &[f32], low: &[f64], high: &[f64]) -> Vec<f64> {
         .collect()
 }
 
+/// The inverse of [`to_env_action`]: an environment action as the agent
+/// sees it, in [-1, 1] for actions within the bounds, written into `out`.
+pub fn to_agent_action(action: &[f64], low: &[f64], high: &[f64], out: &mut [f32]) {
+    for (o, (a, (l, h))) in out.iter_mut().zip(action.iter().zip(low.iter().zip(high))) {
+        *o = if h > l {
+            (2.0 * (a - l) / (h - l) - 1.0) as f32
+        } else {
+            0.0
+        };
+    }
+}
+
 /// The policy: Normal(tanh(mu), sigma) per action component, with
 /// sigma = 0.9 sigmoid(s + 2) + 0.1.
 #[derive(Module, Debug)]
 pub struct Actor {
     head: Head,
-    action_dim: usize,
+    pub action_dim: usize,
 }
 
 /// The policy's distribution for a batch: means and standard deviations
@@ -110,11 +122,16 @@ impl Critic {
     }
 }
 
-/// An imagined trajectory, time-major: states s_0 .. s_H and the actions
-/// taken in s_0 .. s_{H-1} with their distributions.
+/// An imagined trajectory, time-major: states s_0 .. s_L and the
+/// distributions of the imagined actions. `dists[i]` produced the action
+/// executed in state s_{first_action + i}; the actions before
+/// `first_action` were given (the real pending actions of Extended and
+/// Memoryless), so the actor's loss covers steps [first_action, L) and the
+/// critic's all of [0, L).
 pub struct Imagined {
     pub states: Vec<LatentState>,
     pub dists: Vec<ActionDist>,
+    pub first_action: usize,
 }
 
 /// Rolls the world model's prior `horizon` steps from `start` (detached),
@@ -130,13 +147,72 @@ pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, hori
         dists.push(dist);
         states.push(next);
     }
-    Imagined { states, dists }
+    Imagined {
+        states,
+        dists,
+        first_action: 0,
+    }
+}
+
+/// Imagination for an actor that decides d steps ahead (Extended reads
+/// the state and the d actions still to execute, Memoryless the state
+/// only): from s_0 with the real pending actions a_0 .. a_{d-1}
+/// (`pending`, d tensors [N, action_dim]), for j in 0..H + d,
+/// s_{j+1} = img_step(s_j, a_j), and for j < H the actor in s_j picks
+/// a_{j+d}. `pad` is the actor's whole action input (max_delay x
+/// action_dim): Extended's inputs are zero-padded to it.
+pub fn imagine_ahead(
+    world_model: &WorldModel,
+    actor: &Actor,
+    start: LatentState,
+    pending: Vec<Tensor<2>>,
+    horizon: usize,
+    extended_pad: Option<usize>,
+) -> Imagined {
+    let d = pending.len();
+    let mut actions: Vec<Tensor<2>> = pending.into_iter().map(Tensor::detach).collect();
+    let mut states = vec![start.detach()];
+    let mut dists = Vec::with_capacity(horizon);
+    for j in 0..horizon + d {
+        let state = states.last().expect("at least the start");
+        if j < horizon {
+            let features = state.features().detach();
+            let input = match extended_pad {
+                None => features,
+                Some(width) => {
+                    let n = features.dims()[0];
+                    let mut parts = vec![features];
+                    parts.extend(actions[j..j + d].iter().map(|a| a.clone().detach()));
+                    let used = d * actor.action_dim;
+                    if width > used {
+                        parts.push(Tensor::zeros([n, width - used], &parts[0].device()));
+                    }
+                    Tensor::cat(parts, 1)
+                }
+            };
+            let dist = actor.forward(input);
+            actions.push(dist.sample());
+            dists.push(dist);
+        }
+        let next = world_model.rssm.img_step(state, actions[j].clone());
+        states.push(next);
+    }
+    Imagined {
+        states,
+        dists,
+        first_action: d,
+    }
 }
 
 /// The losses and statistics of one behaviour update.
 pub struct BehaviorLoss {
-    pub actor: Tensor<1>,
-    pub critic: Tensor<1>,
+    /// The actor's and the critic's losses summed: they read disjoint
+    /// parameters (the actor's path sees the world model and the critic
+    /// without parameter gradients, the critic's loss reads detached
+    /// states), so one backward pass gives each its own gradients.
+    pub total: Tensor<1>,
+    pub actor: f32,
+    pub critic: f32,
     /// Mean lambda return, mean entropy and the return scale's divisor.
     pub mean_return: f32,
     pub entropy: f32,
@@ -152,29 +228,54 @@ pub struct BehaviorNets<'a> {
     pub slow_critic: &'a Critic,
 }
 
+/// How imagination starts for a behaviour update.
+pub enum Imagination {
+    /// The standard rollout from these states.
+    From(LatentState),
+    /// An actor deciding ahead (Extended when `extended_pad` is the
+    /// actor's action input width, Memoryless when `None`), from these
+    /// states with these pending actions.
+    Ahead {
+        start: LatentState,
+        pending: Vec<Tensor<2>>,
+        extended_pad: Option<usize>,
+    },
+}
+
 /// DreamerV3's actor and critic losses on an imagined trajectory.
 /// `first_continue` [N] is 1 - is_terminal of the start states.
 pub fn behavior_loss(
     config: &ModelConfig,
     nets: BehaviorNets<'_>,
-    start: LatentState,
+    imagination: Imagination,
     first_continue: Tensor<1>,
     scale: &mut ReturnScale,
 ) -> BehaviorLoss {
-    let BehaviorNets {
-        world_model,
-        actor,
-        critic,
-        slow_critic,
-    } = nets;
-    let imagined = imagine(world_model, actor, start, config.horizon);
-    let horizon = config.horizon;
+    // The actor learns by backpropagation through the dynamics, the reward
+    // head and the critic's values, but none of those is stepped by this
+    // loss: without parameter gradients the backward pass skips their
+    // weight gradients (most of its cost).
+    let world_model = nets.world_model.clone().no_grad();
+    let critic_on_actor_path = nets.critic.clone().no_grad();
+    let (actor, critic, slow_critic) = (nets.actor, nets.critic, nets.slow_critic);
+    let imagined = match imagination {
+        Imagination::From(start) => imagine(&world_model, actor, start, config.horizon),
+        Imagination::Ahead {
+            start,
+            pending,
+            extended_pad,
+        } => imagine_ahead(&world_model, actor, start, pending, config.horizon, extended_pad),
+    };
+    // L imagined steps; the actor's loss covers [first, L).
+    let horizon = imagined.states.len() - 1;
+    let first = imagined.first_action;
     let n = imagined.states[0].batch();
     let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
     let all = Tensor::cat(features.clone(), 0); // [(H + 1) N, F]
     let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
+    // The continue head's mode carries no gradient.
     let continues = world_model
-        .predict_continue(all.clone())
+        .predict_continue(all.clone().detach())
         .reshape([horizon + 1, n])
         .greater_elem(0.5)
         .float();
@@ -183,12 +284,9 @@ pub fn behavior_loss(
         vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
         0,
     );
-    // Values keep their gradient with respect to the imagined states, so the
-    // actor also learns through the bootstrapped returns (the critic's own
-    // parameters are stepped by its optimiser only).
-    let values = critic.value(all.clone()).reshape([horizon + 1, n]);
+    let values = critic_on_actor_path.value(all).reshape([horizon + 1, n]);
     let returns = lambda_returns(
-        rewards.clone().slice([1..horizon + 1, 0..n]),
+        rewards.slice([1..horizon + 1, 0..n]),
         continues.clone().slice([1..horizon + 1, 0..n]),
         values.clone(),
         config.gamma,
@@ -197,7 +295,7 @@ pub fn behavior_loss(
     // w_t = prod_{i <= t} (gamma c_i) / gamma: how much state t still counts.
     let discounts = continues.mul_scalar(config.gamma);
     let weight = discounts.cumprod(0).div_scalar(config.gamma).detach(); // [H + 1, N]
-    let weight_h = weight.clone().slice([0..horizon, 0..n]);
+    let weight_h = weight.slice([0..horizon, 0..n]);
 
     let returns_cpu: Vec<f32> = returns
         .clone()
@@ -206,10 +304,12 @@ pub fn behavior_loss(
         .try_to_vec::<f32>()
         .unwrap_or_default();
     let divisor = scale.update(&returns_cpu);
-    let baseline = values.clone().slice([0..horizon, 0..n]).detach();
-    let advantage = (returns.clone() - baseline).div_scalar(divisor);
-    let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [H, N]
-    let actor_loss = (weight_h.clone() * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
+    // The advantage of the state in which each imagined action executes.
+    let baseline = values.slice([first..horizon, 0..n]).detach();
+    let advantage = (returns.clone().slice([first..horizon, 0..n]) - baseline).div_scalar(divisor);
+    let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [L - first, N]
+    let actor_weight = weight_h.clone().slice([first..horizon, 0..n]);
+    let actor_loss = (actor_weight * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
         .neg()
         .mean();
 
@@ -217,14 +317,17 @@ pub fn behavior_loss(
     let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [H N, F]
     let logits = critic.logits(critic_features.clone());
     let two_hot = critic.two_hot();
-    let target = returns.clone().detach().reshape([horizon * n]);
+    let target = returns.detach().reshape([horizon * n]);
     let slow_target = slow_critic.value(critic_features).detach();
     let w = weight_h.reshape([horizon * n]);
     let critic_loss =
         (w * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg())).mean();
+    let actor_value = actor_loss.clone().into_scalar::<f32>();
+    let critic_value = critic_loss.clone().into_scalar::<f32>();
     BehaviorLoss {
-        actor: actor_loss,
-        critic: critic_loss,
+        total: actor_loss + critic_loss,
+        actor: actor_value,
+        critic: critic_value,
         mean_return: returns_cpu.iter().sum::<f32>() / returns_cpu.len().max(1) as f32,
         entropy: entropy.detach().mean().into_scalar::<f32>(),
         return_scale: divisor,
@@ -243,6 +346,14 @@ mod tests {
             to_env_action(&[-1.0, 0.0, 1.0, 3.0], &[-0.4, 0.0, -2.0, 0.0], &[0.4, 1.0, 2.0, 1.0]),
             vec![-0.4, 0.5, 2.0, 1.0]
         );
+    }
+
+    #[test]
+    fn agent_actions_invert_env_actions() {
+        let (low, high) = ([-0.4, 0.0, -2.0], [0.4, 1.0, 2.0]);
+        let mut back = [0.0f32; 3];
+        to_agent_action(&to_env_action(&[-1.0, 0.25, 0.5], &low, &high), &low, &high, &mut back);
+        assert_eq!(back, [-1.0, 0.25, 0.5]);
     }
 
     #[test]
@@ -278,9 +389,14 @@ mod tests {
             critic: &critic,
             slow_critic: &slow,
         };
-        let loss = behavior_loss(&config, nets, start, Tensor::ones([6], &device), &mut scale);
-        let actor_loss = loss.actor.clone().into_scalar::<f32>();
-        let critic_loss = loss.critic.clone().into_scalar::<f32>();
+        let loss = behavior_loss(
+            &config,
+            nets,
+            Imagination::From(start),
+            Tensor::ones([6], &device),
+            &mut scale,
+        );
+        let (actor_loss, critic_loss) = (loss.actor, loss.critic);
         assert!(actor_loss.is_finite() && critic_loss.is_finite());
         // A zero-initialised critic has uniform logits: each of its two
         // log-likelihood terms is ln(255) per step, weighted by w_t in
@@ -290,10 +406,13 @@ mod tests {
             critic_loss >= per_step / 5.0 - 1e-4 && critic_loss <= per_step + 1e-4,
             "{critic_loss}"
         );
-        let actor_grads = GradientsParams::from_grads(loss.actor.backward(), &actor);
+        let mut grads = loss.total.backward();
+        let actor_grads = GradientsParams::from_module(&mut grads, &actor);
         assert!(!actor_grads.is_empty());
-        let critic_grads = GradientsParams::from_grads(loss.critic.backward(), &critic);
+        let critic_grads = GradientsParams::from_module(&mut grads, &critic);
         assert!(!critic_grads.is_empty());
+        // The world model is not trained by this loss.
+        assert!(GradientsParams::from_module(&mut grads, &world_model).is_empty());
         assert!(loss.entropy.is_finite() && loss.return_scale >= 1.0);
     }
 }

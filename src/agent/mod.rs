@@ -1,0 +1,515 @@
+//! The DreamerV3 agent: its networks, their optimisers and the return
+//! scale; one training update from a replayed batch ([`Agent::update`]);
+//! and acting for a batch of environments ([`policy::Policy`]).
+//!
+//! An update computes every loss and gradient first and checks them all
+//! before any parameter moves, so a non-finite number leaves the agent as
+//! it was (the last good state) and names what went wrong.
+
+pub mod behavior;
+pub mod policy;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::SeedableRng;
+use rand::seq::index;
+use serde::Serialize;
+
+use crate::env::{TaskRng, stream_seed};
+
+/// The sub-stream of the run's seed that picks imagination starts.
+const IMAGINATION_STREAM: u64 = 7;
+use crate::model::ModelConfig;
+use crate::model::dist::ReturnScale;
+use crate::model::optim::{clip_global_norm, ema_update};
+use crate::model::rssm::LatentState;
+use crate::model::world_model::{SequenceBatch, WorldModel};
+use crate::replay::Batch;
+use crate::strategy::Strategy;
+use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_loss};
+
+/// All the agent's networks: what a checkpoint's model file holds.
+#[derive(Module, Debug)]
+pub struct AgentNets {
+    pub world_model: WorldModel,
+    pub actor: Actor,
+    pub critic: Critic,
+    /// The slow (EMA) copy of the critic that regularises it.
+    pub slow_critic: Critic,
+}
+
+/// What the networks are built for: the spaces, and the strategy with the
+/// largest delay it handles (Extended's actor reads that many pending
+/// actions besides the latent state).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Shape {
+    pub obs_dim: usize,
+    pub action_dim: usize,
+    pub strategy: Strategy,
+    pub max_delay: usize,
+}
+
+impl Shape {
+    /// The pending actions the actor reads: max_delay x action_dim for
+    /// Extended, none for the others.
+    pub fn actor_action_inputs(&self) -> usize {
+        match self.strategy {
+            Strategy::Extended => self.max_delay * self.action_dim,
+            _ => 0,
+        }
+    }
+}
+
+impl AgentNets {
+    /// Fresh networks, initialised from `seed` (the same seed gives the
+    /// same weights).
+    pub fn new(config: &ModelConfig, shape: Shape, seed: u64, device: &Device) -> Self {
+        let Shape {
+            obs_dim, action_dim, ..
+        } = shape;
+        let mut rng = TaskRng::seed_from_u64(seed);
+        let world_model = WorldModel::new(config, obs_dim, action_dim, &mut rng, device);
+        let features = world_model.rssm.feature_size();
+        let actor = Actor::new(
+            config,
+            features + shape.actor_action_inputs(),
+            action_dim,
+            &mut rng,
+            device,
+        );
+        let critic = Critic::new(config, features, &mut rng, device);
+        Self {
+            slow_critic: critic.clone(),
+            world_model,
+            actor,
+            critic,
+        }
+    }
+}
+
+/// The three Adam optimisers (world model; actor; critic).
+pub struct Optimizers {
+    pub world_model: ModuleOptimizer,
+    pub actor: ModuleOptimizer,
+    pub critic: ModuleOptimizer,
+}
+
+impl Optimizers {
+    pub fn new(config: &ModelConfig) -> Self {
+        let adam = |eps: f64| AdamConfig::new().with_epsilon(eps as f32).init();
+        Self {
+            world_model: adam(config.model_eps),
+            actor: adam(config.actor_critic_eps),
+            critic: adam(config.actor_critic_eps),
+        }
+    }
+}
+
+/// A loss or gradient that is NaN or infinite.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{quantity} is {value} at update {update}: the update was not applied")]
+pub struct NonFinite {
+    /// What was not finite, e.g. "world-model loss" or "actor gradient norm".
+    pub quantity: &'static str,
+    pub value: f32,
+    /// The number of the update that failed (from 1).
+    pub update: u64,
+}
+
+/// What one update measured (losses are batch means; gradient norms are
+/// before clipping).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct UpdateMetrics {
+    pub world_model_loss: f32,
+    pub decoder_loss: f32,
+    pub reward_loss: f32,
+    pub continue_loss: f32,
+    pub dynamics_loss: f32,
+    pub representation_loss: f32,
+    /// KL[posterior || prior], summed over the latents.
+    pub kl: f32,
+    pub posterior_entropy: f32,
+    pub prior_entropy: f32,
+    pub actor_loss: f32,
+    pub critic_loss: f32,
+    pub actor_entropy: f32,
+    /// Mean lambda return of the imagined trajectories.
+    pub imagined_return: f32,
+    /// max(1, EMA of the 95th minus the 5th percentile of returns).
+    pub return_scale: f32,
+    pub world_model_grad_norm: f32,
+    pub actor_grad_norm: f32,
+    pub critic_grad_norm: f32,
+}
+
+impl UpdateMetrics {
+    /// The metrics' names and values, in a fixed order (CSV columns).
+    pub fn fields(&self) -> [(&'static str, f32); 17] {
+        [
+            ("world_model_loss", self.world_model_loss),
+            ("decoder_loss", self.decoder_loss),
+            ("reward_loss", self.reward_loss),
+            ("continue_loss", self.continue_loss),
+            ("dynamics_loss", self.dynamics_loss),
+            ("representation_loss", self.representation_loss),
+            ("kl", self.kl),
+            ("posterior_entropy", self.posterior_entropy),
+            ("prior_entropy", self.prior_entropy),
+            ("actor_loss", self.actor_loss),
+            ("critic_loss", self.critic_loss),
+            ("actor_entropy", self.actor_entropy),
+            ("imagined_return", self.imagined_return),
+            ("return_scale", self.return_scale),
+            ("world_model_grad_norm", self.world_model_grad_norm),
+            ("actor_grad_norm", self.actor_grad_norm),
+            ("critic_grad_norm", self.critic_grad_norm),
+        ]
+    }
+}
+
+/// A DreamerV3 agent being trained.
+pub struct Agent {
+    pub config: ModelConfig,
+    pub shape: Shape,
+    /// The delay Extended and Memoryless imagine ahead by (their training
+    /// delay: the constant delay, or the largest of a random one).
+    pub train_delay: usize,
+    pub nets: AgentNets,
+    pub optimizers: Optimizers,
+    pub return_scale: ReturnScale,
+    /// Updates applied so far.
+    pub updates: u64,
+    device: Device,
+    /// Picks the imagination starts when only some are used.
+    rng: TaskRng,
+}
+
+impl Agent {
+    /// A fresh agent on `device` (an autodiff device).
+    pub fn new(config: ModelConfig, shape: Shape, train_delay: usize, seed: u64, device: &Device) -> Self {
+        let nets = AgentNets::new(&config, shape, seed, device);
+        Self::from_parts(config, shape, train_delay, nets, seed, device)
+    }
+
+    /// An agent around existing networks, with fresh optimisers.
+    pub fn from_parts(
+        config: ModelConfig,
+        shape: Shape,
+        train_delay: usize,
+        nets: AgentNets,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
+        Self {
+            optimizers: Optimizers::new(&config),
+            return_scale: ReturnScale {
+                decay: config.return_ema_decay as f32,
+                ..ReturnScale::default()
+            },
+            config,
+            shape,
+            train_delay,
+            nets,
+            updates: 0,
+            device: device.clone(),
+            rng: TaskRng::seed_from_u64(stream_seed(seed, IMAGINATION_STREAM)),
+        }
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// Restarts the stream that picks imagination starts (on resume: the
+    /// stream is not saved, so it continues from the seed and update count).
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = TaskRng::seed_from_u64(stream_seed(stream_seed(seed, IMAGINATION_STREAM), self.updates));
+    }
+
+    /// The replayed batch as tensors on the training device.
+    pub fn sequence_batch(&self, batch: &Batch) -> SequenceBatch {
+        let (b, t) = (batch.batch, batch.seq_len);
+        let d = &self.device;
+        let tensor3 =
+            |values: &[f32], width: usize| Tensor::from_data(TensorData::new(values.to_vec(), [b, t, width]), d);
+        let tensor2 = |values: &[f32]| Tensor::from_data(TensorData::new(values.to_vec(), [b, t]), d);
+        SequenceBatch {
+            obs: tensor3(&batch.obs, batch.obs_dim),
+            action: tensor3(&batch.action, batch.action_dim),
+            reward: tensor2(&batch.reward),
+            is_first: tensor2(&batch.is_first),
+            is_terminal: tensor2(&batch.is_terminal),
+        }
+    }
+
+    /// One update on a replayed batch: the world model on the sequences,
+    /// then the actor and the critic on imagination from the posteriors
+    /// (all of them, or `imagination_starts` of them drawn at random). The
+    /// losses use the networks as they were before the update, as in the
+    /// reference, and nothing moves unless every loss and gradient norm is
+    /// finite.
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateMetrics, NonFinite> {
+        let update = self.updates + 1;
+        let check = |quantity: &'static str, value: f32| {
+            if value.is_finite() {
+                Ok(value)
+            } else {
+                Err(NonFinite {
+                    quantity,
+                    value,
+                    update,
+                })
+            }
+        };
+        let config = self.config.clone();
+        let config = &config;
+        let data = self.sequence_batch(batch);
+        let (loss, posts) = self.nets.world_model.loss(&data);
+        let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        let mut metrics = UpdateMetrics {
+            world_model_loss: check("world-model loss", scalar(&loss.total))?,
+            decoder_loss: check("decoder loss", scalar(&loss.decoder))?,
+            reward_loss: check("reward loss", scalar(&loss.reward))?,
+            continue_loss: check("continue loss", scalar(&loss.cont))?,
+            dynamics_loss: check("dynamics loss", scalar(&loss.dynamics))?,
+            representation_loss: check("representation loss", scalar(&loss.representation))?,
+            kl: scalar(&loss.kl),
+            posterior_entropy: scalar(&loss.posterior_entropy),
+            prior_entropy: scalar(&loss.prior_entropy),
+            ..UpdateMetrics::default()
+        };
+        let grads = GradientsParams::from_grads(loss.total.backward(), &self.nets.world_model);
+        let (wm_grads, norm) = clip_global_norm(&self.nets.world_model, grads, config.model_clip as f32);
+        metrics.world_model_grad_norm = check("world-model gradient norm", norm)?;
+
+        let (imagination, first_continue) = self.imagination(&posts, &data, batch);
+        let nets = BehaviorNets {
+            world_model: &self.nets.world_model,
+            actor: &self.nets.actor,
+            critic: &self.nets.critic,
+            slow_critic: &self.nets.slow_critic,
+        };
+        let behavior = behavior_loss(config, nets, imagination, first_continue, &mut self.return_scale);
+        metrics.actor_loss = check("actor loss", behavior.actor)?;
+        metrics.critic_loss = check("critic loss", behavior.critic)?;
+        metrics.actor_entropy = check("actor entropy", behavior.entropy)?;
+        metrics.imagined_return = check("imagined return", behavior.mean_return)?;
+        metrics.return_scale = check("return scale", behavior.return_scale)?;
+        let mut grads = behavior.total.backward();
+        let actor_grads = GradientsParams::from_module(&mut grads, &self.nets.actor);
+        let critic_grads = GradientsParams::from_module(&mut grads, &self.nets.critic);
+        let (actor_grads, norm) = clip_global_norm(&self.nets.actor, actor_grads, config.actor_critic_clip as f32);
+        metrics.actor_grad_norm = check("actor gradient norm", norm)?;
+        let (critic_grads, norm) = clip_global_norm(&self.nets.critic, critic_grads, config.actor_critic_clip as f32);
+        metrics.critic_grad_norm = check("critic gradient norm", norm)?;
+
+        // Everything is finite: apply.
+        let nets = &mut self.nets;
+        let opt = &mut self.optimizers;
+        nets.world_model = opt
+            .world_model
+            .step(config.model_lr, nets.world_model.clone(), wm_grads);
+        nets.actor = opt.actor.step(config.actor_critic_lr, nets.actor.clone(), actor_grads);
+        nets.critic = opt
+            .critic
+            .step(config.actor_critic_lr, nets.critic.clone(), critic_grads);
+        nets.slow_critic = ema_update(nets.slow_critic.clone(), &nets.critic, config.slow_critic_mix as f32);
+        self.updates = update;
+        Ok(metrics)
+    }
+
+    /// Where imagination starts, by strategy, and 1 - is_terminal of each
+    /// start. The starts are the posteriors of the batch (time-major,
+    /// detached), all or `imagination_starts` of them at random:
+    /// - Agnostic: from the posteriors.
+    /// - Latent: from each posterior rolled forward through the prior with
+    ///   the actions executed while its observation was under way (as many
+    ///   as its own delay), as Latent acts.
+    /// - Extended and Memoryless: from the posteriors with the first
+    ///   `train_delay` executed actions as the pending ones.
+    fn imagination(&mut self, posts: &[LatentState], data: &SequenceBatch, batch: &Batch) -> (Imagination, Tensor<1>) {
+        let cat = |part: fn(&LatentState) -> Tensor<2>| Tensor::cat(posts.iter().map(part).collect(), 0);
+        let cat3 = Tensor::cat(posts.iter().map(|p| p.probs.clone()).collect(), 0);
+        let mut start = LatentState {
+            deter: cat(|p| p.deter.clone()),
+            stoch: cat(|p| p.stoch.clone()),
+            probs: cat3,
+        }
+        .detach();
+        let [b, t] = data.is_terminal.dims();
+        let n = b * t;
+        // Time-major, as the states: row s * B + i is step s of sequence i.
+        let time_major = |values: &[f32], width: usize| -> Tensor<2> {
+            let mut out = Vec::with_capacity(values.len());
+            for step in 0..t {
+                for seq in 0..b {
+                    let at = (seq * t + step) * width;
+                    out.extend_from_slice(&values[at..at + width]);
+                }
+            }
+            Tensor::from_data(TensorData::new(out, [n, width]), &self.device)
+        };
+        let mut continues = data
+            .is_terminal
+            .clone()
+            .swap_dims(0, 1)
+            .reshape([n])
+            .neg()
+            .add_scalar(1.0)
+            .detach();
+        let action_dim = self.shape.action_dim;
+        let next_width = batch.max_delay * action_dim;
+        let needs_actions = self.shape.strategy != Strategy::Agnostic && batch.max_delay > 0;
+        let mut pending = needs_actions.then(|| time_major(&batch.action_next, next_width));
+        let delays: Vec<f32> = batch.delay.iter().map(|&d| d as f32).collect();
+        let mut delays = time_major(&delays, 1);
+        if let Some(k) = self.config.imagination_starts.filter(|&k| k < n) {
+            let picked: Vec<i64> = index::sample(&mut self.rng, n, k)
+                .into_iter()
+                .map(|i| i as i64)
+                .collect();
+            let rows = Tensor::<1, Int>::from_data(TensorData::new(picked, [k]), &self.device);
+            start = LatentState {
+                deter: start.deter.select(0, rows.clone()),
+                stoch: start.stoch.select(0, rows.clone()),
+                probs: start.probs.select(0, rows.clone()),
+            };
+            continues = continues.select(0, rows.clone());
+            pending = pending.map(|p| p.select(0, rows.clone()));
+            delays = delays.select(0, rows);
+        }
+        let split = |pending: Tensor<2>, d: usize| -> Vec<Tensor<2>> {
+            let rows = pending.dims()[0];
+            (0..d)
+                .map(|i| pending.clone().slice([0..rows, i * action_dim..(i + 1) * action_dim]))
+                .collect()
+        };
+        let imagination = match (self.shape.strategy, pending) {
+            (Strategy::Latent, Some(pending)) => {
+                let world_model = self.nets.world_model.clone().no_grad();
+                let longest = batch.delay.iter().copied().max().unwrap_or(0) as usize;
+                let mut state = start;
+                for (i, action) in split(pending, longest).into_iter().enumerate() {
+                    let next = world_model.rssm.img_step(&state, action);
+                    // Rows whose own delay is longer than i take the step.
+                    let mask = delays.clone().greater_elem(i as f32).float();
+                    state = state.blend(&next, &mask);
+                }
+                Imagination::From(state.detach())
+            }
+            (Strategy::Extended | Strategy::Memoryless, Some(pending)) => Imagination::Ahead {
+                start,
+                pending: split(pending, self.train_delay.min(batch.max_delay)),
+                extended_pad: (self.shape.strategy == Strategy::Extended).then_some(next_width),
+            },
+            _ => Imagination::From(start),
+        };
+        (imagination, continues)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::delay::Transition;
+    use crate::replay::{Replay, ReplayConfig};
+
+    fn shape(strategy: Strategy, max_delay: usize) -> Shape {
+        Shape {
+            obs_dim: 3,
+            action_dim: 2,
+            strategy,
+            max_delay,
+        }
+    }
+
+    fn replay_with_episode(obs_dim: usize, action_dim: usize, steps: usize) -> Replay {
+        let mut replay = Replay::new(
+            ReplayConfig {
+                capacity: 1000,
+                obs_dim,
+                action_dim,
+                max_delay: 0,
+                streams: 1,
+            },
+            0,
+        )
+        .unwrap();
+        for k in 0..steps {
+            let obs: Vec<f64> = (0..obs_dim).map(|i| ((k + i) as f64 * 0.3).sin()).collect();
+            let action: Vec<f64> = (0..action_dim).map(|i| ((k * 7 + i) as f64).cos()).collect();
+            replay
+                .insert(
+                    0,
+                    &Transition {
+                        time: k,
+                        obs: &obs,
+                        action: &action,
+                        reward: (k as f64 * 0.1).sin(),
+                        is_first: k == 0,
+                        is_last: k + 1 == steps,
+                        is_terminal: k + 1 == steps,
+                        action_next: &[],
+                        delay: 0,
+                    },
+                )
+                .unwrap();
+        }
+        replay
+    }
+
+    #[test]
+    fn updates_are_finite_counted_and_move_every_network() {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig {
+            horizon: 4,
+            imagination_starts: Some(10),
+            ..ModelConfig::for_tests()
+        };
+        let mut agent = Agent::new(config, shape(Strategy::Agnostic, 0), 0, 1, &device);
+        let mut replay = replay_with_episode(3, 2, 40);
+        let before = agent.nets.clone();
+        for _ in 0..3 {
+            let batch = replay.sample(4, 8).unwrap();
+            let metrics = agent.update(&batch).unwrap();
+            for (name, value) in metrics.fields() {
+                assert!(value.is_finite(), "{name} = {value}");
+            }
+            assert!(metrics.world_model_grad_norm > 0.0 && metrics.actor_grad_norm > 0.0);
+        }
+        assert_eq!(agent.updates, 3);
+        let bytes = |n: &AgentNets| {
+            [
+                n.world_model.clone().into_record().into_bytes().unwrap().to_vec(),
+                n.actor.clone().into_record().into_bytes().unwrap().to_vec(),
+                n.critic.clone().into_record().into_bytes().unwrap().to_vec(),
+                n.slow_critic.clone().into_record().into_bytes().unwrap().to_vec(),
+            ]
+        };
+        let (old, new) = (bytes(&before), bytes(&agent.nets));
+        for (name, (old, new)) in ["world model", "actor", "critic", "slow critic"]
+            .iter()
+            .zip(old.iter().zip(&new))
+        {
+            assert_ne!(old, new, "the {name} did not change");
+        }
+    }
+
+    #[test]
+    fn a_non_finite_loss_is_named_and_changes_nothing() {
+        let device = Device::flex().autodiff();
+        let mut agent = Agent::new(ModelConfig::for_tests(), shape(Strategy::Agnostic, 0), 0, 1, &device);
+        let mut replay = replay_with_episode(3, 2, 20);
+        let mut batch = replay.sample(2, 6).unwrap();
+        batch.obs[3] = f32::NAN;
+        let before = agent.nets.world_model.clone().into_record().into_bytes().unwrap();
+        let err = agent.update(&batch).unwrap_err();
+        assert_eq!(err.quantity, "world-model loss");
+        assert_eq!(err.update, 1);
+        assert!(err.to_string().contains("world-model loss is NaN at update 1"), "{err}");
+        assert_eq!(agent.updates, 0);
+        let after = agent.nets.world_model.clone().into_record().into_bytes().unwrap();
+        assert_eq!(&before[..], &after[..]);
+    }
+}

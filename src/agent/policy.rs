@@ -1,0 +1,264 @@
+//! Acting under delay: the agent's networks on the inference device (no
+//! autodiff), with one model state per environment of a batch.
+//!
+//! Every strategy keeps the posterior at the newest delivered observation
+//! o_k. When a newer one arrives, the posterior is brought up to it: the
+//! prior through the actions executed in between (when several arrived at
+//! once, as random delays allow), then the posterior step with o_k and
+//! a_{k-1}. The action then depends on the strategy, given the pending
+//! actions a_k .. a_{t-1}:
+//! - Latent and Agnostic roll the prior through all pending actions and
+//!   ask the ordinary actor (any delay works the same way).
+//! - Memoryless asks its actor on the delivered latent alone.
+//! - Extended asks its actor on the delivered latent and the pending
+//!   actions, zero-padded to the largest delay it was built for. At a
+//!   longer delay it first rolls the prior through the oldest excess
+//!   pending actions (as Latent does) and reads the newest `max_delay`.
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+
+use super::behavior::Actor;
+use super::{AgentNets, Shape};
+use crate::model::rssm::LatentState;
+use crate::model::world_model::WorldModel;
+use crate::scenario::EvalMode;
+use crate::strategy::Strategy;
+
+/// How the policy picks an action from its distribution.
+pub type ActMode = EvalMode;
+
+/// What one environment shows the agent at a step, in the agent's action
+/// space ([-1, 1]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct View {
+    /// The newest delivered observation o_k.
+    pub obs: Vec<f32>,
+    /// k, its time.
+    pub obs_time: usize,
+    /// The episode starts at this step (t = 0).
+    pub episode_start: bool,
+    /// a_{k-1} (zeros for o_0).
+    pub previous: Vec<f32>,
+    /// a_k .. a_{t-1}, flattened.
+    pub pending: Vec<f32>,
+}
+
+/// A batch of environments' model states and the networks that act.
+pub struct Policy {
+    world_model: WorldModel,
+    actor: Actor,
+    device: Device,
+    shape: Shape,
+    /// The strategy it acts with (Agnostic acts as Latent does).
+    strategy: Strategy,
+    /// One row per environment; `None` until the first step.
+    state: Option<LatentState>,
+    /// Per environment: the time of the observation in the posterior and
+    /// the pending actions at the last step.
+    folded: Vec<Option<usize>>,
+    last_pending: Vec<Vec<f32>>,
+}
+
+impl Policy {
+    /// A policy for `envs` environments acting with copies of `nets`
+    /// (which live on `device`, with or without autodiff) by `strategy`.
+    pub fn new(nets: &AgentNets, shape: Shape, strategy: Strategy, device: &Device, envs: usize) -> Self {
+        Self {
+            world_model: nets.world_model.valid(),
+            actor: nets.actor.valid(),
+            device: device.clone().inner(),
+            shape,
+            strategy,
+            state: None,
+            folded: vec![None; envs],
+            last_pending: vec![Vec::new(); envs],
+        }
+    }
+
+    /// Acts with newer networks from now on, keeping the model states.
+    pub fn refresh(&mut self, nets: &AgentNets) {
+        self.world_model = nets.world_model.valid();
+        self.actor = nets.actor.valid();
+    }
+
+    pub fn envs(&self) -> usize {
+        self.folded.len()
+    }
+
+    pub fn strategy(&self) -> Strategy {
+        self.strategy
+    }
+
+    /// The model state of every environment (at its delivered observation).
+    pub fn state(&self) -> Option<&LatentState> {
+        self.state.as_ref()
+    }
+
+    fn rows(&self, values: Vec<f32>, width: usize) -> Tensor<2> {
+        let n = self.envs();
+        Tensor::from_data(TensorData::new(values, [n, width]), &self.device)
+    }
+
+    fn mask(&self, flags: impl Iterator<Item = bool>) -> Tensor<2> {
+        self.rows(flags.map(|f| f32::from(u8::from(f))).collect(), 1)
+    }
+
+    /// Rolls `state` through the prior: step r takes `actions(i, r)` for
+    /// environment i while r < `steps[i]`.
+    fn roll(&self, mut state: LatentState, steps: &[usize], action: impl Fn(usize, usize) -> Vec<f32>) -> LatentState {
+        let adim = self.shape.action_dim;
+        let longest = steps.iter().copied().max().unwrap_or(0);
+        for r in 0..longest {
+            let mut actions = Vec::with_capacity(self.envs() * adim);
+            for (i, &n) in steps.iter().enumerate() {
+                if r < n {
+                    actions.extend(action(i, r));
+                } else {
+                    actions.extend(std::iter::repeat_n(0.0, adim));
+                }
+            }
+            let next = self.world_model.rssm.img_step(&state, self.rows(actions, adim));
+            state = state.blend(&next, &self.mask(steps.iter().map(|&n| r < n)));
+        }
+        state
+    }
+
+    /// One step for every environment; returns the actions
+    /// [envs x action_dim], each component in [-1, 1].
+    pub fn act(&mut self, views: &[View], mode: ActMode) -> Vec<f32> {
+        let n = self.envs();
+        assert_eq!(views.len(), n, "one view per environment");
+        let (obs_dim, adim) = (self.shape.obs_dim, self.shape.action_dim);
+        let slice = |v: &[f32], r: usize| v[r * adim..(r + 1) * adim].to_vec();
+
+        // Bring each posterior up to its newest observation.
+        let state = self.state.take().unwrap_or_else(|| self.world_model.rssm.initial(n));
+        let mut between = vec![0usize; n];
+        let mut fold = vec![false; n];
+        for (i, v) in views.iter().enumerate() {
+            if v.episode_start {
+                fold[i] = true;
+            } else if let Some(k) = self.folded[i]
+                && v.obs_time > k
+            {
+                fold[i] = true;
+                between[i] = v.obs_time - k - 1;
+            }
+        }
+        let state = self.roll(state, &between, |i, r| slice(&self.last_pending[i], r));
+        let obs: Vec<f32> = views.iter().flat_map(|v| v.obs.iter().copied()).collect();
+        let previous: Vec<f32> = views.iter().flat_map(|v| v.previous.iter().copied()).collect();
+        let first = self.mask(views.iter().map(|v| v.episode_start));
+        let embed = self.world_model.embed(self.rows(obs, obs_dim));
+        let (post, _) = self
+            .world_model
+            .rssm
+            .obs_step(&state, self.rows(previous, adim), embed, &first);
+        let state = state.blend(&post, &self.mask(fold.iter().copied()));
+        for (i, v) in views.iter().enumerate() {
+            if fold[i] {
+                self.folded[i] = Some(v.obs_time);
+            }
+            self.last_pending[i].clone_from(&v.pending);
+        }
+
+        // The strategy's action.
+        let pending_len: Vec<usize> = views.iter().map(|v| v.pending.len() / adim.max(1)).collect();
+        let features = match self.strategy {
+            Strategy::Latent | Strategy::Agnostic => self
+                .roll(state.clone(), &pending_len, |i, r| slice(&views[i].pending, r))
+                .features(),
+            Strategy::Memoryless => state.features(),
+            Strategy::Extended => {
+                let max = self.shape.max_delay;
+                let excess: Vec<usize> = pending_len.iter().map(|&p| p.saturating_sub(max)).collect();
+                let rolled = self.roll(state.clone(), &excess, |i, r| slice(&views[i].pending, r));
+                let mut inputs = Vec::with_capacity(n * max * adim);
+                for (i, v) in views.iter().enumerate() {
+                    let read = &v.pending[excess[i] * adim..];
+                    inputs.extend_from_slice(read);
+                    inputs.extend(std::iter::repeat_n(0.0, max * adim - read.len()));
+                }
+                let actions = self.rows(inputs, max * adim);
+                Tensor::cat(vec![rolled.features(), actions], 1)
+            }
+        };
+        self.state = Some(state);
+        let dist = self.actor.forward(features);
+        let chosen = match mode {
+            EvalMode::Sample => dist.sample(),
+            EvalMode::Mean => dist.mean,
+        };
+        chosen
+            .clamp(-1.0, 1.0)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("actions are f32")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::ModelConfig;
+
+    fn shape(strategy: Strategy) -> Shape {
+        Shape {
+            obs_dim: 3,
+            action_dim: 2,
+            strategy,
+            max_delay: 2,
+        }
+    }
+
+    fn view(t: usize, d: usize) -> View {
+        let k = t.saturating_sub(d);
+        View {
+            obs: vec![0.1 * k as f32; 3],
+            obs_time: k,
+            episode_start: t == 0,
+            previous: vec![0.0; 2],
+            pending: vec![0.25; 2 * (t - k)],
+        }
+    }
+
+    #[test]
+    fn every_strategy_acts_in_the_unit_box_at_any_delay() {
+        let device = Device::flex().autodiff();
+        for strategy in Strategy::ALL {
+            let nets = AgentNets::new(&ModelConfig::for_tests(), shape(strategy), 0, &device);
+            // Delays below, at and beyond the largest Extended was built for.
+            for d in [0, 2, 5] {
+                let mut policy = Policy::new(&nets, shape(strategy), strategy, &device, 3);
+                for t in 0..8 {
+                    let views = vec![view(t, d); 3];
+                    for mode in [EvalMode::Sample, EvalMode::Mean] {
+                        let mut p = Policy::new(&nets, shape(strategy), strategy, &device, 3);
+                        let a = p.act(&views, mode);
+                        assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)), "{strategy:?} d={d}: {a:?}");
+                    }
+                    let a = policy.act(&views, EvalMode::Sample);
+                    assert_eq!(a.len(), 6);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_posterior_folds_each_observation_once() {
+        let device = Device::flex().autodiff();
+        let nets = AgentNets::new(&ModelConfig::for_tests(), shape(Strategy::Latent), 0, &device);
+        let mut policy = Policy::new(&nets, shape(Strategy::Latent), Strategy::Latent, &device, 1);
+        policy.act(&[view(0, 2)], EvalMode::Mean);
+        let after_reset = policy.state().unwrap().deter.clone().into_data();
+        // o_0 again (not new): the posterior stays.
+        policy.act(&[view(1, 2)], EvalMode::Mean);
+        assert_eq!(policy.state().unwrap().deter.clone().into_data(), after_reset);
+        assert_eq!(policy.folded, vec![Some(0)]);
+        // o_1 arrives at t = 3.
+        policy.act(&[view(3, 2)], EvalMode::Mean);
+        assert_eq!(policy.folded, vec![Some(1)]);
+        assert_ne!(policy.state().unwrap().deter.clone().into_data(), after_reset);
+    }
+}

@@ -1,0 +1,316 @@
+//! Checkpoints: a directory holding the agent's networks (`model.bpk`, a
+//! burnpack file), the optimisers' states (`optim-*.bpk`), optionally the
+//! replay buffer (`replay.bin`), and `meta.ron`, which says what the
+//! checkpoint is (task, spaces, model sizes, strategy, delay, progress).
+//!
+//! A checkpoint is written to `NAME.tmp` and renamed into place; the one
+//! it replaces is first renamed to `NAME.old` and removed last. A crash
+//! therefore leaves either the old or the new checkpoint whole, and
+//! [`resolve`] finds `NAME.old` when `NAME` is missing.
+
+use std::fs;
+use std::io;
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use burn::optim::OptimizerRecord;
+use burn::store::ModuleRecord;
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::agent::{Agent, AgentNets};
+use crate::delay::{DelaySpec, Observability};
+use crate::model::ModelConfig;
+use crate::model::dist::ReturnScale;
+use crate::replay::{Replay, ReplayConfig, ReplayError};
+use crate::scenario::{EvalConfig, TrainConfig};
+use crate::strategy::Strategy;
+
+pub const META_FILE: &str = "meta.ron";
+pub const MODEL_FILE: &str = "model.bpk";
+pub const REPLAY_FILE: &str = "replay.bin";
+const OPTIMIZER_FILES: [&str; 3] = ["optim-world-model.bpk", "optim-actor.bpk", "optim-critic.bpk"];
+/// The version of the layout above; a checkpoint with another is refused.
+pub const FORMAT: u32 = 1;
+
+/// What a checkpoint is: everything needed to rebuild its agent, check
+/// that it fits an environment, and continue its training.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct CheckpointMeta {
+    pub format: u32,
+    pub delaylab_version: String,
+    /// The scenario file the run came from, and its name and run index.
+    pub scenario: Option<PathBuf>,
+    pub name: String,
+    pub run_index: usize,
+    pub task: String,
+    pub obs_dim: usize,
+    pub action_dim: usize,
+    /// The environment's action bounds (the agent acts in [-1, 1]).
+    pub action_low: Vec<f64>,
+    pub action_high: Vec<f64>,
+    pub action_repeat: usize,
+    pub observability: Observability,
+    pub preset: String,
+    /// The full model configuration: the preset with the overrides applied.
+    pub model: ModelConfig,
+    pub strategy: Strategy,
+    /// The delay the agent trained under, and the one it is evaluated at.
+    pub train_delay: DelaySpec,
+    pub eval_delay: DelaySpec,
+    pub train: TrainConfig,
+    pub eval: EvalConfig,
+    pub seed: u64,
+    /// Agent steps taken (all environments together).
+    pub env_steps: u64,
+    pub updates: u64,
+    pub episodes: u64,
+    pub return_scale: ReturnScale,
+    /// The evaluations so far, oldest first.
+    pub evaluations: Vec<EvalRecord>,
+    pub has_replay: bool,
+    /// Training time so far, over all sessions of the run.
+    pub wall_seconds: f64,
+}
+
+/// One evaluation's summary.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub env_steps: u64,
+    pub episodes: usize,
+    pub mean_return: f64,
+    pub std_return: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("{}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{}: no checkpoint here (no {META_FILE})", path.display())]
+    Missing { path: PathBuf },
+    #[error("{}: {message}", path.display())]
+    Meta { path: PathBuf, message: String },
+    #[error("{}: {message}", path.display())]
+    Record { path: PathBuf, message: String },
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error("{}: the checkpoint does not fit:\n  {}", path.display(), mismatches.join("\n  "))]
+    Mismatch { path: PathBuf, mismatches: Vec<String> },
+}
+
+fn io_error(path: &Path) -> impl FnOnce(io::Error) -> CheckpointError + '_ {
+    move |source| CheckpointError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
+}
+
+fn record_error(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
+    CheckpointError::Record {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+fn sibling(dir: &Path, suffix: &str) -> PathBuf {
+    let mut name = dir.file_name().map(|n| n.to_os_string()).unwrap_or_default();
+    name.push(suffix);
+    dir.with_file_name(name)
+}
+
+/// The directory that holds the checkpoint `dir`: `dir` itself, or
+/// `dir.old` left by a save that was interrupted between its renames.
+pub fn resolve(dir: &Path) -> Result<PathBuf, CheckpointError> {
+    if dir.join(META_FILE).is_file() {
+        return Ok(dir.to_path_buf());
+    }
+    let old = sibling(dir, ".old");
+    if old.join(META_FILE).is_file() {
+        return Ok(old);
+    }
+    Err(CheckpointError::Missing {
+        path: dir.to_path_buf(),
+    })
+}
+
+/// Writes a checkpoint of `agent` (and `replay`, when given) to `dir`,
+/// atomically replacing any checkpoint there.
+pub fn save(dir: &Path, meta: &CheckpointMeta, agent: &Agent, replay: Option<&Replay>) -> Result<(), CheckpointError> {
+    let tmp = sibling(dir, ".tmp");
+    if tmp.exists() {
+        fs::remove_dir_all(&tmp).map_err(io_error(&tmp))?;
+    }
+    fs::create_dir_all(&tmp).map_err(io_error(&tmp))?;
+    let model = tmp.join(MODEL_FILE);
+    agent
+        .nets
+        .clone()
+        .into_record()
+        .save(&model)
+        .map_err(|e| record_error(&model, e))?;
+    let optimizers = [
+        &agent.optimizers.world_model,
+        &agent.optimizers.actor,
+        &agent.optimizers.critic,
+    ];
+    for (file, optimizer) in OPTIMIZER_FILES.iter().zip(optimizers) {
+        let path = tmp.join(file);
+        optimizer.to_record().save(&path).map_err(|e| record_error(&path, e))?;
+    }
+    if let Some(replay) = replay {
+        replay.save(&tmp.join(REPLAY_FILE))?;
+    }
+    let meta = CheckpointMeta {
+        has_replay: replay.is_some(),
+        ..meta.clone()
+    };
+    let text =
+        ron::ser::to_string_pretty(&meta, ron::ser::PrettyConfig::default()).map_err(|e| CheckpointError::Meta {
+            path: tmp.join(META_FILE),
+            message: e.to_string(),
+        })?;
+    let meta_path = tmp.join(META_FILE);
+    fs::write(&meta_path, text).map_err(io_error(&meta_path))?;
+
+    let old = sibling(dir, ".old");
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(io_error(&old))?;
+    }
+    if dir.exists() {
+        fs::rename(dir, &old).map_err(io_error(dir))?;
+    }
+    fs::rename(&tmp, dir).map_err(io_error(dir))?;
+    if old.exists() {
+        fs::remove_dir_all(&old).map_err(io_error(&old))?;
+    }
+    Ok(())
+}
+
+/// Reads `meta.ron` of the checkpoint at `dir` (see [`resolve`]).
+pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
+    let dir = resolve(dir)?;
+    let path = dir.join(META_FILE);
+    let text = fs::read_to_string(&path).map_err(io_error(&path))?;
+    let meta: CheckpointMeta = ron::from_str(&text).map_err(|e| CheckpointError::Meta {
+        path: path.clone(),
+        message: format!("{}:{}: {}", e.span.start.line, e.span.start.col, e.code),
+    })?;
+    if meta.format != FORMAT {
+        return Err(CheckpointError::Meta {
+            path,
+            message: format!(
+                "checkpoint format {} (written by delaylab {}); this delaylab reads format {FORMAT}",
+                meta.format, meta.delaylab_version
+            ),
+        });
+    }
+    Ok(meta)
+}
+
+/// The agent of the checkpoint at `dir` on `device` (an autodiff device),
+/// with its optimisers' states; `meta` is the checkpoint's own.
+pub fn load_agent(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Agent, CheckpointError> {
+    let dir = resolve(dir)?;
+    let nets = load_nets(&dir, meta, device)?;
+    let shape = crate::train::shape(meta);
+    let mut agent = Agent::from_parts(
+        meta.model.clone(),
+        shape,
+        crate::train::train_delay(meta),
+        nets,
+        meta.seed,
+        device,
+    );
+    let mut optimizers = [
+        &mut agent.optimizers.world_model,
+        &mut agent.optimizers.actor,
+        &mut agent.optimizers.critic,
+    ];
+    for (file, optimizer) in OPTIMIZER_FILES.iter().zip(optimizers.iter_mut()) {
+        let path = dir.join(file);
+        let record = OptimizerRecord::load(&path).map_err(|e| record_error(&path, e))?;
+        let fresh = std::mem::replace(&mut **optimizer, burn::optim::AdamConfig::new().init());
+        **optimizer = fresh.load_record(record);
+    }
+    agent.return_scale = meta.return_scale;
+    agent.updates = meta.updates;
+    agent.reseed(meta.seed);
+    Ok(agent)
+}
+
+/// The networks of the checkpoint at `dir` on `device` (for acting: no
+/// optimiser state is read).
+pub fn load_nets(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<AgentNets, CheckpointError> {
+    let dir = resolve(dir)?;
+    let path = dir.join(MODEL_FILE);
+    let record = ModuleRecord::load(&path).map_err(|e| record_error(&path, e))?;
+    AgentNets::new(&meta.model, crate::train::shape(meta), meta.seed, device)
+        .try_load_record(record)
+        .map_err(|e| {
+            record_error(
+                &path,
+                format!("the networks do not match the sizes in {META_FILE}: {e}"),
+            )
+        })
+}
+
+/// The replay buffer saved with the checkpoint at `dir`, checked against
+/// the sizes `expected`.
+pub fn load_replay(dir: &Path, expected: &ReplayConfig) -> Result<Replay, CheckpointError> {
+    let dir = resolve(dir)?;
+    Ok(Replay::load_matching(&dir.join(REPLAY_FILE), expected)?)
+}
+
+/// What an agent must match to act in an environment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Expected<'a> {
+    pub task: Option<&'a str>,
+    pub obs_dim: Option<usize>,
+    pub action_dim: Option<usize>,
+    pub preset: Option<&'a str>,
+}
+
+/// Every way `meta` differs from `expected`, one line each.
+pub fn mismatches(meta: &CheckpointMeta, expected: &Expected<'_>) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Some(task) = expected.task.filter(|t| *t != meta.task) {
+        out.push(format!("task: the checkpoint is for `{}`, not `{task}`", meta.task));
+    }
+    if let Some(dim) = expected.obs_dim.filter(|d| *d != meta.obs_dim) {
+        out.push(format!(
+            "observation size: the checkpoint's agent reads {} values, the environment gives {dim}",
+            meta.obs_dim
+        ));
+    }
+    if let Some(dim) = expected.action_dim.filter(|d| *d != meta.action_dim) {
+        out.push(format!(
+            "action size: the checkpoint's agent gives {} values, the environment takes {dim}",
+            meta.action_dim
+        ));
+    }
+    if let Some(preset) = expected.preset.filter(|p| *p != meta.preset) {
+        out.push(format!(
+            "preset: the checkpoint's model is `{}`, not `{preset}`",
+            meta.preset
+        ));
+    }
+    out
+}
+
+/// Fails with every mismatch between the checkpoint at `dir` and
+/// `expected`.
+pub fn check(dir: &Path, meta: &CheckpointMeta, expected: &Expected<'_>) -> Result<(), CheckpointError> {
+    let mismatches = mismatches(meta, expected);
+    if mismatches.is_empty() {
+        Ok(())
+    } else {
+        Err(CheckpointError::Mismatch {
+            path: dir.to_path_buf(),
+            mismatches,
+        })
+    }
+}

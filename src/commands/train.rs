@@ -1,0 +1,196 @@
+//! `delaylab train`: runs the training loop with a progress bar, and stops
+//! cleanly on Ctrl-C.
+
+use std::io::Write;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
+
+use anyhow::Context;
+use delaylab::scenario::{self, Job, ScenarioKind};
+use delaylab::train::{Outcome, TrainEvent, TrainObserver, TrainOptions, TrainSummary, Trainer};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use crate::cli::TrainArgs;
+
+pub fn run(args: TrainArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    let options = TrainOptions {
+        device: args.device.parse().context("--device")?,
+        save_replay: !args.no_replay,
+    };
+    let stop = stop_on_ctrl_c()?;
+    if let Some(dir) = &args.resume {
+        let mut trainer = Trainer::resume(dir, options).with_context(|| format!("cannot resume {}", dir.display()))?;
+        let summary = train_one(&mut trainer, &args, &stop)?;
+        return report(out, &trainer, &summary);
+    }
+    let path = args
+        .scenario
+        .as_ref()
+        .expect("clap requires a scenario without --resume");
+    let scenario = scenario::load(path)?;
+    anyhow::ensure!(
+        scenario.kind != ScenarioKind::Eval,
+        "{} is an evaluation scenario: run it with `delaylab eval`",
+        path.display()
+    );
+    let runs: Vec<_> = match args.run_index {
+        Some(i) => vec![scenario.runs.get(i).with_context(|| {
+            format!(
+                "--run-index {i}: the scenario has {} runs (0 to {})",
+                scenario.runs.len(),
+                scenario.runs.len().saturating_sub(1)
+            )
+        })?],
+        None => scenario.runs.iter().collect(),
+    };
+    for run in runs {
+        debug_assert!(matches!(run.job, Job::Train(_)));
+        let mut trainer = Trainer::new(run, Some(path), &scenario.name, options.clone())?;
+        let summary = train_one(&mut trainer, &args, &stop)?;
+        report(out, &trainer, &summary)?;
+        if summary.outcome == Outcome::Stopped {
+            break;
+        }
+    }
+    Ok(())
+}
+
+/// A flag that the first Ctrl-C sets (the loop then saves and stops); a
+/// second Ctrl-C quits at once.
+fn stop_on_ctrl_c() -> anyhow::Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("\ninterrupted again: quitting without a checkpoint");
+            std::process::exit(130);
+        }
+        eprintln!("\nstopping: saving a checkpoint first (Ctrl-C again quits at once)");
+    })
+    .context("cannot install the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+fn train_one(trainer: &mut Trainer, args: &TrainArgs, stop: &AtomicBool) -> anyhow::Result<TrainSummary> {
+    let meta = trainer.meta();
+    let header = format!(
+        "training {} on {} ({} preset, {} strategy), run directory {}",
+        meta.name,
+        meta.task,
+        meta.preset,
+        meta.strategy.name(),
+        trainer.run_dir().display()
+    );
+    let mut observer = BarObserver::new(meta.train.env_steps, meta.env_steps, args.quiet);
+    observer.line(&header);
+    Ok(trainer.run(&mut observer, stop)?)
+}
+
+fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> anyhow::Result<()> {
+    let verb = match summary.outcome {
+        Outcome::Finished => "finished",
+        Outcome::Stopped => "stopped",
+    };
+    write!(
+        out,
+        "{verb}: {} env steps, {} updates, {:.0} s",
+        summary.env_steps, summary.updates, summary.wall_seconds
+    )?;
+    if let Some(e) = &summary.last_eval {
+        write!(
+            out,
+            "; evaluation return {:.1} +- {:.1} over {} episodes",
+            e.mean_return, e.std_return, e.episodes
+        )?;
+    }
+    writeln!(out, "\ncheckpoint: {}", summary.checkpoint.display())?;
+    if summary.outcome == Outcome::Stopped {
+        writeln!(
+            out,
+            "continue with: delaylab train --resume {}",
+            trainer.run_dir().display()
+        )?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
+/// Draws the indicatif bar (on stderr, hidden when it is not a terminal).
+struct BarObserver {
+    bar: ProgressBar,
+    quiet: bool,
+    status: String,
+}
+
+impl BarObserver {
+    fn new(total: u64, done: u64, quiet: bool) -> Self {
+        let bar = if quiet {
+            ProgressBar::hidden()
+        } else {
+            ProgressBar::new(total)
+        };
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{spinner} {elapsed_precise} [{wide_bar}] {human_pos}/{human_len} steps, {per_sec}, ETA {eta}\n  {msg}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
+        );
+        bar.set_position(done);
+        bar.enable_steady_tick(Duration::from_millis(200));
+        Self {
+            bar,
+            quiet,
+            status: String::new(),
+        }
+    }
+
+    fn line(&self, text: &str) {
+        self.bar.suspend(|| eprintln!("{text}"));
+    }
+}
+
+impl TrainObserver for BarObserver {
+    fn event(&mut self, event: TrainEvent<'_>) {
+        match event {
+            TrainEvent::Progress(p) => {
+                self.bar.set_position(p.env_steps);
+                let mut status = if p.prefilling {
+                    "collecting random experience".to_string()
+                } else {
+                    format!("{} updates", p.updates)
+                };
+                if let Some(e) = &p.last_eval {
+                    status.push_str(&format!(", eval return {:.1}", e.mean_return));
+                }
+                if let Some(r) = p.train_return {
+                    status.push_str(&format!(", train return {r:.1}"));
+                }
+                if let Some(m) = &p.metrics {
+                    status.push_str(&format!(", model loss {:.3}", m.world_model_loss));
+                }
+                if status != self.status {
+                    self.bar.set_message(status.clone());
+                    self.status = status;
+                }
+            }
+            TrainEvent::Evaluated(e) => self.line(&format!(
+                "step {:>9}: evaluation return {:.1} +- {:.1} ({} episodes)",
+                e.env_steps, e.mean_return, e.std_return, e.episodes
+            )),
+            TrainEvent::Checkpointed(dir) => {
+                if self.quiet {
+                    self.line(&format!("checkpoint saved: {}", dir.display()));
+                }
+            }
+            TrainEvent::Note(text) => self.line(&format!("note: {text}")),
+        }
+    }
+}
+
+impl Drop for BarObserver {
+    fn drop(&mut self) {
+        self.bar.finish_and_clear();
+    }
+}

@@ -1,0 +1,69 @@
+//! The learning test: the tiny preset, trained briefly on the pendulum
+//! swing-up, beats the random policy by a clear margin. It trains for real
+//! (a few minutes on 2 cores), so it is the check that the whole loop
+//! learns, not only that it runs.
+
+use std::sync::atomic::AtomicBool;
+
+use delaylab::delay::{DelaySpec, Observability, agent_env};
+use delaylab::env::TaskRng;
+use delaylab::eval::{Chooser, mean_std, run_episodes};
+use delaylab::scenario;
+use delaylab::train::{Quiet, TrainOptions, Trainer};
+use rand::SeedableRng;
+
+/// Evaluation episodes of each policy.
+const EPISODES: usize = 10;
+/// The margin, in return, by which the trained policy must beat the random
+/// one. Random actions score about -1230 +- 290 per episode here; a policy
+/// that has learnt to swing up and hold scores -150 to -400, and one that
+/// only damps the swing about -700 to -900.
+const MARGIN: f64 = 300.0;
+
+#[test]
+fn the_tiny_agent_learns_the_pendulum() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = format!(
+        "Train(name: \"learn\", task: \"toy/pendulum\", strategy: Agnostic, seed: 1, \
+         model: (preset: \"tiny\", imagination_starts: 256, model_lr: 3e-4, actor_critic_lr: 2e-4), \
+         train: (env_steps: 6000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, \
+                 checkpoint_every: 0), \
+         eval: (episodes: {EPISODES}, every: 0, mode: Mean), out_dir: {:?})",
+        tmp.path().display().to_string()
+    );
+    let scenario = scenario::parse(&text, &tmp.path().join("learn.ron")).unwrap();
+    let options = TrainOptions {
+        save_replay: false,
+        ..TrainOptions::default()
+    };
+    let mut trainer = Trainer::new(&scenario.runs[0], None, "learn", options).unwrap();
+    let summary = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+    let trained = summary.last_eval.expect("an evaluation at the end");
+
+    let mut envs: Vec<_> = (0..EPISODES)
+        .map(|_| {
+            agent_env(
+                "toy/pendulum",
+                Default::default(),
+                1,
+                &Observability::Full,
+                &DelaySpec::Constant(0),
+                0,
+            )
+            .unwrap()
+        })
+        .collect();
+    let seeds: Vec<u64> = (0..EPISODES as u64).collect();
+    let mut rng = TaskRng::seed_from_u64(7);
+    let random = run_episodes(&mut envs, &seeds, Chooser::Random { rng: &mut rng }).unwrap();
+    let (random_mean, random_std) = mean_std(&random.iter().map(|e| e.total_reward).collect::<Vec<_>>());
+    eprintln!(
+        "trained: {:.1} +- {:.1}; random: {random_mean:.1} +- {random_std:.1} ({} updates, {:.0} s)",
+        trained.mean_return, trained.std_return, summary.updates, summary.wall_seconds
+    );
+    assert!(
+        trained.mean_return > random_mean + MARGIN,
+        "the trained policy's return {:.1} does not beat the random policy's {random_mean:.1} by {MARGIN}",
+        trained.mean_return
+    );
+}

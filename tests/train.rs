@@ -1,0 +1,175 @@
+//! The training loop end to end on the pendulum with a very small model:
+//! run directories, metrics, checkpoints, stopping, resuming, refusals.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+
+use delaylab::checkpoint::{self, Expected};
+use delaylab::scenario;
+use delaylab::train::{CHECKPOINT_DIR, Outcome, Quiet, TrainError, TrainOptions, Trainer};
+
+/// A model small enough to train a few hundred steps in seconds.
+pub const SMALL_MODEL: &str = "(preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, \
+                               encoder_units: 16, encoder_layers: 1, horizon: 5, imagination_starts: 32)";
+
+fn scenario_in(dir: &Path, train: &str, eval: &str) -> scenario::Scenario {
+    let text = format!(
+        "Train(name: \"t\", task: \"toy/pendulum\", strategy: Agnostic, seed: 3, model: {SMALL_MODEL}, \
+         train: ({train}), eval: ({eval}), out_dir: {:?})",
+        dir.display().to_string()
+    );
+    scenario::parse(&text, &dir.join("t.ron")).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn rows(path: &Path) -> Vec<Vec<String>> {
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').map(str::to_string).collect())
+        .collect()
+}
+
+fn column(table: &[Vec<String>], name: &str) -> Vec<String> {
+    let at = table[0]
+        .iter()
+        .position(|c| c == name)
+        .unwrap_or_else(|| panic!("no column {name}"));
+    table[1..].iter().map(|r| r[at].clone()).collect()
+}
+
+#[test]
+fn a_run_trains_writes_metrics_and_a_checkpoint_and_resumes_after_a_stop() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scenario_in(
+        tmp.path(),
+        "env_steps: 600, prefill: 200, envs: 2, batch: 4, seq_len: 8, train_ratio: 32, checkpoint_every: 0",
+        "episodes: 2, every: 400, mode: Mean",
+    );
+    let run = &s.runs[0];
+    let mut trainer = Trainer::new(run, None, "t", TrainOptions::default()).unwrap();
+    // A stop requested before the first step still leaves a checkpoint.
+    let stopped = trainer.run(&mut Quiet, &AtomicBool::new(true)).unwrap();
+    assert_eq!((stopped.outcome, stopped.env_steps), (Outcome::Stopped, 0));
+    drop(trainer);
+    let ckpt = run.dir.join(CHECKPOINT_DIR);
+    let meta = checkpoint::read_meta(&ckpt).unwrap();
+    assert_eq!(
+        (meta.task.as_str(), meta.obs_dim, meta.action_dim),
+        ("toy/pendulum", 3, 1)
+    );
+    assert!(meta.has_replay);
+
+    // Starting the same run again is refused: it would overwrite the checkpoint.
+    let again = Trainer::new(run, None, "t", TrainOptions::default());
+    assert!(matches!(again, Err(TrainError::Exists { .. })), "{:?}", again.err());
+
+    let mut trainer = Trainer::resume(&run.dir, TrainOptions::default()).unwrap();
+    let done = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+    assert_eq!((done.outcome, done.env_steps), (Outcome::Finished, 600));
+    // 400 agent steps after the prefill at 32 replayed steps each, in batches of 4 x 8: 400 updates.
+    assert_eq!(done.updates, 400);
+    let eval = done.last_eval.expect("an evaluation at the end");
+    assert_eq!((eval.env_steps, eval.episodes), (600, 2));
+    assert!(eval.mean_return.is_finite() && eval.mean_return < 0.0);
+
+    let meta = checkpoint::read_meta(&ckpt).unwrap();
+    assert_eq!((meta.env_steps, meta.updates), (600, 400));
+    assert_eq!(
+        meta.evaluations.iter().map(|e| e.env_steps).collect::<Vec<_>>(),
+        [400, 600]
+    );
+    for file in [checkpoint::MODEL_FILE, checkpoint::META_FILE, checkpoint::REPLAY_FILE] {
+        assert!(ckpt.join(file).is_file(), "{file}");
+    }
+    // Metrics: a header and rows with increasing steps, losses once training began.
+    let table = rows(&run.dir.join("metrics.csv"));
+    let steps: Vec<u64> = column(&table, "env_steps").iter().map(|v| v.parse().unwrap()).collect();
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "{steps:?}");
+    assert_eq!(steps.last(), Some(&600));
+    let losses = column(&table, "world_model_loss");
+    assert!(losses.last().unwrap().parse::<f64>().unwrap().is_finite());
+    let evals: Vec<String> = column(&table, "eval_return")
+        .into_iter()
+        .filter(|v| !v.is_empty())
+        .collect();
+    assert_eq!(evals.len(), 2);
+    let jsonl = std::fs::read_to_string(run.dir.join("metrics.jsonl")).unwrap();
+    assert_eq!(jsonl.lines().count(), table.len() - 1);
+
+    // The checkpoint loads and says what it does not fit.
+    let device = burn::tensor::Device::flex();
+    checkpoint::load_nets(&ckpt, &meta, &device).unwrap();
+    let expected = Expected {
+        task: Some("dmc/cartpole-balance"),
+        obs_dim: Some(5),
+        action_dim: Some(1),
+        preset: Some("small"),
+    };
+    let err = checkpoint::check(&ckpt, &meta, &expected).unwrap_err().to_string();
+    assert!(
+        err.contains("task: the checkpoint is for `toy/pendulum`, not `dmc/cartpole-balance`"),
+        "{err}"
+    );
+    assert!(
+        err.contains("observation size: the checkpoint's agent reads 3 values, the environment gives 5"),
+        "{err}"
+    );
+    assert!(
+        err.contains("preset: the checkpoint's model is `tiny`, not `small`"),
+        "{err}"
+    );
+    assert!(!err.contains("action size"), "{err}");
+}
+
+#[test]
+fn a_checkpoint_without_its_replay_resumes_by_collecting_again() {
+    let tmp = tempfile::tempdir().unwrap();
+    let s = scenario_in(
+        tmp.path(),
+        "env_steps: 300, prefill: 100, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0",
+        "episodes: 1, every: 0",
+    );
+    let options = TrainOptions {
+        save_replay: false,
+        ..TrainOptions::default()
+    };
+    let run = &s.runs[0];
+    let mut trainer = Trainer::new(run, None, "t", options.clone()).unwrap();
+    let first = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+    assert_eq!(first.updates, 200);
+    let ckpt: PathBuf = run.dir.join(CHECKPOINT_DIR);
+    let meta = checkpoint::read_meta(&ckpt).unwrap();
+    assert!(!meta.has_replay && !ckpt.join(checkpoint::REPLAY_FILE).exists());
+    // A finished run resumes as finished.
+    let mut trainer = Trainer::resume(&run.dir, options).unwrap();
+    let again = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+    assert_eq!(
+        (again.outcome, again.env_steps, again.updates),
+        (Outcome::Finished, 300, 200)
+    );
+}
+
+#[test]
+fn unsupported_runs_are_refused_with_the_reason() {
+    let tmp = tempfile::tempdir().unwrap();
+    let text = format!(
+        "Train(task: \"dmc/cartpole-balance\", obs: Pixels(size: 64), model: {SMALL_MODEL}, out_dir: {:?})",
+        tmp.path().display().to_string()
+    );
+    let s = scenario::parse(&text, &tmp.path().join("d.ron")).unwrap();
+    let err = Trainer::new(&s.runs[0], None, "d", TrainOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("pixels is not supported yet"), "{err}");
+    let text = format!(
+        "Train(task: \"toy/hardness-mdp\", strategy: Agnostic, model: {SMALL_MODEL}, out_dir: {:?})",
+        tmp.path().display().to_string()
+    );
+    let s = scenario::parse(&text, &tmp.path().join("h.ron")).unwrap();
+    let err = Trainer::new(&s.runs[0], None, "h", TrainOptions::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("discrete actions"), "{err}");
+}
