@@ -131,6 +131,8 @@ impl Critic {
 pub struct Imagined {
     pub states: Vec<LatentState>,
     pub dists: Vec<ActionDist>,
+    /// The action executed in each state s_0 .. s_{L-1}.
+    pub actions: Vec<Tensor<2>>,
     pub first_action: usize,
 }
 
@@ -139,17 +141,20 @@ pub struct Imagined {
 pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, horizon: usize) -> Imagined {
     let mut states = vec![start.detach()];
     let mut dists = Vec::with_capacity(horizon);
+    let mut actions = Vec::with_capacity(horizon);
     for _ in 0..horizon {
         let state = states.last().expect("at least the start");
         let dist = actor.forward(state.features().detach());
         let action = dist.sample();
-        let next = world_model.rssm.img_step(state, action);
+        let next = world_model.rssm.img_step(state, action.clone());
         dists.push(dist);
+        actions.push(action);
         states.push(next);
     }
     Imagined {
         states,
         dists,
+        actions,
         first_action: 0,
     }
 }
@@ -197,9 +202,11 @@ pub fn imagine_ahead(
         let next = world_model.rssm.img_step(state, actions[j].clone());
         states.push(next);
     }
+    actions.truncate(horizon + d);
     Imagined {
         states,
         dists,
+        actions,
         first_action: d,
     }
 }
@@ -346,6 +353,71 @@ mod tests {
             to_env_action(&[-1.0, 0.0, 1.0, 3.0], &[-0.4, 0.0, -2.0, 0.0], &[0.4, 1.0, 2.0, 1.0]),
             vec![-0.4, 0.5, 2.0, 1.0]
         );
+    }
+
+    fn nets(extra_inputs: usize) -> (WorldModel, Actor, Device) {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig::for_tests();
+        let mut rng = TaskRng::seed_from_u64(5);
+        let world_model = WorldModel::new(&config, 3, 2, &mut rng, &device);
+        let features = world_model.rssm.feature_size();
+        let actor = Actor::new(&config, features + extra_inputs, 2, &mut rng, &device);
+        (world_model, actor, device)
+    }
+
+    #[test]
+    fn imagining_ahead_executes_the_pending_actions_first_and_aligns_the_actor() {
+        let (d, h, pad) = (2, 3, 3 * 2);
+        let (world_model, actor, device) = nets(pad);
+        let start = world_model.rssm.initial(4);
+        let pending: Vec<Tensor<2>> = (0..d)
+            .map(|i| Tensor::ones([4, 2], &device).mul_scalar(0.5 - i as f64))
+            .collect();
+        let imagined = imagine_ahead(&world_model, &actor, start.clone(), pending.clone(), h, Some(pad));
+        // H + d steps, H decisions, the loss from step d on.
+        assert_eq!(imagined.states.len(), h + d + 1);
+        assert_eq!(
+            (imagined.dists.len(), imagined.actions.len(), imagined.first_action),
+            (h, h + d, d)
+        );
+        let deter = |s: &LatentState| s.deter.clone().into_data();
+        // s_1 and s_2 follow from the real pending actions (the GRU state
+        // is deterministic given the previous state and the action).
+        for j in 0..d {
+            let want = world_model.rssm.img_step(&imagined.states[j], pending[j].clone());
+            assert_eq!(deter(&imagined.states[j + 1]), deter(&want), "step {j}");
+        }
+        // The decision made in s_j is executed d steps later, in s_{j+d};
+        // it read s_j and the d actions a_j .. a_{j+d-1}, zero-padded.
+        for j in 0..h {
+            let mut input = vec![imagined.states[j].features()];
+            input.extend(imagined.actions[j..j + d].iter().cloned());
+            input.push(Tensor::zeros([4, pad - d * 2], &device));
+            let mean = actor.forward(Tensor::cat(input, 1)).mean;
+            assert_eq!(
+                mean.into_data(),
+                imagined.dists[j].mean.clone().into_data(),
+                "decision {j}"
+            );
+            let next = world_model
+                .rssm
+                .img_step(&imagined.states[j + d], imagined.actions[j + d].clone());
+            assert_eq!(deter(&imagined.states[j + d + 1]), deter(&next));
+        }
+    }
+
+    #[test]
+    fn memoryless_reads_the_state_alone_and_no_delay_is_the_standard_rollout() {
+        let (world_model, actor, device) = nets(0);
+        let start = world_model.rssm.initial(2);
+        let pending = vec![Tensor::zeros([2, 2], &device)];
+        let imagined = imagine_ahead(&world_model, &actor, start.clone(), pending, 4, None);
+        for j in 0..4 {
+            let mean = actor.forward(imagined.states[j].features()).mean;
+            assert_eq!(mean.into_data(), imagined.dists[j].mean.clone().into_data());
+        }
+        let plain = imagine_ahead(&world_model, &actor, start, Vec::new(), 4, None);
+        assert_eq!((plain.states.len(), plain.first_action), (5, 0));
     }
 
     #[test]

@@ -424,34 +424,37 @@ mod tests {
         }
     }
 
-    fn replay_with_episode(obs_dim: usize, action_dim: usize, steps: usize) -> Replay {
+    /// One episode of `steps` steps with the actions executed after each
+    /// step as its `action_next` (delay `max_delay` for every step).
+    fn replay_with_episode(obs_dim: usize, action_dim: usize, steps: usize, max_delay: usize) -> Replay {
         let mut replay = Replay::new(
             ReplayConfig {
                 capacity: 1000,
                 obs_dim,
                 action_dim,
-                max_delay: 0,
+                max_delay,
                 streams: 1,
             },
             0,
         )
         .unwrap();
+        let action_at = |k: usize| -> Vec<f64> { (0..action_dim).map(|i| ((k * 7 + i) as f64).cos()).collect() };
         for k in 0..steps {
             let obs: Vec<f64> = (0..obs_dim).map(|i| ((k + i) as f64 * 0.3).sin()).collect();
-            let action: Vec<f64> = (0..action_dim).map(|i| ((k * 7 + i) as f64).cos()).collect();
+            let next: Vec<f64> = (k..k + max_delay).flat_map(action_at).collect();
             replay
                 .insert(
                     0,
                     &Transition {
                         time: k,
                         obs: &obs,
-                        action: &action,
+                        action: &action_at(k),
                         reward: (k as f64 * 0.1).sin(),
                         is_first: k == 0,
                         is_last: k + 1 == steps,
                         is_terminal: k + 1 == steps,
-                        action_next: &[],
-                        delay: 0,
+                        action_next: &next,
+                        delay: max_delay,
                     },
                 )
                 .unwrap();
@@ -460,39 +463,86 @@ mod tests {
     }
 
     #[test]
-    fn updates_are_finite_counted_and_move_every_network() {
+    fn updates_are_finite_counted_and_move_every_network_for_every_strategy() {
         let device = Device::flex().autodiff();
         let config = ModelConfig {
             horizon: 4,
             imagination_starts: Some(10),
             ..ModelConfig::for_tests()
         };
-        let mut agent = Agent::new(config, shape(Strategy::Agnostic, 0), 0, 1, &device);
-        let mut replay = replay_with_episode(3, 2, 40);
-        let before = agent.nets.clone();
-        for _ in 0..3 {
-            let batch = replay.sample(4, 8).unwrap();
-            let metrics = agent.update(&batch).unwrap();
-            for (name, value) in metrics.fields() {
-                assert!(value.is_finite(), "{name} = {value}");
+        for strategy in Strategy::ALL {
+            let mut agent = Agent::new(config.clone(), shape(strategy, 2), 2, 1, &device);
+            let mut replay = replay_with_episode(3, 2, 40, 2);
+            let before = agent.nets.clone();
+            for _ in 0..3 {
+                let batch = replay.sample(4, 8).unwrap();
+                let metrics = agent.update(&batch).unwrap();
+                for (name, value) in metrics.fields() {
+                    assert!(value.is_finite(), "{strategy:?}: {name} = {value}");
+                }
+                assert!(metrics.world_model_grad_norm > 0.0 && metrics.actor_grad_norm > 0.0);
             }
-            assert!(metrics.world_model_grad_norm > 0.0 && metrics.actor_grad_norm > 0.0);
+            assert_eq!(agent.updates, 3);
+            let bytes = |n: &AgentNets| {
+                [
+                    n.world_model.clone().into_record().into_bytes().unwrap().to_vec(),
+                    n.actor.clone().into_record().into_bytes().unwrap().to_vec(),
+                    n.critic.clone().into_record().into_bytes().unwrap().to_vec(),
+                    n.slow_critic.clone().into_record().into_bytes().unwrap().to_vec(),
+                ]
+            };
+            let (old, new) = (bytes(&before), bytes(&agent.nets));
+            for (name, (old, new)) in ["world model", "actor", "critic", "slow critic"]
+                .iter()
+                .zip(old.iter().zip(&new))
+            {
+                assert_ne!(old, new, "{strategy:?}: the {name} did not change");
+            }
         }
-        assert_eq!(agent.updates, 3);
-        let bytes = |n: &AgentNets| {
-            [
-                n.world_model.clone().into_record().into_bytes().unwrap().to_vec(),
-                n.actor.clone().into_record().into_bytes().unwrap().to_vec(),
-                n.critic.clone().into_record().into_bytes().unwrap().to_vec(),
-                n.slow_critic.clone().into_record().into_bytes().unwrap().to_vec(),
-            ]
+    }
+
+    #[test]
+    fn latent_starts_are_the_posteriors_rolled_through_the_executed_actions() {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig::for_tests();
+        let mut agent = Agent::new(config, shape(Strategy::Latent, 1), 1, 1, &device);
+        let mut replay = replay_with_episode(3, 2, 20, 1);
+        let batch = replay.sample(2, 5).unwrap();
+        let data = agent.sequence_batch(&batch);
+        let (_, posts) = agent.nets.world_model.loss(&data);
+        let (imagination, _) = agent.imagination(&posts, &data, &batch);
+        let Imagination::From(start) = imagination else {
+            panic!("Latent imagines from rolled states")
         };
-        let (old, new) = (bytes(&before), bytes(&agent.nets));
-        for (name, (old, new)) in ["world model", "actor", "critic", "slow critic"]
-            .iter()
-            .zip(old.iter().zip(&new))
-        {
-            assert_ne!(old, new, "the {name} did not change");
+        // Row s * B + i is step s of sequence i; one prior step with a_k.
+        let (b, t) = (2, 5);
+        for step in 0..t {
+            for seq in 0..b {
+                let row = step * b + seq;
+                let post = &posts[step];
+                let one = |x: &Tensor<2>| x.clone().slice([seq..seq + 1, 0..x.dims()[1]]);
+                let previous = LatentState {
+                    deter: one(&post.deter),
+                    stoch: one(&post.stoch),
+                    probs: post
+                        .probs
+                        .clone()
+                        .slice([seq..seq + 1, 0..post.probs.dims()[1], 0..post.probs.dims()[2]]),
+                };
+                let action = Tensor::<2>::from_data(
+                    TensorData::new(batch.action_next_at(seq, step).to_vec(), [1, 2]),
+                    &device,
+                );
+                let want = agent.nets.world_model.rssm.img_step(&previous, action).deter;
+                let got = start.deter.clone().slice([row..row + 1, 0..want.dims()[1]]);
+                let (want, got): (Vec<f32>, Vec<f32>) = (
+                    want.into_data().try_to_vec().unwrap(),
+                    got.into_data().try_to_vec().unwrap(),
+                );
+                for (w, g) in want.iter().zip(&got) {
+                    assert!((w - g).abs() < 1e-5, "step {step} sequence {seq}: {w} vs {g}");
+                }
+            }
         }
     }
 
@@ -500,7 +550,7 @@ mod tests {
     fn a_non_finite_loss_is_named_and_changes_nothing() {
         let device = Device::flex().autodiff();
         let mut agent = Agent::new(ModelConfig::for_tests(), shape(Strategy::Agnostic, 0), 0, 1, &device);
-        let mut replay = replay_with_episode(3, 2, 20);
+        let mut replay = replay_with_episode(3, 2, 20, 0);
         let mut batch = replay.sample(2, 6).unwrap();
         batch.obs[3] = f32::NAN;
         let before = agent.nets.world_model.clone().into_record().into_bytes().unwrap();

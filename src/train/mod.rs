@@ -466,12 +466,14 @@ impl Trainer {
                 }
             }
             let steps = self.meta.env_steps;
+            let last = steps >= total;
             let mut evaluated = None;
-            if self.meta.eval.every > 0 && steps >= next_eval {
+            let due = self.meta.eval.every > 0 && steps >= next_eval;
+            if (due || last) && self.meta.eval.episodes > 0 {
                 next_eval = next_multiple(steps, self.meta.eval.every);
                 evaluated = Some(self.evaluate(observer)?);
             }
-            if steps >= next_log || evaluated.is_some() {
+            if steps >= next_log || evaluated.is_some() || last {
                 next_log = next_multiple(steps, every_log);
                 self.write_row(evaluated.as_ref())?;
             }
@@ -482,11 +484,6 @@ impl Trainer {
             progress = self.progress();
             progress.prefilling = prefilling;
             observer.event(TrainEvent::Progress(&progress));
-        }
-        let at_end = self.meta.evaluations.last().map(|e| e.env_steps) != Some(self.meta.env_steps);
-        if at_end && self.meta.eval.episodes > 0 {
-            let record = self.evaluate(observer)?;
-            self.write_row(Some(&record))?;
         }
         self.save_checkpoint(observer)?;
         observer.event(TrainEvent::Progress(&self.progress()));
@@ -547,41 +544,10 @@ impl Trainer {
             )?
         };
         let (low, high) = (&self.meta.action_low, &self.meta.action_high);
-        let action_dim = self.meta.action_dim;
-        let mut action = vec![0.0f64; action_dim];
-        let mut next = Vec::new();
-        let mut scratch = vec![0.0f32; action_dim];
         for (i, (env, step)) in self.envs.iter_mut().zip(steps).enumerate() {
             let step = step.expect("every environment is active");
             self.episode_returns[i] += step.reward;
-            let replay = &mut self.replay;
-            let mut failure = None;
-            env.drain_transitions(|t: &Transition<'_>| {
-                // The replay holds actions as the agent sees them.
-                to_agent_action(t.action, low, high, &mut scratch);
-                action.iter_mut().zip(&scratch).for_each(|(a, s)| *a = f64::from(*s));
-                next.clear();
-                for executed in t.action_next.chunks(action_dim.max(1)) {
-                    to_agent_action(executed, low, high, &mut scratch);
-                    next.extend(scratch.iter().map(|&s| f64::from(s)));
-                }
-                // Zero padding stays zero.
-                let executed = t.delay * action_dim;
-                next[executed..].iter_mut().for_each(|v| *v = 0.0);
-                let stored = Transition {
-                    action: &action,
-                    action_next: &next,
-                    ..*t
-                };
-                if let Err(e) = replay.insert(i, &stored)
-                    && failure.is_none()
-                {
-                    failure = Some(e);
-                }
-            });
-            if let Some(e) = failure {
-                return Err(e.into());
-            }
+            store_transitions(env, &mut self.replay, i, low, high)?;
             if env.is_over() {
                 self.finished_returns.push(self.episode_returns[i]);
                 self.episode_returns[i] = 0.0;
@@ -683,6 +649,50 @@ impl Trainer {
     }
 }
 
+/// Stores the transitions `env` has completed in stream `stream` of
+/// `replay`, with their actions (the one taken at each observation and the
+/// executed ones after it, `action_next`) in the agent's [-1, 1] space.
+pub fn store_transitions(
+    env: &mut AgentEnv,
+    replay: &mut Replay,
+    stream: usize,
+    low: &[f64],
+    high: &[f64],
+) -> Result<(), ReplayError> {
+    let action_dim = low.len();
+    let mut action = vec![0.0f64; action_dim];
+    let mut next = Vec::new();
+    let mut scratch = vec![0.0f32; action_dim];
+    let mut failure = None;
+    env.drain_transitions(|t: &Transition<'_>| {
+        to_agent_action(t.action, low, high, &mut scratch);
+        action.iter_mut().zip(&scratch).for_each(|(a, s)| *a = f64::from(*s));
+        if t.is_last {
+            // Nothing is executed after the end.
+            action.fill(0.0);
+        }
+        next.clear();
+        for executed in t.action_next.chunks(action_dim.max(1)) {
+            to_agent_action(executed, low, high, &mut scratch);
+            next.extend(scratch.iter().map(|&s| f64::from(s)));
+        }
+        // The padding after the executed actions stays zero.
+        let executed = (t.delay * action_dim).min(next.len());
+        next[executed..].iter_mut().for_each(|v| *v = 0.0);
+        let stored = Transition {
+            action: &action,
+            action_next: &next,
+            ..*t
+        };
+        if let Err(e) = replay.insert(stream, &stored)
+            && failure.is_none()
+        {
+            failure = Some(e);
+        }
+    });
+    failure.map_or(Ok(()), Err)
+}
+
 /// What the run's networks are built for.
 pub fn shape(meta: &CheckpointMeta) -> Shape {
     Shape {
@@ -723,6 +733,57 @@ fn next_multiple(now: u64, every: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::delay::Observability;
+
+    #[test]
+    fn stored_action_next_is_what_was_executed_under_delay() {
+        let d = 3;
+        let mut env = agent_env(
+            "toy/pendulum",
+            TaskParams::default(),
+            1,
+            &Observability::Full,
+            &DelaySpec::Constant(d),
+            5,
+        )
+        .unwrap();
+        let mut replay = Replay::new(
+            ReplayConfig {
+                capacity: 100,
+                obs_dim: 3,
+                action_dim: 1,
+                max_delay: 5,
+                streams: 1,
+            },
+            0,
+        )
+        .unwrap();
+        env.reset(Some(4));
+        let (low, high) = ([-2.0], [2.0]);
+        let mut executed = Vec::new();
+        for t in 0..30 {
+            // Torques in [-2, 2]; the agent's view is torque / 2.
+            let torque = ((t as f64) * 0.7).sin() * 2.0;
+            let step = env.step(&[torque]).unwrap();
+            // Before o_0 arrives the wrapper acts at random: read back what ran.
+            let ran = env.history().pending.last().copied().unwrap_or(torque);
+            assert!(step.random_action || (ran - torque).abs() < 1e-12);
+            executed.push(ran / 2.0);
+            store_transitions(&mut env, &mut replay, 0, &low, &high).unwrap();
+        }
+        // Every stored step k has a_k and a_k .. a_{k+d-1} in action_next.
+        let batch = replay.sample(1, 20).unwrap();
+        for step in 0..20 {
+            let k = batch.time[step] as usize;
+            assert!((f64::from(batch.action[step]) - executed[k]).abs() < 1e-6);
+            let next = batch.action_next_at(0, step);
+            for (j, a) in next.iter().enumerate() {
+                let want = if j < d { executed[k + j] } else { 0.0 };
+                assert!((f64::from(*a) - want).abs() < 1e-6, "k={k} j={j}: {a} vs {want}");
+            }
+            assert_eq!(batch.delay[step], d as u32);
+        }
+    }
 
     #[test]
     fn cadences_fall_on_multiples() {
