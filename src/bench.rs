@@ -223,10 +223,9 @@ pub fn format_delay_overhead(rows: &[DelayOverhead]) -> String {
 }
 
 /// Seconds per training update (world model, then actor and critic on
-/// imagination from every replayed state) for one preset and device.
+/// imagination) for one model configuration and device.
 #[derive(Clone, Debug, Serialize)]
 pub struct UpdateCost {
-    pub preset: String,
     pub device: String,
     pub batch: usize,
     pub seq_len: usize,
@@ -246,11 +245,10 @@ pub struct UpdateCost {
 ///
 /// [`Agent::update`]: crate::agent::Agent::update
 pub fn update_cost(
-    preset: crate::model::Preset,
+    config: &crate::model::ModelConfig,
     device: crate::model::device::DeviceKind,
     batch: usize,
     seq_len: usize,
-    horizon: usize,
     updates: usize,
 ) -> Result<UpdateCost, crate::model::device::DeviceError> {
     use crate::agent::Agent;
@@ -259,10 +257,8 @@ pub fn update_cost(
     use rand_distr::{Distribution, Normal, Uniform};
 
     let dev = device.training_device()?;
-    let config = crate::model::ModelConfig {
-        horizon,
-        ..preset.config()
-    };
+    let config = config.clone();
+    let horizon = config.horizon;
     let (obs_dim, action_dim) = (17, 6);
     let shape = crate::agent::Shape {
         obs_dim,
@@ -312,7 +308,6 @@ pub fn update_cost(
         rest[rest.len() / 2]
     };
     Ok(UpdateCost {
-        preset: preset.name().to_string(),
         device: device.name().to_string(),
         batch,
         seq_len,
@@ -322,4 +317,48 @@ pub fn update_cost(
         world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,
     })
+}
+
+/// Median seconds per policy step of `strategy` at constant delay `delay`
+/// for `batch` environments (HalfCheetah's shapes; the networks are fresh,
+/// which costs the same as trained ones).
+pub fn act_latency(
+    config: &crate::model::ModelConfig,
+    strategy: crate::strategy::Strategy,
+    delay: usize,
+    batch: usize,
+    steps: usize,
+    device: crate::model::device::DeviceKind,
+) -> Result<f64, crate::model::device::DeviceError> {
+    use crate::agent::policy::{Policy, View};
+    use crate::agent::{AgentNets, Shape};
+    let dev = device.device()?;
+    let (obs_dim, action_dim) = (17, 6);
+    let shape = Shape {
+        obs_dim,
+        action_dim,
+        strategy,
+        max_delay: delay,
+    };
+    let nets = AgentNets::new(config, shape, 0, &dev);
+    let mut policy = Policy::new(&nets, shape, strategy, &dev, batch);
+    let mut times = Vec::with_capacity(steps);
+    for t in 0..steps + 5 {
+        let k = t.saturating_sub(delay);
+        let view = View {
+            obs: vec![0.1; obs_dim],
+            obs_time: k,
+            episode_start: t == 0,
+            previous: vec![0.0; action_dim],
+            pending: vec![0.2; (t - k) * action_dim],
+        };
+        let views = vec![view; batch];
+        let start = Instant::now();
+        std::hint::black_box(policy.act(&views, crate::scenario::EvalMode::Sample));
+        if t >= 5 {
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
 }

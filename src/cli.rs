@@ -216,6 +216,31 @@ pub enum BenchCommand {
         /// Timed updates after the first (warm-up) one; the median is shown.
         #[arg(long, default_value_t = 3)]
         updates: usize,
+        /// Set the GRU state and the hidden layers to N units (the reference's
+        /// "128" model is `--presets tiny --width 128`).
+        #[arg(long, value_name = "N")]
+        width: Option<usize>,
+        /// Imagination starts: `all` (batch x seq_len, the paper's) or a
+        /// number (default: the preset's).
+        #[arg(long, value_name = "all|N")]
+        starts: Option<String>,
+    },
+    /// Seconds per policy step (acting for a batch of environments) by
+    /// strategy, delay and batch size.
+    Act {
+        #[arg(long, value_delimiter = ',', default_values_t = [String::from("tiny"), String::from("small")])]
+        presets: Vec<String>,
+        #[arg(long, value_delimiter = ',', default_values_t = [1, 4, 16])]
+        batches: Vec<usize>,
+        #[arg(long, value_delimiter = ',', default_values_t = [2, 5, 10, 20])]
+        delays: Vec<usize>,
+        /// Policy steps timed per case (after 5 warm-up steps).
+        #[arg(long, default_value_t = 50)]
+        steps: usize,
+        #[arg(long, value_name = "N")]
+        width: Option<usize>,
+        #[arg(long, default_value = "flex")]
+        device: String,
     },
     /// What the delayed-environment wrapper adds per step, at several
     /// delays, on a cheap task so that the wrapper's cost shows.

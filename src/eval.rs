@@ -338,7 +338,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         };
         checkpoint::check(dir, &meta, &expected)?;
     }
-    device.seed(crate::env::stream_seed(request.seed, 0x00e7_a1));
+    device.seed(crate::env::stream_seed(request.seed, 0x0000_e7a1));
     let shape = crate::train::shape(&meta);
     let mut policy = Policy::new(&nets, shape, strategy, &device, request.episodes);
     let seeds: Vec<u64> = (0..request.episodes as u64)

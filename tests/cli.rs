@@ -518,3 +518,83 @@ fn a_delayed_rollout_starts_from_the_given_state() {
         "{err}"
     );
 }
+
+/// A training scenario small enough to run in seconds, writing into `dir`.
+fn tiny_train_scenario(dir: &std::path::Path, strategy: &str, delay: usize) -> std::path::PathBuf {
+    let path = dir.join("tiny.ron");
+    std::fs::write(
+        &path,
+        format!(
+            "Train(name: \"tiny\", task: \"toy/pendulum\", strategy: {strategy}, delay: Constant({delay}), seed: 2,\n\
+             model: (preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, encoder_units: 16,\n\
+                     encoder_layers: 1, horizon: 4, imagination_starts: 16),\n\
+             train: (env_steps: 300, prefill: 100, envs: 2, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0),\n\
+             eval: (episodes: 2, every: 0), out_dir: {:?})\n",
+            dir.join("runs").display().to_string()
+        ),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tiny_train_scenario(tmp.path(), "Extended", 2);
+    let path = scenario.to_str().unwrap();
+    let out = stdout_of(&["train", path, "--quiet"]);
+    assert!(out.contains("finished: 300 env steps"), "{out}");
+    assert!(out.contains("evaluation return"), "{out}");
+    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let run = run_dir.to_str().unwrap();
+    // Starting it again is refused with the way out.
+    let err = stderr_of_failure(&["train", path, "--quiet"]);
+    assert!(
+        err.contains("already holds a checkpoint") && err.contains("--resume"),
+        "{err}"
+    );
+    // Resuming a finished run finishes at once.
+    let out = stdout_of(&["train", "--resume", run, "--quiet"]);
+    assert!(out.contains("finished: 300 env steps"), "{out}");
+
+    // Evaluate at a longer delay than trained: the table marks it.
+    let out = stdout_of(&[
+        "eval",
+        "--checkpoint",
+        run,
+        "--delay",
+        "4",
+        "--episodes",
+        "2",
+        "--mode",
+        "mean",
+    ]);
+    assert!(out.contains("toy/pendulum") && out.contains("extended"), "{out}");
+    assert!(out.contains("outside training"), "{out}");
+    assert!(run_dir.join("eval.csv").is_file() && run_dir.join("eval.json").is_file());
+    // Its actor reads pending actions, so it cannot act as Latent.
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--strategy", "latent"]);
+    assert!(err.contains("cannot act as latent"), "{err}");
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--strategy", "sideways"]);
+    assert!(err.contains("--strategy") && err.contains("sideways"), "{err}");
+}
+
+#[test]
+fn train_refuses_bad_input_with_a_clear_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let err = stderr_of_failure(&["train", "--resume", tmp.path().to_str().unwrap()]);
+    assert!(err.contains("no checkpoint here"), "{err}");
+    let scenario = tiny_train_scenario(tmp.path(), "Latent", 1);
+    let path = scenario.to_str().unwrap();
+    let err = stderr_of_failure(&["train", path, "--run-index", "3"]);
+    assert!(err.contains("--run-index 3: the scenario has 1 runs"), "{err}");
+    let err = stderr_of_failure(&["train", path, "--device", "tpu"]);
+    assert!(err.contains("--device"), "{err}");
+    let err = stderr_of_failure(&["eval", path]);
+    assert!(err.contains("train it with `delaylab train`"), "{err}");
+}

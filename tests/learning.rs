@@ -25,8 +25,8 @@ fn the_tiny_agent_learns_the_pendulum() {
     let tmp = tempfile::tempdir().unwrap();
     let text = format!(
         "Train(name: \"learn\", task: \"toy/pendulum\", strategy: Agnostic, seed: 1, \
-         model: (preset: \"tiny\", imagination_starts: 256, model_lr: 3e-4, actor_critic_lr: 2e-4), \
-         train: (env_steps: 6000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, \
+         model: (preset: \"tiny\"), \
+         train: (env_steps: 4000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, \
                  checkpoint_every: 0), \
          eval: (episodes: {EPISODES}, every: 0, mode: Mean), out_dir: {:?})",
         tmp.path().display().to_string()

@@ -23,7 +23,7 @@ fn train_jobs(s: &Scenario) -> Vec<&TrainJob> {
     s.runs
         .iter()
         .map(|r| match &r.job {
-            Job::Train(t) => t,
+            Job::Train(t) => &**t,
             Job::Eval(_) => panic!("{}: an evaluation run", s.name),
         })
         .collect()

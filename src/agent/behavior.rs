@@ -383,8 +383,8 @@ mod tests {
         let deter = |s: &LatentState| s.deter.clone().into_data();
         // s_1 and s_2 follow from the real pending actions (the GRU state
         // is deterministic given the previous state and the action).
-        for j in 0..d {
-            let want = world_model.rssm.img_step(&imagined.states[j], pending[j].clone());
+        for (j, action) in pending.iter().enumerate() {
+            let want = world_model.rssm.img_step(&imagined.states[j], action.clone());
             assert_eq!(deter(&imagined.states[j + 1]), deter(&want), "step {j}");
         }
         // The decision made in s_j is executed d steps later, in s_{j+d};

@@ -516,10 +516,9 @@ mod tests {
         };
         // Row s * B + i is step s of sequence i; one prior step with a_k.
         let (b, t) = (2, 5);
-        for step in 0..t {
+        for (step, post) in posts.iter().enumerate().take(t) {
             for seq in 0..b {
                 let row = step * b + seq;
-                let post = &posts[step];
                 let one = |x: &Tensor<2>| x.clone().slice([seq..seq + 1, 0..x.dims()[1]]);
                 let previous = LatentState {
                     deter: one(&post.deter),

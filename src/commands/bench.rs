@@ -14,34 +14,105 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             seq_len,
             horizon,
             updates,
+            width,
+            starts,
         } => {
             anyhow::ensure!(
                 batch > 0 && seq_len > 0 && horizon > 0,
                 "--batch, --seq-len and --horizon must be at least 1"
             );
+            let starts = match starts.as_deref() {
+                None => None,
+                Some("all") => Some(None),
+                Some(n) => Some(Some(n.parse::<usize>().ok().filter(|&n| n > 0).with_context(|| {
+                    format!("--starts: expected `all` or a positive number, got `{n}`")
+                })?)),
+            };
             writeln!(
                 out,
-                "{:<7} {:<8} {:>10} {:>13} {:>11} {:>10} {:>12}",
-                "preset", "device", "shape", "wm params", "s/update", "of it wm", "first (s)"
+                "{:<12} {:<8} {:>10} {:>7} {:>13} {:>11} {:>10} {:>12}",
+                "model", "device", "shape", "starts", "wm params", "s/update", "of it wm", "first (s)"
             )?;
             for preset in &presets {
                 let preset: delaylab::model::Preset =
                     preset.parse().map_err(anyhow::Error::msg).context("--presets")?;
+                let mut config = preset.config();
+                config.horizon = horizon;
+                let mut label = preset.name().to_string();
+                if let Some(w) = width {
+                    anyhow::ensure!(w > 0, "--width must be at least 1");
+                    config.deter = w;
+                    config.units = w;
+                    label = format!("{label}-{w}");
+                }
+                if let Some(s) = starts {
+                    config.imagination_starts = s;
+                }
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
-                    let cost = bench::update_cost(preset, device, batch, seq_len, horizon, updates)?;
+                    let cost = bench::update_cost(&config, device, batch, seq_len, updates)?;
+                    let starts = config
+                        .imagination_starts
+                        .map_or(batch * seq_len, |k| k.min(batch * seq_len));
                     writeln!(
                         out,
-                        "{:<7} {:<8} {:>10} {:>13} {:>11.3} {:>10.3} {:>12.3}",
-                        cost.preset,
+                        "{:<12} {:<8} {:>10} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
+                        label,
                         cost.device,
                         format!("{batch}x{seq_len}+{horizon}"),
+                        starts,
                         cost.world_model_params,
                         cost.seconds,
                         cost.world_model_seconds,
                         cost.first_seconds
                     )?;
                     out.flush()?;
+                }
+            }
+            Ok(())
+        }
+        BenchCommand::Act {
+            presets,
+            batches,
+            delays,
+            steps,
+            width,
+            device,
+        } => {
+            anyhow::ensure!(steps > 0, "--steps must be at least 1");
+            anyhow::ensure!(batches.iter().all(|&b| b > 0), "--batches must be at least 1");
+            let device: delaylab::model::device::DeviceKind = device.parse().context("--device")?;
+            writeln!(
+                out,
+                "{:<12} {:<11} {:>6} {:>6} {:>12}",
+                "model", "strategy", "delay", "batch", "ms / step"
+            )?;
+            for preset in &presets {
+                let preset: delaylab::model::Preset =
+                    preset.parse().map_err(anyhow::Error::msg).context("--presets")?;
+                let mut config = preset.config();
+                let mut label = preset.name().to_string();
+                if let Some(w) = width {
+                    config.deter = w;
+                    config.units = w;
+                    label = format!("{label}-{w}");
+                }
+                for strategy in delaylab::strategy::Strategy::ALL {
+                    for &delay in &delays {
+                        for &batch in &batches {
+                            let seconds = bench::act_latency(&config, strategy, delay, batch, steps, device)?;
+                            writeln!(
+                                out,
+                                "{:<12} {:<11} {:>6} {:>6} {:>12.3}",
+                                label,
+                                strategy.name(),
+                                delay,
+                                batch,
+                                seconds * 1e3
+                            )?;
+                            out.flush()?;
+                        }
+                    }
                 }
             }
             Ok(())

@@ -122,7 +122,9 @@ fn spinner(message: &str) -> ProgressBar {
 /// the mean over its evaluations (seeds) +- the standard error (over the
 /// seeds' means when there are several, else over the episodes).
 pub fn format_table(results: &[EvalResult]) -> String {
-    let mut groups: Vec<((String, String, Strategy, String), Vec<&EvalResult>)> = Vec::new();
+    /// (task, delay, strategy, observability)
+    type Key = (String, String, Strategy, String);
+    let mut groups: Vec<(Key, Vec<&EvalResult>)> = Vec::new();
     for r in results {
         let key = (r.task.clone(), r.delay.clone(), r.strategy, r.observability.clone());
         match groups.iter_mut().find(|(k, _)| *k == key) {

@@ -58,8 +58,10 @@ impl Default for ModelConfig {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Preset {
-    /// For CPUs: small enough to learn cartpole-balance in tens of minutes
-    /// on 2 cores (sizes to be confirmed by the learning benchmark).
+    /// For CPUs: deter 64, units 64, 8 x 8 latents, a 2 x 64 encoder,
+    /// imagination from 128 starts, learning rates 3e-4 (model) and 1e-4
+    /// (actor and critic); it learns the pendulum in a few minutes and
+    /// cartpole-balance in tens of minutes on 2 cores.
     Tiny,
     /// The paper's model (deter 512, units 512, 2 layers; encoder 5 x 1024).
     Small,
@@ -81,11 +83,12 @@ impl Preset {
 
     pub fn config(self) -> ModelConfig {
         let (deter, units, layers, cnn_depth, encoder_units, encoder_layers, stoch) = match self {
-            Preset::Tiny => (128, 128, 2, 16, 128, 2, 16),
+            Preset::Tiny => (64, 64, 2, 16, 64, 2, 8),
             Preset::Small => (512, 512, 2, 32, 1024, 5, 32),
             Preset::Medium => (1024, 640, 3, 48, 1024, 5, 32),
             Preset::Large => (2048, 768, 4, 64, 1024, 5, 32),
         };
+        let cpu = self == Preset::Tiny;
         ModelConfig {
             deter,
             units,
@@ -101,16 +104,19 @@ impl Preset {
             kl_dynamics_scale: 0.5,
             kl_representation_scale: 0.1,
             horizon: 15,
-            imagination_starts: None,
+            // A CPU can afford few updates: tiny imagines from 128 of the
+            // 1024 replayed states and steps 3x larger (docs/performance.md,
+            // the learning benchmark).
+            imagination_starts: cpu.then_some(128),
             gamma: 1.0 - 1.0 / 333.0,
             lambda: 0.95,
             actor_entropy: 3e-4,
             return_ema_decay: 0.99,
             slow_critic_mix: 0.02,
-            model_lr: 1e-4,
+            model_lr: if cpu { 3e-4 } else { 1e-4 },
             model_eps: 1e-8,
             model_clip: 1000.0,
-            actor_critic_lr: 3e-5,
+            actor_critic_lr: if cpu { 1e-4 } else { 3e-5 },
             actor_critic_eps: 1e-5,
             actor_critic_clip: 100.0,
         }

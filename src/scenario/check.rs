@@ -166,7 +166,7 @@ impl Checker<'_> {
             observability: f.observability.clone(),
             seed: f.seed,
             eval,
-            job: Job::Train(job),
+            job: Job::Train(Box::new(job)),
         };
         Some(Scenario {
             path: self.path.to_path_buf(),
@@ -244,7 +244,7 @@ impl Checker<'_> {
                                 observability: observability.clone(),
                                 seed,
                                 eval: eval.clone(),
-                                job: Job::Train(job),
+                                job: Job::Train(Box::new(job)),
                             });
                         }
                     }
@@ -624,7 +624,8 @@ impl Checker<'_> {
             c.imagination_starts = Some(starts);
         }
         // (name, value, slot, lowest, highest, whether the lowest is allowed)
-        let reals: [(&str, Option<f64>, &mut f64, f64, f64, bool); 15] = [
+        type Real<'a> = (&'static str, Option<f64>, &'a mut f64, f64, f64, bool);
+        let reals: [Real<'_>; 15] = [
             ("unimix", m.unimix, &mut c.unimix, 0.0, 1.0, true),
             ("free_bits", m.free_bits, &mut c.free_bits, 0.0, 1e3, true),
             (

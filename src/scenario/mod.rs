@@ -130,7 +130,7 @@ pub struct Run {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Job {
-    Train(TrainJob),
+    Train(Box<TrainJob>),
     Eval(EvalJob),
 }
 

@@ -154,7 +154,7 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
         .runs
         .iter()
         .filter_map(|r| match &r.job {
-            Job::Train(t) => Some((r, t)),
+            Job::Train(t) => Some((r, &**t)),
             Job::Eval(_) => None,
         })
         .collect();
