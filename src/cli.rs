@@ -36,6 +36,49 @@ pub enum Command {
     /// Evaluate trained checkpoints: one with --checkpoint, or the grid of an
     /// Eval scenario file. Prints a table and writes CSV and JSON.
     Eval(EvalArgs),
+    /// Run a study's training runs (or a subset: --run-index, --shard), a
+    /// few at a time; finished runs are skipped and interrupted ones resume
+    /// from their checkpoints.
+    Study(StudyArgs),
+    /// Gather finished runs into the paper's tables (raw and normalised) and
+    /// figures (learning curves, return against delay, return against the
+    /// masked fraction), as Markdown, CSV and SVG.
+    Report {
+        /// Run directories, or folders holding them (searched recursively).
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Where the report goes.
+        #[arg(long, default_value = "report")]
+        out: PathBuf,
+        /// Random-policy episodes per task for the normalisation.
+        #[arg(long, default_value_t = 10)]
+        random_episodes: usize,
+    },
+}
+
+#[derive(Debug, Args)]
+pub struct StudyArgs {
+    /// The scenario file (RON): a Study (or a Train) file.
+    pub scenario: PathBuf,
+    /// Run only run I (as `delaylab scenario check` numbers them).
+    #[arg(long, value_name = "I", conflicts_with = "shard")]
+    pub run_index: Option<usize>,
+    /// Run shard I of N: the runs whose index is I modulo N (I from 0), for
+    /// job arrays.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
+    /// Runs trained at the same time (threads).
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// flex (default), ndarray, cuda or wgpu.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
+    /// Do not save replay buffers with checkpoints.
+    #[arg(long)]
+    pub no_replay: bool,
+    /// List what would run, and what is finished, without training.
+    #[arg(long)]
+    pub dry_run: bool,
 }
 
 #[derive(Debug, Args)]

@@ -13,6 +13,7 @@ pub mod eval;
 pub mod input;
 pub mod model;
 pub mod replay;
+pub mod report;
 pub mod scenario;
 pub mod strategy;
 pub mod train;

@@ -598,3 +598,55 @@ fn train_refuses_bad_input_with_a_clear_message() {
     let err = stderr_of_failure(&["eval", path]);
     assert!(err.contains("train it with `delaylab train`"), "{err}");
 }
+
+#[test]
+fn a_study_runs_skips_what_is_finished_and_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("study.ron");
+    std::fs::write(
+        &path,
+        format!(
+            "Study(name: \"s\", tasks: [\"toy/pendulum\"], strategies: [Latent, Memoryless], delays: [Constant(0), Constant(2)],\n\
+             seeds: [1],\n\
+             model: (preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, encoder_units: 16,\n\
+                     encoder_layers: 1, horizon: 4, imagination_starts: 16),\n\
+             train: (env_steps: 200, prefill: 100, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0),\n\
+             eval: (episodes: 2, every: 100), out_dir: {:?})\n",
+            tmp.path().join("runs").display().to_string()
+        ),
+    )
+    .unwrap();
+    let study = path.to_str().unwrap();
+    let out = stdout_of(&["study", study, "--shard", "1/2", "--dry-run"]);
+    assert!(out.contains("2 of 4 runs selected, 0 finished, 2 to train"), "{out}");
+    let out = stdout_of(&["study", study, "--jobs", "2"]);
+    assert!(out.contains("4 of 4 runs selected, 0 finished, 4 to train"), "{out}");
+    assert_eq!(out.matches("200 env steps").count(), 4, "{out}");
+    let out = stdout_of(&["study", study]);
+    assert!(out.contains("4 finished, 0 to train"), "{out}");
+    let err = stderr_of_failure(&["study", study, "--shard", "2/2"]);
+    assert!(err.contains("expected I/N"), "{err}");
+
+    let report_dir = tmp.path().join("report");
+    let out = stdout_of(&[
+        "report",
+        tmp.path().join("runs").to_str().unwrap(),
+        "--out",
+        report_dir.to_str().unwrap(),
+        "--random-episodes",
+        "2",
+    ]);
+    assert!(out.contains("| toy/pendulum | 2 | latent | full |"), "{out}");
+    assert!(out.contains("4 runs"), "{out}");
+    for file in [
+        "report.md",
+        "runs.csv",
+        "curves-toy-pendulum.svg",
+        "delay-toy-pendulum.svg",
+    ] {
+        let text = std::fs::read_to_string(report_dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(!text.is_empty());
+    }
+    let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
+    assert!(err.contains("not a directory"), "{err}");
+}

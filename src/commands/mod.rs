@@ -3,7 +3,9 @@
 mod bench;
 mod env;
 mod eval;
+mod report;
 mod scenario;
+mod study;
 mod train;
 
 use std::io::{self, Write};
@@ -19,6 +21,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Scenario(command) => scenario::run(command, &mut out),
         Command::Train(args) => train::run(args, &mut out),
         Command::Eval(args) => eval::run(args, &mut out),
+        Command::Study(args) => study::run(args, &mut out),
+        Command::Report {
+            dirs,
+            out: dir,
+            random_episodes,
+        } => report::run(&dirs, &dir, random_episodes, &mut out),
     }
     .and_then(|()| Ok(out.flush()?));
     match result {

@@ -1,0 +1,132 @@
+//! `delaylab report`: tables and figures from finished runs.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use delaylab::delay::{DelaySpec, Observability, agent_env};
+use delaylab::env::TaskRng;
+use delaylab::eval::{Chooser, mean_std, run_episodes};
+use delaylab::report;
+use rand::SeedableRng;
+
+pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut impl Write) -> anyhow::Result<()> {
+    for dir in dirs {
+        anyhow::ensure!(dir.is_dir(), "{}: not a directory", dir.display());
+    }
+    let runs = report::find_runs(dirs);
+    anyhow::ensure!(
+        !runs.is_empty(),
+        "no checkpoints (checkpoint/meta.ron) under {}",
+        dirs.iter()
+            .map(|d| d.display().to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let mut tasks: Vec<(String, usize)> = runs
+        .iter()
+        .map(|r| (r.meta.task.clone(), r.meta.action_repeat))
+        .collect();
+    tasks.sort();
+    tasks.dedup_by(|a, b| a.0 == b.0);
+    let mut random = BTreeMap::new();
+    if random_episodes > 0 {
+        for (task, repeat) in &tasks {
+            random.insert(task.clone(), random_return(task, *repeat, random_episodes)?);
+        }
+    }
+    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    let mut markdown = report::markdown(&runs, &random);
+    if !random.is_empty() {
+        markdown.push_str("\nRandom policy (mean return):\n\n");
+        for (task, value) in &random {
+            markdown.push_str(&format!("- {task}: {value:.1}\n"));
+        }
+    }
+    let mut figures = Vec::new();
+    for (task, _) in &tasks {
+        let slug = task.replace(['/', ' '], "-");
+        let mut write_chart = |name: String, svg: String| -> anyhow::Result<()> {
+            let path = out_dir.join(&name);
+            std::fs::write(&path, svg).with_context(|| format!("cannot write {}", path.display()))?;
+            figures.push(name);
+            Ok(())
+        };
+        let curves = report::curves(&runs, task);
+        if !curves.is_empty() {
+            let svg = report::line_chart(
+                &format!("{task}: learning curves"),
+                "env steps",
+                "evaluation return",
+                &curves,
+            );
+            write_chart(format!("curves-{slug}.svg"), svg)?;
+        }
+        let by_delay = report::against(&runs, task, report::constant_delay);
+        if by_delay.iter().any(|s| s.points.len() > 1) {
+            let svg = report::line_chart(
+                &format!("{task}: return against delay"),
+                "delay (steps)",
+                "final return",
+                &by_delay,
+            );
+            write_chart(format!("delay-{slug}.svg"), svg)?;
+        }
+        let by_rho = report::against(&runs, task, report::masked_fraction);
+        if runs
+            .iter()
+            .any(|r| r.meta.task == *task && matches!(r.meta.observability, Observability::VelocityMask { .. }))
+        {
+            let svg = report::line_chart(
+                &format!("{task}: return against masked fraction"),
+                "rho",
+                "final return",
+                &by_rho,
+            );
+            write_chart(format!("masking-{slug}.svg"), svg)?;
+        }
+    }
+    if !figures.is_empty() {
+        markdown.push_str("\nFigures:\n\n");
+        for f in &figures {
+            markdown.push_str(&format!("![{f}]({f})\n"));
+        }
+    }
+    let md_path = out_dir.join("report.md");
+    std::fs::write(&md_path, &markdown).with_context(|| format!("cannot write {}", md_path.display()))?;
+    let csv_path = out_dir.join("runs.csv");
+    std::fs::write(&csv_path, report::csv(&runs)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+    write!(out, "{markdown}")?;
+    writeln!(
+        out,
+        "\n{} runs; wrote {}, {} and {} figures in {}",
+        runs.len(),
+        md_path.display(),
+        csv_path.display(),
+        figures.len(),
+        out_dir.display()
+    )?;
+    Ok(())
+}
+
+/// The random policy's mean return on `task` (undelayed: delay does not
+/// change what random actions earn).
+fn random_return(task: &str, action_repeat: usize, episodes: usize) -> anyhow::Result<f64> {
+    let mut envs = (0..episodes)
+        .map(|_| {
+            agent_env(
+                task,
+                Default::default(),
+                action_repeat,
+                &Observability::Full,
+                &DelaySpec::Constant(0),
+                0,
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let seeds: Vec<u64> = (0..episodes as u64).collect();
+    let mut rng = TaskRng::seed_from_u64(0);
+    let results = run_episodes(&mut envs, &seeds, Chooser::Random { rng: &mut rng })?;
+    Ok(mean_std(&results.iter().map(|e| e.total_reward).collect::<Vec<_>>()).0)
+}
