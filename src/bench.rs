@@ -286,6 +286,8 @@ pub fn update_cost(
             is_first: (0..steps).map(|i| f32::from(u8::from(i % seq_len == 0))).collect(),
             is_last: vec![0.0; steps],
             is_terminal: vec![0.0; steps],
+            delay: vec![0; steps],
+            time: (0..steps as u64).collect(),
             ..Batch::default()
         };
         // The world model's share: its loss, backward pass and clipping.

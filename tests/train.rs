@@ -173,3 +173,59 @@ fn unsupported_runs_are_refused_with_the_reason() {
         .to_string();
     assert!(err.contains("discrete actions"), "{err}");
 }
+
+#[test]
+fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
+    use delaylab::delay::DelaySpec;
+    use delaylab::eval::{EvalRequest, evaluate_checkpoint};
+    use delaylab::model::device::DeviceKind;
+    use delaylab::scenario::EvalMode;
+    use delaylab::strategy::Strategy;
+
+    let tmp = tempfile::tempdir().unwrap();
+    for strategy in Strategy::ALL {
+        let text = format!(
+            "Train(name: \"{}\", task: \"toy/pendulum\", strategy: {strategy:?}, delay: Constant(3), seed: 1, \
+             model: {SMALL_MODEL}, \
+             train: (env_steps: 300, prefill: 100, envs: 2, batch: 4, seq_len: 8, train_ratio: 16, checkpoint_every: 0), \
+             eval: (episodes: 2, every: 0), out_dir: {:?})",
+            strategy.name(),
+            tmp.path().display().to_string()
+        );
+        let s = scenario::parse(&text, &tmp.path().join("s.ron")).unwrap();
+        let run = &s.runs[0];
+        let mut trainer = Trainer::new(run, None, strategy.name(), TrainOptions::default()).unwrap();
+        let summary = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+        assert_eq!(summary.env_steps, 300, "{strategy:?}");
+        drop(trainer);
+        let ckpt = run.dir.join(CHECKPOINT_DIR);
+        let meta = checkpoint::read_meta(&ckpt).unwrap();
+        assert_eq!(meta.strategy, strategy);
+        // Agnostic trains undelayed and is evaluated at the run's delay.
+        let trained_at = if strategy == Strategy::Agnostic { 0 } else { 3 };
+        assert_eq!(meta.train_delay, DelaySpec::Constant(trained_at));
+        assert_eq!(meta.eval_delay, DelaySpec::Constant(3));
+        for delay in [3, 6] {
+            let request = EvalRequest {
+                delay: DelaySpec::Constant(delay),
+                strategy: None,
+                observability: None,
+                episodes: 2,
+                mode: EvalMode::Sample,
+                seed: 9,
+                device: DeviceKind::Flex,
+            };
+            let result = evaluate_checkpoint(&ckpt, &request).unwrap();
+            assert_eq!(result.returns.len(), 2);
+            assert!(
+                result.mean_return.is_finite() && result.mean_return < 0.0,
+                "{strategy:?}"
+            );
+            let outside = match strategy {
+                Strategy::Agnostic => false,
+                _ => delay != 3,
+            };
+            assert_eq!(result.outside_training, outside, "{strategy:?} at {delay}");
+        }
+    }
+}

@@ -362,8 +362,10 @@ impl Agent {
         let next_width = batch.max_delay * action_dim;
         let needs_actions = self.shape.strategy != Strategy::Agnostic && batch.max_delay > 0;
         let mut pending = needs_actions.then(|| time_major(&batch.action_next, next_width));
-        let delays: Vec<f32> = batch.delay.iter().map(|&d| d as f32).collect();
-        let mut delays = time_major(&delays, 1);
+        let mut delays = (self.shape.strategy == Strategy::Latent).then(|| {
+            let delays: Vec<f32> = batch.delay.iter().map(|&d| d as f32).collect();
+            time_major(&delays, 1)
+        });
         if let Some(k) = self.config.imagination_starts.filter(|&k| k < n) {
             let picked: Vec<i64> = index::sample(&mut self.rng, n, k)
                 .into_iter()
@@ -377,7 +379,7 @@ impl Agent {
             };
             continues = continues.select(0, rows.clone());
             pending = pending.map(|p| p.select(0, rows.clone()));
-            delays = delays.select(0, rows);
+            delays = delays.map(|d| d.select(0, rows));
         }
         let split = |pending: Tensor<2>, d: usize| -> Vec<Tensor<2>> {
             let rows = pending.dims()[0];
@@ -385,8 +387,8 @@ impl Agent {
                 .map(|i| pending.clone().slice([0..rows, i * action_dim..(i + 1) * action_dim]))
                 .collect()
         };
-        let imagination = match (self.shape.strategy, pending) {
-            (Strategy::Latent, Some(pending)) => {
+        let imagination = match (self.shape.strategy, pending, delays) {
+            (Strategy::Latent, Some(pending), Some(delays)) => {
                 let world_model = self.nets.world_model.clone().no_grad();
                 let longest = batch.delay.iter().copied().max().unwrap_or(0) as usize;
                 let mut state = start;
@@ -398,7 +400,7 @@ impl Agent {
                 }
                 Imagination::From(state.detach())
             }
-            (Strategy::Extended | Strategy::Memoryless, Some(pending)) => Imagination::Ahead {
+            (Strategy::Extended | Strategy::Memoryless, Some(pending), _) => Imagination::Ahead {
                 start,
                 pending: split(pending, self.train_delay.min(batch.max_delay)),
                 extended_pad: (self.shape.strategy == Strategy::Extended).then_some(next_width),
