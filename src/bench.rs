@@ -244,8 +244,13 @@ pub struct UpdateCost {
 /// HalfCheetah's shapes (17 observations, 6 actions).
 ///
 /// [`Agent::update`]: crate::agent::Agent::update
+/// `strategy` trains at constant delay `delay` (Extended and Memoryless
+/// imagine H + d steps; Latent rolls d prior steps first).
+#[allow(clippy::too_many_arguments)]
 pub fn update_cost(
     config: &crate::model::ModelConfig,
+    strategy: crate::strategy::Strategy,
+    delay: usize,
     device: crate::model::device::DeviceKind,
     batch: usize,
     seq_len: usize,
@@ -263,10 +268,10 @@ pub fn update_cost(
     let shape = crate::agent::Shape {
         obs_dim,
         action_dim,
-        strategy: crate::strategy::Strategy::Agnostic,
-        max_delay: 0,
+        strategy,
+        max_delay: delay,
     };
-    let mut agent = Agent::new(config, shape, 0, 0, &dev);
+    let mut agent = Agent::new(config, shape, delay, 0, &dev);
     let mut rng = TaskRng::seed_from_u64(0);
     let normal = Normal::new(0.0f32, 1.0).expect("valid");
     let uniform = Uniform::new_inclusive(-1.0f32, 1.0).expect("valid");
@@ -279,14 +284,17 @@ pub fn update_cost(
             seq_len,
             obs_dim,
             action_dim,
-            max_delay: 0,
             obs: (0..steps * obs_dim).map(|_| normal.sample(&mut rng)).collect(),
             action: (0..steps * action_dim).map(|_| uniform.sample(&mut rng)).collect(),
             reward: (0..steps).map(|_| normal.sample(&mut rng)).collect(),
             is_first: (0..steps).map(|i| f32::from(u8::from(i % seq_len == 0))).collect(),
             is_last: vec![0.0; steps],
             is_terminal: vec![0.0; steps],
-            delay: vec![0; steps],
+            max_delay: delay,
+            action_next: (0..steps * delay * action_dim)
+                .map(|_| uniform.sample(&mut rng))
+                .collect(),
+            delay: vec![delay as u32; steps],
             time: (0..steps as u64).collect(),
             ..Batch::default()
         };

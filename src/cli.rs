@@ -43,6 +43,14 @@ pub enum Command {
     /// Gather finished runs into the paper's tables (raw and normalised) and
     /// figures (learning curves, return against delay, return against the
     /// masked fraction), as Markdown, CSV and SVG.
+    /// The command language at a prompt (history, Tab completion); with a
+    /// pipe or file on standard input it runs the lines as a script and
+    /// exits non-zero at the first failed command.
+    Repl {
+        /// flex (default), ndarray, cuda or wgpu.
+        #[arg(long, default_value = "flex")]
+        device: String,
+    },
     Report {
         /// Run directories, or folders holding them (searched recursively).
         #[arg(required = true)]
@@ -267,6 +275,13 @@ pub enum BenchCommand {
         /// number (default: the preset's).
         #[arg(long, value_name = "all|N")]
         starts: Option<String>,
+        /// The strategy trained (Extended and Memoryless imagine
+        /// horizon + delay steps; the reference's figures are Extended at d = 5).
+        #[arg(long, default_value = "agnostic")]
+        strategy: String,
+        /// The constant training delay.
+        #[arg(long, default_value_t = 0)]
+        delay: usize,
     },
     /// Seconds per policy step (acting for a batch of environments) by
     /// strategy, delay and batch size.

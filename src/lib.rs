@@ -7,14 +7,17 @@
 pub mod agent;
 pub mod bench;
 pub mod checkpoint;
+pub mod command;
 pub mod delay;
 pub mod env;
 pub mod eval;
 pub mod input;
 pub mod model;
+pub mod repl;
 pub mod replay;
 pub mod report;
 pub mod scenario;
+pub mod session;
 pub mod strategy;
 pub mod train;
 

@@ -650,3 +650,47 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
     let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(err.contains("not a directory"), "{err}");
 }
+
+fn repl_script(script: &str) -> std::process::Output {
+    delaylab().arg("repl").write_stdin(script.to_string()).output().unwrap()
+}
+
+#[test]
+fn repl_scripts_steer_a_live_session_and_stop_at_the_first_failure() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tiny_train_scenario(tmp.path(), "Latent", 2);
+    stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let script = format!(
+        "# a comment\nload {}\nstep 3\ndelay 5\nstep 10\nstrategy memoryless\nmode mean\nrun 1\nshow\neval 2\nwait\nsessions\nquit\n",
+        run_dir.display()
+    );
+    let output = repl_script(&script);
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("strategy latent, trained at delay 2"), "{stdout}");
+    assert!(stdout.contains("t 3 (sees o_1)"), "{stdout}");
+    // The delay changed on the fly: at t = 13 the agent sees o_8.
+    assert!(stdout.contains("t 13 (sees o_8)"), "{stdout}");
+    assert!(stdout.contains("strategy memoryless (a new episode)"), "{stdout}");
+    assert!(stdout.contains("1 episodes:"), "{stdout}");
+    assert!(stdout.contains("session 1: Finished(\"return"), "{stdout}");
+
+    // A failing command ends the script with its line and a failure status.
+    let output = repl_script("help\ndelay 3\nstep\n");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(stderr.contains("line 3: no checkpoint loaded"), "{stderr}");
+    let output = repl_script("stpe 3\n");
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(stderr.contains("line 1: unknown command `stpe`"), "{stderr}");
+}

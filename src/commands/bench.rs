@@ -16,7 +16,11 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             updates,
             width,
             starts,
+            strategy,
+            delay,
         } => {
+            let strategy: delaylab::strategy::Strategy =
+                strategy.parse().map_err(anyhow::Error::msg).context("--strategy")?;
             anyhow::ensure!(
                 batch > 0 && seq_len > 0 && horizon > 0,
                 "--batch, --seq-len and --horizon must be at least 1"
@@ -48,9 +52,13 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 if let Some(s) = starts {
                     config.imagination_starts = s;
                 }
+                let extended_like = matches!(
+                    strategy,
+                    delaylab::strategy::Strategy::Extended | delaylab::strategy::Strategy::Memoryless
+                );
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
-                    let cost = bench::update_cost(&config, device, batch, seq_len, updates)?;
+                    let cost = bench::update_cost(&config, strategy, delay, device, batch, seq_len, updates)?;
                     let starts = config
                         .imagination_starts
                         .map_or(batch * seq_len, |k| k.min(batch * seq_len));
@@ -59,7 +67,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                         "{:<12} {:<8} {:>10} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
                         label,
                         cost.device,
-                        format!("{batch}x{seq_len}+{horizon}"),
+                        format!("{batch}x{seq_len}+{}", horizon + if extended_like { delay } else { 0 }),
                         starts,
                         cost.world_model_params,
                         cost.seconds,

@@ -22,6 +22,18 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => train::run(args, &mut out),
         Command::Eval(args) => eval::run(args, &mut out),
         Command::Study(args) => study::run(args, &mut out),
+        Command::Repl { device } => {
+            use std::io::IsTerminal;
+            let device = anyhow::Context::context(device.parse(), "--device")?;
+            let mut workspace = delaylab::session::Workspace::new(device)?;
+            if io::stdin().is_terminal() {
+                delaylab::repl::run_interactive(&mut workspace, &mut out).map_err(anyhow::Error::from)
+            } else {
+                let result = delaylab::repl::run_script(&mut workspace, io::stdin().lock(), &mut out);
+                let _ = out.flush();
+                result.map_err(anyhow::Error::from)
+            }
+        }
         Command::Report {
             dirs,
             out: dir,

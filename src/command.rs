@@ -1,0 +1,265 @@
+//! The one command language of the REPL (and the TUI's prompt): a line is
+//! a command name and its arguments, separated by spaces; `#` starts a
+//! comment.
+
+use std::fmt;
+use std::path::PathBuf;
+
+use crate::scenario::EvalMode;
+use crate::strategy::Strategy;
+
+/// Every command with a one-line description, for `help` and completion.
+pub const COMMANDS: [(&str, &str); 15] = [
+    (
+        "load",
+        "load DIR: load a checkpoint (a run directory or its checkpoint/)",
+    ),
+    (
+        "delay",
+        "delay D: observations arrive D steps late from the next step on",
+    ),
+    (
+        "strategy",
+        "strategy NAME: act as extended, memoryless, latent or agnostic",
+    ),
+    ("mode", "mode sample|mean: sample actions or take the policy's mean"),
+    ("reset", "reset [SEED]: start a new episode"),
+    ("step", "step [N]: take N steps of the live episode (default 1)"),
+    ("run", "run N: play N whole episodes and print their returns"),
+    (
+        "show",
+        "show: what the agent sees beside the truth, and the session's settings",
+    ),
+    (
+        "eval",
+        "eval [EPISODES]: evaluate the checkpoint at the current delay and strategy, in the background",
+    ),
+    ("train", "train SCENARIO: train a scenario's runs in the background"),
+    ("sessions", "sessions: the background sessions and their state"),
+    ("wait", "wait [ID]: wait until session ID (default: all) has ended"),
+    (
+        "cancel",
+        "cancel ID: stop session ID (a training run saves a checkpoint first)",
+    ),
+    ("help", "help: this list"),
+    ("quit", "quit: leave (running sessions are cancelled cleanly)"),
+];
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum Command {
+    Load(PathBuf),
+    Delay(usize),
+    Strategy(Strategy),
+    Mode(EvalMode),
+    Reset(Option<u64>),
+    Step(usize),
+    Run(usize),
+    Show,
+    Eval(Option<usize>),
+    Train(PathBuf),
+    Sessions,
+    Wait(Option<usize>),
+    Cancel(usize),
+    Help,
+    Quit,
+}
+
+/// A line that is not a command, with what was expected.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub struct CommandError {
+    pub message: String,
+}
+
+impl fmt::Display for CommandError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+fn error(message: impl Into<String>) -> CommandError {
+    CommandError {
+        message: message.into(),
+    }
+}
+
+fn usage(name: &str) -> String {
+    COMMANDS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map_or_else(String::new, |(_, text)| format!(" (usage: {text})"))
+}
+
+fn number<T: std::str::FromStr>(name: &str, what: &str, text: &str) -> Result<T, CommandError> {
+    text.parse()
+        .map_err(|_| error(format!("{name}: `{text}` is not a {what}{}", usage(name))))
+}
+
+/// Parses one line; `Ok(None)` for a blank line or a comment.
+pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
+    let line = line.split('#').next().unwrap_or("").trim();
+    let mut words = line.split_whitespace();
+    let Some(name) = words.next() else {
+        return Ok(None);
+    };
+    let args: Vec<&str> = words.collect();
+    let arity = |min: usize, max: usize| {
+        if args.len() < min || args.len() > max {
+            let expected = if min == max {
+                format!("{min}")
+            } else {
+                format!("{min} to {max}")
+            };
+            Err(error(format!(
+                "{name} takes {expected} argument{}, got {}{}",
+                if max == 1 { "" } else { "s" },
+                args.len(),
+                usage(name)
+            )))
+        } else {
+            Ok(())
+        }
+    };
+    let command = match name {
+        "load" => {
+            arity(1, 1)?;
+            Command::Load(PathBuf::from(args[0]))
+        }
+        "delay" => {
+            arity(1, 1)?;
+            let d: usize = number(name, "delay (a whole number of steps)", args[0])?;
+            if d > crate::delay::MAX_DELAY {
+                return Err(error(format!(
+                    "delay: {d} exceeds the maximum delay {}",
+                    crate::delay::MAX_DELAY
+                )));
+            }
+            Command::Delay(d)
+        }
+        "strategy" => {
+            arity(1, 1)?;
+            Command::Strategy(
+                args[0]
+                    .parse()
+                    .map_err(|e: crate::strategy::UnknownStrategy| error(format!("strategy: {e}")))?,
+            )
+        }
+        "mode" => {
+            arity(1, 1)?;
+            Command::Mode(match args[0] {
+                "sample" => EvalMode::Sample,
+                "mean" => EvalMode::Mean,
+                other => return Err(error(format!("mode: `{other}`: expected sample or mean"))),
+            })
+        }
+        "reset" => {
+            arity(0, 1)?;
+            Command::Reset(args.first().map(|s| number(name, "seed", s)).transpose()?)
+        }
+        "step" => {
+            arity(0, 1)?;
+            Command::Step(args.first().map_or(Ok(1), |s| number(name, "number of steps", s))?)
+        }
+        "run" => {
+            arity(1, 1)?;
+            Command::Run(number(name, "number of episodes", args[0])?)
+        }
+        "show" => {
+            arity(0, 0)?;
+            Command::Show
+        }
+        "eval" => {
+            arity(0, 1)?;
+            Command::Eval(
+                args.first()
+                    .map(|s| number(name, "number of episodes", s))
+                    .transpose()?,
+            )
+        }
+        "train" => {
+            arity(1, 1)?;
+            Command::Train(PathBuf::from(args[0]))
+        }
+        "sessions" => {
+            arity(0, 0)?;
+            Command::Sessions
+        }
+        "wait" => {
+            arity(0, 1)?;
+            Command::Wait(args.first().map(|s| number(name, "session id", s)).transpose()?)
+        }
+        "cancel" => {
+            arity(1, 1)?;
+            Command::Cancel(number(name, "session id", args[0])?)
+        }
+        "help" | "?" => Command::Help,
+        "quit" | "exit" => Command::Quit,
+        other => {
+            let names: Vec<&str> = COMMANDS.iter().map(|(n, _)| *n).collect();
+            return Err(error(format!(
+                "unknown command `{other}`{}; `help` lists them",
+                crate::scenario::closest(other, names)
+                    .first()
+                    .map(|c| format!(" (did you mean `{c}`?)"))
+                    .unwrap_or_default()
+            )));
+        }
+    };
+    Ok(Some(command))
+}
+
+/// Completions of the word being typed at the start of a line.
+pub fn complete(prefix: &str) -> Vec<&'static str> {
+    COMMANDS
+        .iter()
+        .map(|(n, _)| *n)
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lines_parse_into_commands() {
+        assert_eq!(parse("delay 7").unwrap(), Some(Command::Delay(7)));
+        assert_eq!(
+            parse("  strategy latent  # a comment").unwrap(),
+            Some(Command::Strategy(Strategy::Latent))
+        );
+        assert_eq!(parse("step").unwrap(), Some(Command::Step(1)));
+        assert_eq!(parse("step 20").unwrap(), Some(Command::Step(20)));
+        assert_eq!(parse("mode mean").unwrap(), Some(Command::Mode(EvalMode::Mean)));
+        assert_eq!(parse("reset 3").unwrap(), Some(Command::Reset(Some(3))));
+        assert_eq!(parse("load runs/x").unwrap(), Some(Command::Load("runs/x".into())));
+        assert_eq!(parse("").unwrap(), None);
+        assert_eq!(parse("# only a comment").unwrap(), None);
+    }
+
+    #[test]
+    fn bad_lines_say_what_was_expected() {
+        let e = parse("delay seven").unwrap_err().to_string();
+        assert!(
+            e.contains("`seven` is not a delay") && e.contains("usage: delay D"),
+            "{e}"
+        );
+        let e = parse("delay").unwrap_err().to_string();
+        assert!(e.contains("delay takes 1 argument, got 0"), "{e}");
+        let e = parse("strategy sideways").unwrap_err().to_string();
+        assert!(e.contains("strategy:") && e.contains("sideways"), "{e}");
+        let e = parse("stpe 3").unwrap_err().to_string();
+        assert!(
+            e.contains("unknown command `stpe`") && e.contains("did you mean `step`"),
+            "{e}"
+        );
+        let e = parse("delay 100000").unwrap_err().to_string();
+        assert!(e.contains("exceeds the maximum delay"), "{e}");
+    }
+
+    #[test]
+    fn completion_offers_the_commands_with_the_prefix() {
+        assert_eq!(complete("st"), vec!["strategy", "step"]);
+        assert_eq!(complete("q"), vec!["quit"]);
+        assert!(complete("x").is_empty());
+    }
+}

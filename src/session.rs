@@ -1,0 +1,582 @@
+//! Sessions: the live rollout a person steers (load a checkpoint, change
+//! the delay and the strategy while it runs, step), and background jobs
+//! (training, evaluation) on worker threads that report their state. The
+//! REPL and the TUI drive the same [`Workspace`] with the same commands
+//! ([`crate::command`]); neither computes anything itself.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+
+use burn::tensor::Device;
+
+use crate::agent::AgentNets;
+use crate::agent::policy::{ActMode, Policy};
+use crate::checkpoint::{self, CheckpointMeta};
+use crate::command::{COMMANDS, Command};
+use crate::delay::{DelaySampler, DelaySpec, agent_env};
+use crate::eval::{AgentEnv, Chooser, EvalRequest, Inputs, evaluate_checkpoint, step_all, strategy_available};
+use crate::model::device::DeviceKind;
+use crate::scenario::EvalMode;
+use crate::strategy::Strategy;
+use crate::train::{CHECKPOINT_DIR, TrainEvent, TrainObserver, TrainOptions, Trainer};
+
+/// The largest delay the live session's environment is made for.
+pub const LIVE_MAX_DELAY: usize = 64;
+
+/// A loaded checkpoint.
+pub struct Loaded {
+    pub dir: PathBuf,
+    pub meta: CheckpointMeta,
+    nets: AgentNets,
+}
+
+/// What the live episode looks like now.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Snapshot {
+    pub t: usize,
+    pub obs_time: usize,
+    pub delay: usize,
+    pub strategy: Option<Strategy>,
+    pub episode_return: f64,
+    pub last_reward: f64,
+    /// o_{t-d}, what the agent sees, and o_t, the truth.
+    pub seen: Vec<f64>,
+    pub truth: Vec<f64>,
+    pub pending: Vec<f64>,
+    pub over: bool,
+}
+
+/// The live rollout.
+pub struct Live {
+    loaded: Option<Loaded>,
+    env: Option<AgentEnv>,
+    policy: Option<Policy>,
+    inputs: Option<Inputs>,
+    device: Device,
+    strategy: Option<Strategy>,
+    delay: usize,
+    mode: ActMode,
+    seed: u64,
+    episode_return: f64,
+    last_reward: f64,
+}
+
+/// Why a command could not be carried out.
+#[derive(Debug, thiserror::Error)]
+pub enum SessionError {
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Checkpoint(#[from] checkpoint::CheckpointError),
+    #[error(transparent)]
+    Stack(#[from] crate::delay::StackError),
+    #[error(transparent)]
+    Delay(#[from] crate::delay::DelayError),
+    #[error(transparent)]
+    Eval(#[from] crate::eval::EvalError),
+    #[error(transparent)]
+    Scenario(#[from] crate::scenario::ScenarioError),
+    #[error(transparent)]
+    Train(#[from] crate::train::TrainError),
+    #[error(transparent)]
+    Device(#[from] crate::model::device::DeviceError),
+}
+
+fn usage(message: impl Into<String>) -> SessionError {
+    SessionError::Usage(message.into())
+}
+
+fn no_checkpoint() -> SessionError {
+    usage("no checkpoint loaded: `load DIR` first (e.g. a run directory under runs/)")
+}
+
+/// A run directory's checkpoint, or the checkpoint itself.
+pub fn checkpoint_dir(dir: &Path) -> PathBuf {
+    let inner = dir.join(CHECKPOINT_DIR);
+    if checkpoint::resolve(&inner).is_ok() {
+        inner
+    } else {
+        dir.to_path_buf()
+    }
+}
+
+impl Live {
+    pub fn new(device: DeviceKind) -> Result<Self, SessionError> {
+        Ok(Self {
+            loaded: None,
+            env: None,
+            policy: None,
+            inputs: None,
+            device: device.device()?,
+            strategy: None,
+            delay: 0,
+            mode: EvalMode::Sample,
+            seed: 0,
+            episode_return: 0.0,
+            last_reward: 0.0,
+        })
+    }
+
+    pub fn loaded(&self) -> Option<&Loaded> {
+        self.loaded.as_ref()
+    }
+
+    pub fn delay(&self) -> usize {
+        self.delay
+    }
+
+    pub fn strategy(&self) -> Option<Strategy> {
+        self.strategy
+    }
+
+    pub fn mode(&self) -> ActMode {
+        self.mode
+    }
+
+    /// Loads the checkpoint at `dir` and starts an episode at its
+    /// evaluation delay with its strategy.
+    pub fn load(&mut self, dir: &Path) -> Result<&CheckpointMeta, SessionError> {
+        let dir = checkpoint_dir(dir);
+        let meta = checkpoint::read_meta(&dir)?;
+        let nets = checkpoint::load_nets(&dir, &meta, &self.device)?;
+        self.strategy = Some(meta.strategy);
+        self.delay = meta.eval_delay.max_delay().min(LIVE_MAX_DELAY);
+        self.loaded = Some(Loaded { dir, meta, nets });
+        self.reset(None)?;
+        Ok(&self.loaded.as_ref().expect("just loaded").meta)
+    }
+
+    fn require(&self) -> Result<&Loaded, SessionError> {
+        self.loaded.as_ref().ok_or_else(no_checkpoint)
+    }
+
+    /// A new episode (seeded with `seed`, or the next seed).
+    pub fn reset(&mut self, seed: Option<u64>) -> Result<(), SessionError> {
+        let seed = seed.unwrap_or(self.seed + 1);
+        let Some(loaded) = self.loaded.as_ref() else {
+            return Err(no_checkpoint());
+        };
+        let meta = &loaded.meta;
+        let mut env = agent_env(
+            &meta.task,
+            Default::default(),
+            meta.action_repeat,
+            &meta.observability,
+            &DelaySpec::Constant(self.delay),
+            LIVE_MAX_DELAY.max(meta.train.max_delay),
+        )?;
+        env.reset(Some(seed));
+        let strategy = self.strategy.unwrap_or(meta.strategy);
+        let shape = crate::train::shape(meta);
+        let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
+        let inputs = Inputs::new(1, meta.obs_dim, meta.action_dim);
+        self.policy = Some(policy);
+        self.inputs = Some(inputs);
+        self.env = Some(env);
+        self.seed = seed;
+        self.episode_return = 0.0;
+        self.last_reward = 0.0;
+        Ok(())
+    }
+
+    /// Observations arrive `d` steps late from the next step on (those
+    /// under way are re-timed, as `DelayedEnv::set_delay` says).
+    pub fn set_delay(&mut self, d: usize) -> Result<(), SessionError> {
+        if d > LIVE_MAX_DELAY {
+            return Err(usage(format!(
+                "delay {d}: the live session handles delays up to {LIVE_MAX_DELAY}"
+            )));
+        }
+        self.delay = d;
+        if let Some(env) = &mut self.env {
+            env.set_delay(DelaySampler::constant(d))?;
+        }
+        Ok(())
+    }
+
+    /// Acts with `strategy` from the next step on, if the checkpoint's
+    /// networks allow it.
+    pub fn set_strategy(&mut self, strategy: Strategy) -> Result<(), SessionError> {
+        let loaded = self.require()?;
+        strategy_available(loaded.meta.strategy, strategy).map_err(SessionError::Usage)?;
+        self.strategy = Some(strategy);
+        // The new policy's model state starts with the episode: begin the
+        // same episode again.
+        self.reset(Some(self.seed))
+    }
+
+    pub fn set_mode(&mut self, mode: ActMode) {
+        self.mode = mode;
+    }
+
+    /// Takes up to `n` steps (stops at the episode's end).
+    pub fn step(&mut self, n: usize) -> Result<Snapshot, SessionError> {
+        self.require()?;
+        for _ in 0..n {
+            let (Some(env), Some(policy), Some(inputs)) = (&mut self.env, &mut self.policy, &mut self.inputs) else {
+                break;
+            };
+            if env.is_over() {
+                break;
+            }
+            let mut chooser = Chooser::Policy {
+                policy,
+                mode: self.mode,
+            };
+            let steps = step_all(std::slice::from_mut(env), &[true], &mut chooser, inputs)?;
+            if let Some(Some(step)) = steps.first() {
+                self.episode_return += step.reward;
+                self.last_reward = step.reward;
+            }
+        }
+        Ok(self.snapshot())
+    }
+
+    /// Plays `n` whole episodes from fresh resets; their returns.
+    pub fn run(&mut self, n: usize) -> Result<Vec<f64>, SessionError> {
+        let mut returns = Vec::with_capacity(n);
+        for _ in 0..n {
+            self.reset(None)?;
+            loop {
+                let snapshot = self.step(1000)?;
+                if snapshot.over {
+                    returns.push(snapshot.episode_return);
+                    break;
+                }
+            }
+        }
+        Ok(returns)
+    }
+
+    pub fn snapshot(&self) -> Snapshot {
+        let Some(env) = &self.env else {
+            return Snapshot {
+                delay: self.delay,
+                strategy: self.strategy,
+                ..Snapshot::default()
+            };
+        };
+        Snapshot {
+            t: env.time(),
+            obs_time: env.obs_time(),
+            delay: self.delay,
+            strategy: self.strategy,
+            episode_return: self.episode_return,
+            last_reward: self.last_reward,
+            seen: env.observation().to_vec(),
+            truth: env.true_observation().to_vec(),
+            pending: env.history().pending.to_vec(),
+            over: env.is_over(),
+        }
+    }
+}
+
+/// The state of a background session.
+#[derive(Clone, Debug, PartialEq)]
+pub enum JobState {
+    Running(String),
+    Finished(String),
+    Failed(String),
+    Cancelled(String),
+}
+
+/// A background session.
+pub struct Job {
+    pub id: usize,
+    pub label: String,
+    state: Arc<Mutex<JobState>>,
+    stop: Arc<AtomicBool>,
+    handle: Option<JoinHandle<()>>,
+}
+
+impl Job {
+    pub fn state(&self) -> JobState {
+        self.state.lock().expect("not poisoned").clone()
+    }
+
+    fn set(state: &Arc<Mutex<JobState>>, value: JobState) {
+        *state.lock().expect("not poisoned") = value;
+    }
+
+    /// Asks the job to stop (a training run saves a checkpoint first).
+    pub fn cancel(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// Waits until the job has ended.
+    pub fn wait(&mut self) {
+        if let Some(handle) = self.handle.take() {
+            let _ = handle.join();
+        }
+    }
+}
+
+struct JobProgress {
+    state: Arc<Mutex<JobState>>,
+}
+
+impl TrainObserver for JobProgress {
+    fn event(&mut self, event: TrainEvent<'_>) {
+        if let TrainEvent::Progress(p) = event {
+            let eval = p
+                .last_eval
+                .as_ref()
+                .map_or_else(String::new, |e| format!(", eval {:.1}", e.mean_return));
+            Job::set(
+                &self.state,
+                JobState::Running(format!(
+                    "{}/{} steps, {} updates{eval}",
+                    p.env_steps, p.total_steps, p.updates
+                )),
+            );
+        }
+    }
+}
+
+/// The live session and the background sessions together: what a REPL or
+/// a TUI steers.
+pub struct Workspace {
+    pub live: Live,
+    pub jobs: Vec<Job>,
+    device: DeviceKind,
+}
+
+/// What a command produced.
+#[derive(Debug, PartialEq)]
+pub enum Outcome {
+    Text(String),
+    Quit,
+}
+
+impl Workspace {
+    pub fn new(device: DeviceKind) -> Result<Self, SessionError> {
+        Ok(Self {
+            live: Live::new(device)?,
+            jobs: Vec::new(),
+            device,
+        })
+    }
+
+    fn spawn(
+        &mut self,
+        label: String,
+        work: impl FnOnce(&AtomicBool, &Arc<Mutex<JobState>>) -> JobState + Send + 'static,
+    ) -> usize {
+        let id = self.jobs.len() + 1;
+        let state = Arc::new(Mutex::new(JobState::Running("starting".into())));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (thread_state, thread_stop) = (state.clone(), stop.clone());
+        let handle = std::thread::spawn(move || {
+            let end = work(&thread_stop, &thread_state);
+            Job::set(&thread_state, end);
+        });
+        self.jobs.push(Job {
+            id,
+            label,
+            state,
+            stop,
+            handle: Some(handle),
+        });
+        id
+    }
+
+    fn job(&mut self, id: usize) -> Result<&mut Job, SessionError> {
+        let count = self.jobs.len();
+        self.jobs
+            .iter_mut()
+            .find(|j| j.id == id)
+            .ok_or_else(|| usage(format!("no session {id}: there are {count} (see `sessions`)")))
+    }
+
+    /// Carries out one command.
+    pub fn execute(&mut self, command: Command) -> Result<Outcome, SessionError> {
+        let text = match command {
+            Command::Load(dir) => {
+                let meta = self.live.load(&dir)?;
+                describe_meta(meta)
+            }
+            Command::Delay(d) => {
+                self.live.set_delay(d)?;
+                format!("delay {d}")
+            }
+            Command::Strategy(s) => {
+                self.live.set_strategy(s)?;
+                format!("strategy {} (a new episode)", s.name())
+            }
+            Command::Mode(m) => {
+                self.live.set_mode(m);
+                format!("mode {m:?}").to_lowercase()
+            }
+            Command::Reset(seed) => {
+                self.live.reset(seed)?;
+                format!("new episode (seed {})", self.live.seed)
+            }
+            Command::Step(n) => describe_snapshot(&self.live.step(n)?),
+            Command::Run(n) => {
+                let returns = self.live.run(n)?;
+                let (mean, std) = crate::eval::mean_std(&returns);
+                format!(
+                    "{n} episodes: {} (mean {mean:.1} +- {std:.1})",
+                    returns.iter().map(|r| format!("{r:.1}")).collect::<Vec<_>>().join(", ")
+                )
+            }
+            Command::Show => self.show(),
+            Command::Eval(episodes) => {
+                let loaded = self.live.require()?;
+                let dir = loaded.dir.clone();
+                let request = EvalRequest {
+                    delay: DelaySpec::Constant(self.live.delay),
+                    strategy: self.live.strategy,
+                    observability: None,
+                    episodes: episodes.unwrap_or(10),
+                    mode: self.live.mode,
+                    seed: 0,
+                    device: self.device,
+                };
+                let label = format!("eval {} at delay {}", dir.display(), self.live.delay);
+                let id = self.spawn(label, move |_, _| match evaluate_checkpoint(&dir, &request) {
+                    Ok(r) => JobState::Finished(format!(
+                        "return {:.1} +- {:.1} over {} episodes",
+                        r.mean_return,
+                        r.std_return,
+                        r.returns.len()
+                    )),
+                    Err(e) => JobState::Failed(e.to_string()),
+                });
+                format!("session {id}: evaluating")
+            }
+            Command::Train(path) => {
+                let scenario = crate::scenario::load(&path)?;
+                if scenario.kind == crate::scenario::ScenarioKind::Eval {
+                    return Err(usage(format!("{} is an evaluation scenario", path.display())));
+                }
+                let options = TrainOptions {
+                    device: self.device,
+                    save_replay: true,
+                };
+                let label = format!("train {}", path.display());
+                let id = self.spawn(label, move |stop, state| {
+                    for run in &scenario.runs {
+                        let result = Trainer::new(run, Some(&path), &scenario.name, options.clone())
+                            .and_then(|mut t| t.run(&mut JobProgress { state: state.clone() }, stop));
+                        match result {
+                            Ok(s) if s.outcome == crate::train::Outcome::Stopped => {
+                                return JobState::Cancelled(format!(
+                                    "stopped at step {}, checkpoint kept",
+                                    s.env_steps
+                                ));
+                            }
+                            Ok(_) => {}
+                            Err(e) => return JobState::Failed(e.to_string()),
+                        }
+                    }
+                    JobState::Finished(format!("{} runs trained", scenario.runs.len()))
+                });
+                format!("session {id}: training")
+            }
+            Command::Sessions => {
+                if self.jobs.is_empty() {
+                    "no sessions".to_string()
+                } else {
+                    self.jobs
+                        .iter()
+                        .map(|j| format!("{:>3}  {:<40} {:?}", j.id, j.label, j.state()))
+                        .collect::<Vec<_>>()
+                        .join("\n")
+                }
+            }
+            Command::Wait(id) => {
+                let ids: Vec<usize> = match id {
+                    Some(id) => vec![self.job(id)?.id],
+                    None => self.jobs.iter().map(|j| j.id).collect(),
+                };
+                let mut lines = Vec::new();
+                for id in ids {
+                    let job = self.job(id)?;
+                    job.wait();
+                    lines.push(format!("session {id}: {:?}", job.state()));
+                }
+                lines.join("\n")
+            }
+            Command::Cancel(id) => {
+                let job = self.job(id)?;
+                job.cancel();
+                job.wait();
+                format!("session {id}: {:?}", job.state())
+            }
+            Command::Help => COMMANDS
+                .iter()
+                .map(|(_, text)| format!("  {text}"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+            Command::Quit => {
+                for job in &mut self.jobs {
+                    job.cancel();
+                    job.wait();
+                }
+                return Ok(Outcome::Quit);
+            }
+        };
+        Ok(Outcome::Text(text))
+    }
+
+    fn show(&self) -> String {
+        let mut out = String::new();
+        match self.live.loaded() {
+            Some(loaded) => out.push_str(&describe_meta(&loaded.meta)),
+            None => out.push_str("no checkpoint loaded (`load DIR`)"),
+        }
+        let _ = write!(
+            out,
+            "\nlive: delay {}, strategy {}, mode {:?}\n",
+            self.live.delay,
+            self.live.strategy.map_or("-", Strategy::name),
+            self.live.mode
+        );
+        if self.live.loaded().is_some() {
+            out.push_str(&describe_snapshot(&self.live.snapshot()));
+        }
+        out
+    }
+}
+
+fn vector(values: &[f64]) -> String {
+    values.iter().map(|v| format!("{v:+.3}")).collect::<Vec<_>>().join(" ")
+}
+
+/// The checkpoint's meta in a few lines.
+pub fn describe_meta(meta: &CheckpointMeta) -> String {
+    let eval = meta.evaluations.last().map_or_else(
+        || "none".to_string(),
+        |e| format!("{:.1} +- {:.1} at step {}", e.mean_return, e.std_return, e.env_steps),
+    );
+    format!(
+        "checkpoint: {} ({} preset), strategy {}, trained at delay {}, evaluated at delay {}\n\
+         {} env steps, {} updates; last evaluation {eval}",
+        meta.task,
+        meta.preset,
+        meta.strategy.name(),
+        crate::scenario::delay_label(&meta.train_delay),
+        crate::scenario::delay_label(&meta.eval_delay),
+        meta.env_steps,
+        meta.updates
+    )
+}
+
+/// The live step in a few lines: what the agent sees beside the truth.
+pub fn describe_snapshot(s: &Snapshot) -> String {
+    format!(
+        "t {} (sees o_{}), return {:.2}, last reward {:.3}{}\n  agent sees {}\n  truth      {}\n  pending    [{}]",
+        s.t,
+        s.obs_time,
+        s.episode_return,
+        s.last_reward,
+        if s.over { ", episode over" } else { "" },
+        vector(&s.seen),
+        vector(&s.truth),
+        vector(&s.pending)
+    )
+}
