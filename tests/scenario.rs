@@ -44,11 +44,12 @@ fn file_name(path: &Path) -> String {
 }
 
 /// Every file in scenarios/ with the number of runs it expands to.
-const SHIPPED: [(&str, usize); 5] = [
+const SHIPPED: [(&str, usize); 6] = [
     ("dmc-proprio-table.ron", 6 * 4 * 4 * 5),
     ("dmc-vision-table.ron", 6 * 4 * 4 * 5),
     ("gym-table.ron", 4 * 4 * 4 * 5),
     ("quickstart.ron", 1),
+    ("repro-pendulum.ron", 4 * 2 * 3),
     ("velocity-mask.ron", 6 * 4 * 3),
 ];
 
