@@ -229,3 +229,28 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
         }
     }
 }
+
+#[test]
+fn the_shipped_checkpoints_load_and_act() {
+    use delaylab::delay::DelaySpec;
+    use delaylab::eval::{EvalRequest, evaluate_checkpoint};
+    use delaylab::model::device::DeviceKind;
+    use delaylab::scenario::EvalMode;
+
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/cartpole-balance/checkpoint");
+    let meta = checkpoint::read_meta(&dir).unwrap();
+    assert_eq!(meta.task, "dmc/cartpole-balance");
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join(meta.scenario.as_ref().unwrap());
+    assert!(scenario.is_file(), "made by {}", scenario.display());
+    let request = EvalRequest {
+        delay: DelaySpec::Constant(2),
+        strategy: None,
+        observability: None,
+        episodes: 1,
+        mode: EvalMode::Mean,
+        seed: 0,
+        device: DeviceKind::Flex,
+    };
+    let result = evaluate_checkpoint(&dir, &request).unwrap();
+    assert!(result.mean_return.is_finite() && result.mean_return > 0.0);
+}
