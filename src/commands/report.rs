@@ -15,10 +15,20 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     for dir in dirs {
         anyhow::ensure!(dir.is_dir(), "{}: not a directory", dir.display());
     }
-    let runs = report::find_runs(dirs);
+    let (runs, unfinished): (Vec<_>, Vec<_>) = report::find_runs(dirs)
+        .into_iter()
+        .partition(|r| r.meta.env_steps >= r.meta.train.env_steps);
+    if !unfinished.is_empty() {
+        writeln!(
+            out,
+            "left out {} unfinished runs (rerun their study to finish them): {}",
+            unfinished.len(),
+            unfinished.iter().map(|r| r.dir.display().to_string()).collect::<Vec<_>>().join(", ")
+        )?;
+    }
     anyhow::ensure!(
         !runs.is_empty(),
-        "no checkpoints (checkpoint/meta.ron) under {}",
+        "no finished runs (checkpoint/meta.ron) under {}",
         dirs.iter()
             .map(|d| d.display().to_string())
             .collect::<Vec<_>>()
