@@ -23,7 +23,11 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
             out,
             "left out {} unfinished runs (rerun their study to finish them): {}",
             unfinished.len(),
-            unfinished.iter().map(|r| r.dir.display().to_string()).collect::<Vec<_>>().join(", ")
+            unfinished
+                .iter()
+                .map(|r| r.dir.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
         )?;
     }
     anyhow::ensure!(
