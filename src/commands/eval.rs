@@ -8,6 +8,7 @@ use anyhow::Context;
 use delaylab::delay::DelaySpec;
 use delaylab::eval::{EvalRequest, EvalResult, evaluate_checkpoint};
 use delaylab::scenario::{self, Job, ScenarioKind};
+use delaylab::session::checkpoint_dir;
 use delaylab::strategy::Strategy;
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -101,16 +102,6 @@ pub fn run(args: EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A run directory's checkpoint, or the checkpoint itself.
-fn checkpoint_dir(dir: &Path) -> PathBuf {
-    let inner = dir.join(delaylab::train::CHECKPOINT_DIR);
-    if delaylab::checkpoint::resolve(&inner).is_ok() {
-        inner
-    } else {
-        dir.to_path_buf()
-    }
-}
-
 fn spinner(message: &str) -> ProgressBar {
     let bar = ProgressBar::new_spinner();
     bar.set_message(message.to_string());
@@ -168,10 +159,7 @@ fn mean_se(members: &[&EvalResult]) -> (f64, f64) {
         return (one.mean_return, one.std_return / (n - 1.0).max(1.0).sqrt());
     }
     let means: Vec<f64> = members.iter().map(|m| m.mean_return).collect();
-    let n = means.len() as f64;
-    let mean = means.iter().sum::<f64>() / n;
-    let var = means.iter().map(|m| (m - mean).powi(2)).sum::<f64>() / (n - 1.0);
-    (mean, (var / n).sqrt())
+    delaylab::report::mean_se(&means)
 }
 
 fn write_results(dir: &Path, results: &[EvalResult]) -> anyhow::Result<(PathBuf, PathBuf)> {
