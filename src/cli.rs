@@ -15,8 +15,15 @@ use delaylab::delay::MaskMode;
                   observation delay, and world-model agents with the paper's four delay strategies."
 )]
 pub struct Cli {
+    /// Without a command: the interactive screen (TUI).
     #[command(subcommand)]
-    pub command: Command,
+    pub command: Option<Command>,
+    /// The TUI loads this checkpoint (a run directory or its checkpoint/) at the start.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoint: Option<PathBuf>,
+    /// The TUI's device: flex (default), ndarray, cuda or wgpu.
+    #[arg(long, default_value = "flex")]
+    pub device: String,
 }
 
 #[derive(Debug, Subcommand)]
@@ -40,9 +47,6 @@ pub enum Command {
     /// few at a time; finished runs are skipped and interrupted ones resume
     /// from their checkpoints.
     Study(StudyArgs),
-    /// Gather finished runs into the paper's tables (raw and normalised) and
-    /// figures (learning curves, return against delay, return against the
-    /// masked fraction), as Markdown, CSV and SVG.
     /// The command language at a prompt (history, Tab completion); with a
     /// pipe or file on standard input it runs the lines as a script and
     /// exits non-zero at the first failed command.
@@ -51,6 +55,9 @@ pub enum Command {
         #[arg(long, default_value = "flex")]
         device: String,
     },
+    /// Gather finished runs into the paper's tables (raw and normalised) and
+    /// figures (learning curves, return against delay, return against the
+    /// masked fraction), as Markdown, CSV and SVG.
     Report {
         /// Run directories, or folders holding them (searched recursively).
         #[arg(required = true)]

@@ -9,7 +9,7 @@ use crate::scenario::EvalMode;
 use crate::strategy::Strategy;
 
 /// Every command with a one-line description, for `help` and completion.
-pub const COMMANDS: [(&str, &str); 15] = [
+pub const COMMANDS: [(&str, &str); 16] = [
     (
         "load",
         "load DIR: load a checkpoint (a run directory or its checkpoint/)",
@@ -32,7 +32,7 @@ pub const COMMANDS: [(&str, &str); 15] = [
     ),
     (
         "eval",
-        "eval [EPISODES]: evaluate the checkpoint at the current delay and strategy, in the background",
+        "eval [EPISODES] | eval SCENARIO: evaluate the checkpoint at the current delay and strategy, or an evaluation scenario's runs, in the background",
     ),
     ("train", "train SCENARIO: train a scenario's runs in the background"),
     ("sessions", "sessions: the background sessions and their state"),
@@ -40,6 +40,10 @@ pub const COMMANDS: [(&str, &str); 15] = [
     (
         "cancel",
         "cancel ID: stop session ID (a training run saves a checkpoint first)",
+    ),
+    (
+        "imagine",
+        "imagine follow|freeze|off: set the world model's imagination against the truth (follow the delivered observation, or hold it while the episode goes on)",
     ),
     ("help", "help: this list"),
     ("quit", "quit: leave (running sessions are cancelled cleanly)"),
@@ -56,12 +60,37 @@ pub enum Command {
     Run(usize),
     Show,
     Eval(Option<usize>),
+    EvalScenario(PathBuf),
     Train(PathBuf),
     Sessions,
     Wait(Option<usize>),
     Cancel(usize),
+    Imagine(ImagineMode),
     Help,
     Quit,
+}
+
+/// What the live session's latent probe does (`imagine ...`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ImagineMode {
+    /// Nothing is imagined.
+    #[default]
+    Off,
+    /// At every step, from the newest delivered observation.
+    Follow,
+    /// From the delivered observation at the moment of freezing, kept
+    /// while the episode goes on, so the truth arrives to meet it.
+    Freeze,
+}
+
+impl ImagineMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            ImagineMode::Off => "off",
+            ImagineMode::Follow => "follow",
+            ImagineMode::Freeze => "freeze",
+        }
+    }
 }
 
 /// A line that is not a command, with what was expected.
@@ -169,6 +198,12 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
         }
         "eval" => {
             arity(0, 1)?;
+            if let Some(path) = args
+                .first()
+                .filter(|a| a.parse::<usize>().is_err() && a.ends_with(".ron"))
+            {
+                return Ok(Some(Command::EvalScenario(PathBuf::from(path))));
+            }
             Command::Eval(
                 args.first()
                     .map(|s| number(name, "number of episodes", s))
@@ -190,6 +225,17 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
         "cancel" => {
             arity(1, 1)?;
             Command::Cancel(number(name, "session id", args[0])?)
+        }
+        "imagine" => {
+            arity(1, 1)?;
+            Command::Imagine(match args[0] {
+                "follow" | "on" => ImagineMode::Follow,
+                "freeze" => ImagineMode::Freeze,
+                "off" => ImagineMode::Off,
+                other => {
+                    return Err(error(format!("imagine: `{other}`: expected follow, freeze or off")));
+                }
+            })
         }
         "help" | "?" => Command::Help,
         "quit" | "exit" => Command::Quit,
@@ -232,6 +278,21 @@ mod tests {
         assert_eq!(parse("mode mean").unwrap(), Some(Command::Mode(EvalMode::Mean)));
         assert_eq!(parse("reset 3").unwrap(), Some(Command::Reset(Some(3))));
         assert_eq!(parse("load runs/x").unwrap(), Some(Command::Load("runs/x".into())));
+        assert_eq!(
+            parse("imagine freeze").unwrap(),
+            Some(Command::Imagine(ImagineMode::Freeze))
+        );
+        assert!(
+            parse("imagine later")
+                .unwrap_err()
+                .to_string()
+                .contains("follow, freeze or off")
+        );
+        assert_eq!(
+            parse("eval scenarios/x.ron").unwrap(),
+            Some(Command::EvalScenario("scenarios/x.ron".into()))
+        );
+        assert_eq!(parse("eval 4").unwrap(), Some(Command::Eval(Some(4))));
         assert_eq!(parse("").unwrap(), None);
         assert_eq!(parse("# only a comment").unwrap(), None);
     }

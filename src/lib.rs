@@ -20,6 +20,7 @@ pub mod scenario;
 pub mod session;
 pub mod strategy;
 pub mod train;
+pub mod tui;
 
 /// Tells the C allocator to keep freed memory for reuse. Training allocates
 /// and frees large tensors all the time; glibc's defaults hand big blocks

@@ -75,6 +75,9 @@ impl Env for Clock {
     fn sim(&self) -> Option<&MjSim> {
         None
     }
+    fn sketch(&self) -> Vec<delaylab::env::Segment> {
+        Vec::new()
+    }
 }
 
 fn delay_spec() -> impl Strategy<Value = DelaySpec> {

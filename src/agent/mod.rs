@@ -8,6 +8,7 @@
 
 pub mod behavior;
 pub mod policy;
+pub mod probe;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};

@@ -15,7 +15,15 @@ use crate::cli::{Cli, Command};
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     let stdout = io::stdout();
     let mut out = io::BufWriter::new(stdout.lock());
-    let result = match cli.command {
+    let Some(command) = cli.command else {
+        drop(out);
+        return tui(cli.checkpoint, &cli.device);
+    };
+    anyhow::ensure!(
+        cli.checkpoint.is_none(),
+        "--checkpoint before a command is for the TUI (`delaylab --checkpoint DIR`); the commands take their own flags"
+    );
+    let result = match command {
         Command::Env(command) => env::run(command, &mut out),
         Command::Bench(command) => bench::run(command, &mut out),
         Command::Scenario(command) => scenario::run(command, &mut out),
@@ -55,4 +63,60 @@ fn is_broken_pipe(error: &anyhow::Error) -> bool {
             .downcast_ref::<io::Error>()
             .is_some_and(|e| e.kind() == io::ErrorKind::BrokenPipe)
     })
+}
+
+/// The interactive screen: it needs a terminal.
+fn tui(checkpoint: Option<std::path::PathBuf>, device: &str) -> anyhow::Result<()> {
+    use anyhow::Context as _;
+    use std::io::IsTerminal;
+    let device = device.parse().context("--device")?;
+    if let Some(dir) = &checkpoint {
+        let dir = delaylab::session::checkpoint_dir(dir);
+        delaylab::checkpoint::read_meta(&dir).context("--checkpoint")?;
+    }
+    if !(io::stdout().is_terminal() && io::stdin().is_terminal()) {
+        return text_rollout(checkpoint.as_deref(), device);
+    }
+    delaylab::tui::run(delaylab::tui::TuiOptions {
+        device,
+        checkpoint,
+        places: delaylab::tui::Places::default(),
+    })?;
+    Ok(())
+}
+
+/// Without a terminal there is no screen to draw: the same first steps as
+/// text, so the command still shows something useful in a pipe or a log.
+fn text_rollout(
+    checkpoint: Option<&std::path::Path>,
+    device: delaylab::model::device::DeviceKind,
+) -> anyhow::Result<()> {
+    use delaylab::command::Command as Line;
+    let mut out = io::stdout().lock();
+    writeln!(
+        out,
+        "delaylab: no terminal for the interactive screen; a text rollout instead \
+         (`delaylab repl` for commands, `delaylab --help` for the rest)"
+    )?;
+    let Some(dir) = checkpoint else {
+        writeln!(
+            out,
+            "no checkpoint given: `delaylab --checkpoint checkpoints/cartpole-balance`"
+        )?;
+        return Ok(());
+    };
+    let mut workspace = delaylab::session::Workspace::new(device)?;
+    let mut script = vec![(format!("load {}", dir.display()), Line::Load(dir.to_path_buf()))];
+    for text in ["delay 3", "step 10", "imagine follow", "run 1"] {
+        script.push((text.to_string(), delaylab::command::parse(text)?.expect("a command")));
+    }
+    for (text, command) in script {
+        writeln!(out, "> {text}")?;
+        match workspace.execute(command)? {
+            delaylab::session::Outcome::Text(text) => writeln!(out, "{text}")?,
+            delaylab::session::Outcome::Quit => break,
+        }
+    }
+    workspace.execute(Line::Quit)?;
+    Ok(())
 }

@@ -134,6 +134,10 @@ impl<E: Env> Env for VelocityMask<E> {
     fn sim(&self) -> Option<&MjSim> {
         self.inner.sim()
     }
+
+    fn sketch(&self) -> Vec<crate::env::Segment> {
+        self.inner.sketch()
+    }
 }
 
 #[cfg(test)]

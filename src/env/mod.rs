@@ -16,7 +16,7 @@ pub mod toy;
 mod wrappers;
 
 pub use registry::{TaskParams, make, make_with, task_names};
-pub use sim::{MjSim, PhysicsState};
+pub use sim::{MjSim, PhysicsState, Segment};
 pub use wrappers::ActionRepeat;
 
 use rand::SeedableRng;
@@ -229,6 +229,9 @@ pub trait Env: Send {
     fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError>;
     /// The MuJoCo simulation behind the task, for analysis and drawing.
     fn sim(&self) -> Option<&MjSim>;
+    /// The body seen from the side, for drawing (empty where a task has no
+    /// body to show).
+    fn sketch(&self) -> Vec<Segment>;
 }
 
 /// One task's physics, reward and observation; [`TaskEnv`] does the rest.
@@ -247,6 +250,10 @@ pub trait Task: Send {
     }
     fn sim_mut(&mut self) -> Option<&mut MjSim> {
         None
+    }
+    /// The body seen from the side: the simulation's geoms by default.
+    fn sketch(&self) -> Vec<Segment> {
+        self.sim().map(MjSim::side_view).unwrap_or_default()
     }
 }
 
@@ -350,6 +357,10 @@ impl<T: Task> Env for TaskEnv<T> {
     fn sim(&self) -> Option<&MjSim> {
         self.task.sim()
     }
+
+    fn sketch(&self) -> Vec<Segment> {
+        self.task.sketch()
+    }
 }
 
 impl Env for Box<dyn Env> {
@@ -376,6 +387,9 @@ impl Env for Box<dyn Env> {
     }
     fn sim(&self) -> Option<&MjSim> {
         (**self).sim()
+    }
+    fn sketch(&self) -> Vec<Segment> {
+        (**self).sketch()
     }
 }
 

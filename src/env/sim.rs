@@ -42,6 +42,9 @@ fn print_mujoco_message(message: &MjLogMessage) {
     }
 }
 
+/// A line segment in the side view (world x horizontal, z up), metres.
+pub type Segment = [[f64; 2]; 2];
+
 /// A model with its own data. Each environment owns one, so tasks may edit
 /// their model (dm_control's finger changes a damping on reset) and
 /// environments can live on different threads.
@@ -233,6 +236,54 @@ impl MjSim {
 impl MjSim {
     /// A second simulation of the same model (with any edits made to it so
     /// far) and fresh data.
+    /// The bodies seen from the side (the x-z plane), drawn from their
+    /// geoms: capsules and cylinders as their axes, boxes as outlines,
+    /// spheres as short crosses, planes as the ground line. Invisible
+    /// geoms (alpha 0) are left out.
+    pub fn side_view(&self) -> Vec<Segment> {
+        let (model, data) = (self.model(), self.data());
+        let (types, sizes, rgba) = (model.geom_type(), model.geom_size(), model.geom_rgba());
+        let (positions, frames) = (data.geom_xpos(), data.geom_xmat());
+        let mut out = Vec::new();
+        for g in 0..types.len() {
+            if rgba[g][3] == 0.0 {
+                continue;
+            }
+            let (p, m, size) = (positions[g], frames[g], sizes[g]);
+            let at = |u: f64, w: f64, axis_u: usize, axis_w: usize| {
+                // Local axes are the columns of the row-major rotation.
+                [
+                    p[0] + u * m[axis_u] + w * m[axis_w],
+                    p[2] + u * m[6 + axis_u] + w * m[6 + axis_w],
+                ]
+            };
+            match types[g] {
+                MjtGeomBase::mjGEOM_CAPSULE | MjtGeomBase::mjGEOM_CYLINDER => {
+                    out.push([at(0.0, -size[1], 0, 2), at(0.0, size[1], 0, 2)]);
+                }
+                MjtGeomBase::mjGEOM_BOX => {
+                    let corners = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+                        .map(|(u, w)| at(u * size[0], w * size[2], 0, 2));
+                    for i in 0..4 {
+                        out.push([corners[i], corners[(i + 1) % 4]]);
+                    }
+                }
+                MjtGeomBase::mjGEOM_SPHERE | MjtGeomBase::mjGEOM_ELLIPSOID => {
+                    let r = size[0];
+                    out.push([[p[0] - r, p[2]], [p[0] + r, p[2]]]);
+                    out.push([[p[0], p[2] - r], [p[0], p[2] + r]]);
+                }
+                MjtGeomBase::mjGEOM_PLANE => {
+                    // An infinite plane (size 0) is drawn 4 m wide.
+                    let half = if size[0] > 0.0 { size[0].min(20.0) } else { 2.0 };
+                    out.push([[p[0] - half, p[2]], [p[0] + half, p[2]]]);
+                }
+                _ => {}
+            }
+        }
+        out
+    }
+
     pub fn duplicate(&self) -> MjSim {
         Self {
             data: MjData::new(Box::new(self.model().clone())),

@@ -8,7 +8,7 @@ use burn::tensor::activation::log_sigmoid;
 use burn::tensor::{Device, Tensor};
 
 use super::ModelConfig;
-use super::dist::{TwoHot, balanced_kl, symlog};
+use super::dist::{TwoHot, balanced_kl, symexp, symlog};
 use super::nets::{Mlp, linear};
 use super::rssm::{LatentState, Rssm, RssmSizes};
 use crate::env::TaskRng;
@@ -138,6 +138,12 @@ impl WorldModel {
     /// Embeds observations [N, obs_dim] (symlog first).
     pub fn embed(&self, obs: Tensor<2>) -> Tensor<2> {
         self.encoder.forward(symlog(obs))
+    }
+
+    /// The observations [N, obs_dim] the decoder reads from features
+    /// [N, F] (it predicts them in symlog space).
+    pub fn decode(&self, features: Tensor<2>) -> Tensor<2> {
+        symexp(self.decoder.forward(features))
     }
 
     /// Predicted rewards [N] of features [N, F].

@@ -88,6 +88,11 @@ impl Task for Pendulum {
         obs[1] = self.theta.sin();
         obs[2] = self.theta_dot;
     }
+
+    /// The rod from the pivot; theta = 0 points up.
+    fn sketch(&self) -> Vec<crate::env::Segment> {
+        vec![[[0.0, 0.0], [LENGTH * self.theta.sin(), LENGTH * self.theta.cos()]]]
+    }
 }
 
 #[cfg(test)]
@@ -110,6 +115,15 @@ mod tests {
         assert!(!terminated);
         // Upright is an unstable equilibrium: it stays there without torque.
         assert_eq!(p.angle_and_velocity(), (0.0, 0.0));
+    }
+
+    #[test]
+    fn the_sketch_is_the_rod_from_the_pivot() {
+        let mut p = Pendulum::new();
+        p.theta = std::f64::consts::FRAC_PI_2;
+        let [from, to] = p.sketch()[0];
+        assert_eq!(from, [0.0, 0.0]);
+        assert!((to[0] - 1.0).abs() < 1e-12 && to[1].abs() < 1e-12);
     }
 
     #[test]

@@ -14,17 +14,24 @@ use burn::tensor::Device;
 
 use crate::agent::AgentNets;
 use crate::agent::policy::{ActMode, Policy};
+use crate::agent::probe::{LatentProbe, LatentTrace};
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::command::{COMMANDS, Command};
+use crate::command::{COMMANDS, Command, ImagineMode};
 use crate::delay::{DelaySampler, DelaySpec, agent_env};
+use crate::env::Segment;
 use crate::eval::{AgentEnv, Chooser, EvalRequest, Inputs, evaluate_checkpoint, step_all, strategy_available};
 use crate::model::device::DeviceKind;
 use crate::scenario::EvalMode;
 use crate::strategy::Strategy;
 use crate::train::{CHECKPOINT_DIR, TrainEvent, TrainObserver, TrainOptions, Trainer};
 
+pub mod worker;
+
 /// The largest delay the live session's environment is made for.
 pub const LIVE_MAX_DELAY: usize = 64;
+
+/// How far the imagination runs beyond the present.
+pub const IMAGINE_BEYOND: usize = 15;
 
 /// A loaded checkpoint.
 pub struct Loaded {
@@ -40,6 +47,7 @@ pub struct Snapshot {
     pub obs_time: usize,
     pub delay: usize,
     pub strategy: Option<Strategy>,
+    pub mode: ActMode,
     pub episode_return: f64,
     pub last_reward: f64,
     /// o_{t-d}, what the agent sees, and o_t, the truth.
@@ -47,6 +55,19 @@ pub struct Snapshot {
     pub truth: Vec<f64>,
     pub pending: Vec<f64>,
     pub over: bool,
+    /// The rewards of the episode so far, one per step.
+    pub rewards: Vec<f64>,
+    /// The body seen from the side, now.
+    pub sketch: Vec<Segment>,
+    /// The observation's channel names.
+    pub channels: Vec<String>,
+    pub imagine: ImagineMode,
+    /// The world model's imagination against the truth (when `imagine`
+    /// is not off).
+    pub latent: Option<LatentTrace>,
+    /// This episode's mean error of imagined observations, k steps ahead
+    /// at index k-1.
+    pub error_by_horizon: Vec<f64>,
 }
 
 /// The live rollout.
@@ -62,6 +83,12 @@ pub struct Live {
     seed: u64,
     episode_return: f64,
     last_reward: f64,
+    rewards: Vec<f64>,
+    probe: Option<LatentProbe>,
+    imagine: ImagineMode,
+    /// The frozen imagination: its anchor, length and delay.
+    frozen: Option<(usize, usize, usize)>,
+    trace: Option<LatentTrace>,
 }
 
 /// Why a command could not be carried out.
@@ -117,6 +144,11 @@ impl Live {
             seed: 0,
             episode_return: 0.0,
             last_reward: 0.0,
+            rewards: Vec::new(),
+            probe: None,
+            imagine: ImagineMode::Off,
+            frozen: None,
+            trace: None,
         })
     }
 
@@ -169,17 +201,53 @@ impl Live {
             LIVE_MAX_DELAY.max(meta.train.max_delay),
         )?;
         env.reset(Some(seed));
+        // The same seed plays the same episode, sampled actions included.
+        self.device.seed(crate::env::stream_seed(seed, 0x11fe));
         let strategy = self.strategy.unwrap_or(meta.strategy);
         let shape = crate::train::shape(meta);
         let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
+        let mut probe = LatentProbe::new(&loaded.nets, shape, strategy, &self.device);
+        probe.reset(&agent_observation(&env));
         let inputs = Inputs::new(1, meta.obs_dim, meta.action_dim);
         self.policy = Some(policy);
+        self.probe = Some(probe);
         self.inputs = Some(inputs);
         self.env = Some(env);
         self.seed = seed;
         self.episode_return = 0.0;
         self.last_reward = 0.0;
+        self.rewards.clear();
+        self.frozen = None;
+        self.refresh_trace();
         Ok(())
+    }
+
+    /// Sets what the latent probe imagines; freezing holds the
+    /// imagination from the delivered observation of this moment.
+    pub fn set_imagine(&mut self, mode: ImagineMode) {
+        self.imagine = mode;
+        self.frozen = None;
+        if mode == ImagineMode::Freeze
+            && let Some(env) = &self.env
+        {
+            self.frozen = Some((env.obs_time(), self.delay + IMAGINE_BEYOND, self.delay));
+        }
+        self.refresh_trace();
+    }
+
+    fn refresh_trace(&mut self) {
+        let (Some(env), Some(probe)) = (&self.env, &mut self.probe) else {
+            self.trace = None;
+            return;
+        };
+        self.trace = match (self.imagine, self.frozen) {
+            (ImagineMode::Off, _) => None,
+            (ImagineMode::Freeze, Some((anchor, length, delay))) => Some(probe.imagine(anchor, length, delay, false)),
+            _ => {
+                let d = env.time() - env.obs_time();
+                Some(probe.imagine(env.obs_time(), d + IMAGINE_BEYOND, d, true))
+            }
+        };
     }
 
     /// Observations arrive `d` steps late from the next step on (those
@@ -230,7 +298,17 @@ impl Live {
             if let Some(Some(step)) = steps.first() {
                 self.episode_return += step.reward;
                 self.last_reward = step.reward;
+                self.rewards.push(step.reward);
             }
+            if let Some(probe) = &mut self.probe {
+                probe.record(&inputs.actions, &agent_observation(env));
+            }
+            if self.imagine == ImagineMode::Follow {
+                self.refresh_trace();
+            }
+        }
+        if self.imagine == ImagineMode::Freeze {
+            self.refresh_trace();
         }
         Ok(self.snapshot())
     }
@@ -256,6 +334,8 @@ impl Live {
             return Snapshot {
                 delay: self.delay,
                 strategy: self.strategy,
+                imagine: self.imagine,
+                mode: self.mode,
                 ..Snapshot::default()
             };
         };
@@ -264,14 +344,44 @@ impl Live {
             obs_time: env.obs_time(),
             delay: self.delay,
             strategy: self.strategy,
+            mode: self.mode,
             episode_return: self.episode_return,
             last_reward: self.last_reward,
             seen: env.observation().to_vec(),
             truth: env.true_observation().to_vec(),
             pending: env.history().pending.to_vec(),
             over: env.is_over(),
+            rewards: self.rewards.clone(),
+            sketch: env.inner().sketch(),
+            channels: channel_names(env.spec()),
+            imagine: self.imagine,
+            latent: self.trace.clone(),
+            error_by_horizon: self
+                .probe
+                .as_ref()
+                .map(LatentProbe::error_by_horizon)
+                .unwrap_or_default(),
         }
     }
+}
+
+/// The observation the agent's model reads, undelayed.
+fn agent_observation(env: &AgentEnv) -> Vec<f32> {
+    env.true_observation().iter().map(|&v| v as f32).collect()
+}
+
+/// One name per observation channel: the field's name, with an index
+/// where a field has several.
+pub fn channel_names(spec: &crate::env::EnvSpec) -> Vec<String> {
+    let mut names = Vec::with_capacity(spec.obs_dim());
+    for field in &spec.obs_fields {
+        if field.size == 1 {
+            names.push(field.name.to_string());
+        } else {
+            names.extend((0..field.size).map(|i| format!("{}[{i}]", field.name)));
+        }
+    }
+    names
 }
 
 /// The state of a background session.
@@ -283,22 +393,88 @@ pub enum JobState {
     Cancelled(String),
 }
 
+/// What a background session has reported so far.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobStatus {
+    pub state: JobState,
+    /// Environment steps done and in all (training).
+    pub steps: Option<(u64, u64)>,
+    pub updates: u64,
+    pub wall_seconds: f64,
+    /// The learning curve: (env steps, mean evaluation return).
+    pub curve: Vec<(u64, f64)>,
+    /// (env steps, world model loss, actor loss, critic loss), one per report.
+    pub losses: Vec<(u64, f32, f32, f32)>,
+}
+
+impl JobStatus {
+    fn starting() -> Self {
+        Self {
+            state: JobState::Running("starting".into()),
+            steps: None,
+            updates: 0,
+            wall_seconds: 0.0,
+            curve: Vec::new(),
+            losses: Vec::new(),
+        }
+    }
+
+    /// Environment steps per second so far.
+    pub fn steps_per_second(&self) -> Option<f64> {
+        let (done, _) = self.steps?;
+        (self.wall_seconds > 0.0).then(|| done as f64 / self.wall_seconds)
+    }
+
+    /// Seconds left at the rate so far.
+    pub fn eta_seconds(&self) -> Option<f64> {
+        let (done, total) = self.steps?;
+        let rate = self.steps_per_second()?;
+        (rate > 0.0 && done <= total).then(|| (total - done) as f64 / rate)
+    }
+
+    /// The fraction done, where known.
+    pub fn fraction(&self) -> Option<f64> {
+        let (done, total) = self.steps?;
+        (total > 0).then(|| (done as f64 / total as f64).min(1.0))
+    }
+}
+
 /// A background session.
 pub struct Job {
     pub id: usize,
     pub label: String,
-    state: Arc<Mutex<JobState>>,
+    status: Arc<Mutex<JobStatus>>,
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<()>>,
 }
 
+/// A copy of a background session's state, for showing it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JobView {
+    pub id: usize,
+    pub label: String,
+    pub status: JobStatus,
+}
+
 impl Job {
     pub fn state(&self) -> JobState {
-        self.state.lock().expect("not poisoned").clone()
+        self.status().state
     }
 
-    fn set(state: &Arc<Mutex<JobState>>, value: JobState) {
-        *state.lock().expect("not poisoned") = value;
+    pub fn status(&self) -> JobStatus {
+        self.status.lock().expect("not poisoned").clone()
+    }
+
+    pub fn view(&self) -> JobView {
+        JobView {
+            id: self.id,
+            label: self.label.clone(),
+            status: self.status(),
+        }
+    }
+
+    fn set(status: &Arc<Mutex<JobStatus>>, value: JobState) {
+        status.lock().expect("not poisoned").state = value;
     }
 
     /// Asks the job to stop (a training run saves a checkpoint first).
@@ -315,23 +491,41 @@ impl Job {
 }
 
 struct JobProgress {
-    state: Arc<Mutex<JobState>>,
+    status: Arc<Mutex<JobStatus>>,
+    /// The run's place among the scenario's runs, and their number.
+    run: (usize, usize),
 }
 
 impl TrainObserver for JobProgress {
     fn event(&mut self, event: TrainEvent<'_>) {
-        if let TrainEvent::Progress(p) = event {
-            let eval = p
-                .last_eval
-                .as_ref()
-                .map_or_else(String::new, |e| format!(", eval {:.1}", e.mean_return));
-            Job::set(
-                &self.state,
-                JobState::Running(format!(
-                    "{}/{} steps, {} updates{eval}",
+        let mut status = self.status.lock().expect("not poisoned");
+        match event {
+            TrainEvent::Progress(p) => {
+                let eval = p
+                    .last_eval
+                    .as_ref()
+                    .map_or_else(String::new, |e| format!(", eval {:.1}", e.mean_return));
+                let run = if self.run.1 > 1 {
+                    format!("run {}/{}: ", self.run.0 + 1, self.run.1)
+                } else {
+                    String::new()
+                };
+                let phase = if p.prefilling { " (prefill)" } else { "" };
+                status.state = JobState::Running(format!(
+                    "{run}{}/{} steps{phase}, {} updates{eval}",
                     p.env_steps, p.total_steps, p.updates
-                )),
-            );
+                ));
+                status.steps = Some((p.env_steps, p.total_steps));
+                status.updates = p.updates;
+                status.wall_seconds = p.wall_seconds;
+                if let Some(m) = &p.metrics {
+                    status
+                        .losses
+                        .push((p.env_steps, m.world_model_loss, m.actor_loss, m.critic_loss));
+                }
+            }
+            TrainEvent::Evaluated(e) => status.curve.push((e.env_steps, e.mean_return)),
+            TrainEvent::Checkpointed(_) | TrainEvent::Note(_) => {}
         }
     }
 }
@@ -363,24 +557,29 @@ impl Workspace {
     fn spawn(
         &mut self,
         label: String,
-        work: impl FnOnce(&AtomicBool, &Arc<Mutex<JobState>>) -> JobState + Send + 'static,
+        work: impl FnOnce(&AtomicBool, &Arc<Mutex<JobStatus>>) -> JobState + Send + 'static,
     ) -> usize {
         let id = self.jobs.len() + 1;
-        let state = Arc::new(Mutex::new(JobState::Running("starting".into())));
+        let status = Arc::new(Mutex::new(JobStatus::starting()));
         let stop = Arc::new(AtomicBool::new(false));
-        let (thread_state, thread_stop) = (state.clone(), stop.clone());
+        let (thread_status, thread_stop) = (status.clone(), stop.clone());
         let handle = std::thread::spawn(move || {
-            let end = work(&thread_stop, &thread_state);
-            Job::set(&thread_state, end);
+            let end = work(&thread_stop, &thread_status);
+            Job::set(&thread_status, end);
         });
         self.jobs.push(Job {
             id,
             label,
-            state,
+            status,
             stop,
             handle: Some(handle),
         });
         id
+    }
+
+    /// Copies of every background session's state.
+    pub fn job_views(&self) -> Vec<JobView> {
+        self.jobs.iter().map(Job::view).collect()
     }
 
     fn job(&mut self, id: usize) -> Result<&mut Job, SessionError> {
@@ -448,6 +647,66 @@ impl Workspace {
                 });
                 format!("session {id}: evaluating")
             }
+            Command::EvalScenario(path) => {
+                let scenario = crate::scenario::load(&path)?;
+                if scenario.kind != crate::scenario::ScenarioKind::Eval {
+                    return Err(usage(format!(
+                        "{} is a {} scenario: `train` it",
+                        path.display(),
+                        scenario.kind.name()
+                    )));
+                }
+                let device = self.device;
+                let label = format!("eval {}", path.display());
+                let id = self.spawn(label, move |stop, status| {
+                    let total = scenario.runs.len() as u64;
+                    let started = std::time::Instant::now();
+                    let mut lines = Vec::new();
+                    for (i, run) in scenario.runs.iter().enumerate() {
+                        if stop.load(Ordering::SeqCst) {
+                            return JobState::Cancelled(format!("stopped after {i} of {total} evaluations"));
+                        }
+                        {
+                            let mut s = status.lock().expect("not poisoned");
+                            s.steps = Some((i as u64, total));
+                            s.wall_seconds = started.elapsed().as_secs_f64();
+                            s.state = JobState::Running(format!("evaluation {}/{total}", i + 1));
+                        }
+                        let crate::scenario::Job::Eval(job) = &run.job else {
+                            return JobState::Failed(format!("run {} is not an evaluation", run.index));
+                        };
+                        let request = EvalRequest {
+                            delay: run.delay.clone(),
+                            strategy: job.strategy,
+                            observability: Some(run.observability.clone()),
+                            episodes: run.eval.episodes,
+                            mode: run.eval.mode,
+                            seed: run.seed,
+                            device,
+                        };
+                        match evaluate_checkpoint(&checkpoint_dir(&job.checkpoint), &request) {
+                            Ok(r) => {
+                                lines.push(format!(
+                                    "{} {} at delay {}: {:.1} +- {:.1}",
+                                    r.task,
+                                    r.strategy.name(),
+                                    r.delay,
+                                    r.mean_return,
+                                    r.std_return
+                                ));
+                                status
+                                    .lock()
+                                    .expect("not poisoned")
+                                    .curve
+                                    .push((i as u64 + 1, r.mean_return));
+                            }
+                            Err(e) => return JobState::Failed(format!("run {}: {e}", run.index)),
+                        }
+                    }
+                    JobState::Finished(lines.join("; "))
+                });
+                format!("session {id}: evaluating")
+            }
             Command::Train(path) => {
                 let scenario = crate::scenario::load(&path)?;
                 if scenario.kind == crate::scenario::ScenarioKind::Eval {
@@ -458,10 +717,15 @@ impl Workspace {
                     save_replay: true,
                 };
                 let label = format!("train {}", path.display());
-                let id = self.spawn(label, move |stop, state| {
-                    for run in &scenario.runs {
+                let id = self.spawn(label, move |stop, status| {
+                    let count = scenario.runs.len();
+                    for (i, run) in scenario.runs.iter().enumerate() {
+                        let mut progress = JobProgress {
+                            status: status.clone(),
+                            run: (i, count),
+                        };
                         let result = Trainer::new(run, Some(&path), &scenario.name, options.clone())
-                            .and_then(|mut t| t.run(&mut JobProgress { state: state.clone() }, stop));
+                            .and_then(|mut t| t.run(&mut progress, stop));
                         match result {
                             Ok(s) if s.outcome == crate::train::Outcome::Stopped => {
                                 return JobState::Cancelled(format!(
@@ -506,6 +770,14 @@ impl Workspace {
                 job.cancel();
                 job.wait();
                 format!("session {id}: {:?}", job.state())
+            }
+            Command::Imagine(mode) => {
+                self.live.set_imagine(mode);
+                match &self.live.trace {
+                    Some(trace) => describe_trace(trace),
+                    None if mode == ImagineMode::Off => "imagination off".to_string(),
+                    None => no_checkpoint().to_string(),
+                }
             }
             Command::Help => COMMANDS
                 .iter()
@@ -564,6 +836,25 @@ pub fn describe_meta(meta: &CheckpointMeta) -> String {
         meta.env_steps,
         meta.updates
     )
+}
+
+/// An imagination against the truth, one line per step ahead.
+pub fn describe_trace(trace: &LatentTrace) -> String {
+    let mut out = format!(
+        "imagined from o_{} at t {} ({} executed actions, then the actor's)\n   k  obs error  latent error",
+        trace.anchor, trace.present, trace.executed
+    );
+    let show = |e: Option<f32>| e.map_or_else(|| "-".to_string(), |e| format!("{e:.4}"));
+    for k in 0..trace.imagined.len() {
+        let _ = write!(
+            out,
+            "\n{:>4}  {:>9}  {:>12}",
+            k + 1,
+            show(trace.obs_error[k]),
+            show(trace.latent_error[k])
+        );
+    }
+    out
 }
 
 /// The live step in a few lines: what the agent sees beside the truth.

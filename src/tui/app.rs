@@ -1,0 +1,541 @@
+//! The TUI's state and what keys do to it. Everything that computes runs
+//! in the workspace on its worker thread; the app sends it commands (the
+//! same language as the REPL) and keeps the latest report to draw.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
+
+use super::catalog::{CheckpointEntry, find_checkpoints, find_scenarios};
+use crate::checkpoint::CheckpointMeta;
+use crate::command::{self, Command, ImagineMode};
+use crate::eval::strategy_available;
+use crate::scenario::{EvalMode, ScenarioKind};
+use crate::session::worker::{Report, Worker};
+use crate::session::{JobState, JobView, Outcome, Snapshot};
+use crate::strategy::Strategy;
+
+/// The screens, in the order of their number keys.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tab {
+    Live,
+    Latent,
+    Sessions,
+    Checkpoints,
+}
+
+impl Tab {
+    pub const ALL: [Tab; 4] = [Tab::Live, Tab::Latent, Tab::Sessions, Tab::Checkpoints];
+
+    pub fn title(self) -> &'static str {
+        match self {
+            Tab::Live => "Live",
+            Tab::Latent => "Latent",
+            Tab::Sessions => "Sessions",
+            Tab::Checkpoints => "Checkpoints",
+        }
+    }
+
+    fn index(self) -> usize {
+        Tab::ALL.iter().position(|&t| t == self).expect("listed")
+    }
+}
+
+/// Playback speeds, in steps per second.
+pub const SPEEDS: [f64; 9] = [1.0, 2.0, 5.0, 10.0, 15.0, 30.0, 60.0, 120.0, 240.0];
+const DEFAULT_SPEED: usize = 3;
+/// At most this many steps are asked for in one go, so the picture moves.
+const MOST_STEPS_AT_ONCE: usize = 8;
+
+/// A scenario file and what it holds (or why it does not load).
+#[derive(Clone, Debug)]
+pub struct ScenarioEntry {
+    pub path: PathBuf,
+    pub summary: Result<(ScenarioKind, usize), String>,
+}
+
+/// Which list of the sessions screen the arrow keys move in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SessionsFocus {
+    Scenarios,
+    Jobs,
+}
+
+/// Where the TUI looks for checkpoints and scenarios.
+#[derive(Clone, Debug)]
+pub struct Places {
+    pub checkpoints: Vec<PathBuf>,
+    pub scenarios: PathBuf,
+}
+
+impl Default for Places {
+    fn default() -> Self {
+        Self {
+            checkpoints: vec![PathBuf::from("checkpoints"), PathBuf::from("runs")],
+            scenarios: PathBuf::from("scenarios"),
+        }
+    }
+}
+
+/// The last thing said to the user.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Message {
+    pub text: String,
+    pub error: bool,
+}
+
+pub struct App {
+    worker: Worker,
+    /// One flag per request in flight, in order: whether a person typed it
+    /// (its whole output then opens in a window).
+    typed: std::collections::VecDeque<bool>,
+    places: Places,
+    pub tab: Tab,
+    pub snapshot: Snapshot,
+    pub loaded: Option<(PathBuf, CheckpointMeta)>,
+    pub jobs: Vec<JobView>,
+    pub message: Message,
+    /// A command's longer output, shown over the screen until a key.
+    pub output: Option<String>,
+    pub playing: bool,
+    pub speed: usize,
+    last_step: Option<Instant>,
+    last_refresh: Option<Instant>,
+    pub help: bool,
+    /// The command line being typed after `:`.
+    pub prompt: Option<String>,
+    /// The observation channel the latent screen plots.
+    pub channel: usize,
+    pub checkpoints: Vec<CheckpointEntry>,
+    pub checkpoint_selected: usize,
+    pub scenarios: Vec<ScenarioEntry>,
+    pub scenario_selected: usize,
+    pub job_selected: usize,
+    pub sessions_focus: SessionsFocus,
+    /// The workspace has said goodbye.
+    pub quit: bool,
+    /// The user asked to quit.
+    pub quitting: bool,
+}
+
+impl App {
+    pub fn new(worker: Worker, places: Places) -> Self {
+        let mut app = Self {
+            worker,
+            typed: std::collections::VecDeque::new(),
+            places,
+            tab: Tab::Live,
+            snapshot: Snapshot::default(),
+            loaded: None,
+            jobs: Vec::new(),
+            message: Message {
+                text: "? for keys, : for a command".into(),
+                error: false,
+            },
+            output: None,
+            playing: false,
+            speed: DEFAULT_SPEED,
+            last_step: None,
+            last_refresh: None,
+            help: false,
+            prompt: None,
+            channel: 0,
+            checkpoints: Vec::new(),
+            checkpoint_selected: 0,
+            scenarios: Vec::new(),
+            scenario_selected: 0,
+            job_selected: 0,
+            sessions_focus: SessionsFocus::Scenarios,
+            quit: false,
+            quitting: false,
+        };
+        app.rescan();
+        app.refresh();
+        app
+    }
+
+    fn refresh(&mut self) {
+        self.typed.push_back(false);
+        self.worker.refresh();
+    }
+
+    /// Looks for checkpoints and scenarios again.
+    pub fn rescan(&mut self) {
+        self.checkpoints = find_checkpoints(&self.places.checkpoints);
+        self.checkpoint_selected = self.checkpoint_selected.min(self.checkpoints.len().saturating_sub(1));
+        self.scenarios = find_scenarios(&self.places.scenarios)
+            .into_iter()
+            .map(|path| {
+                let summary = crate::scenario::load(&path)
+                    .map(|s| (s.kind, s.runs.len()))
+                    .map_err(|e| e.to_string());
+                ScenarioEntry { path, summary }
+            })
+            .collect();
+        self.scenario_selected = self.scenario_selected.min(self.scenarios.len().saturating_sub(1));
+    }
+
+    /// Sends a command to the workspace.
+    pub fn send(&mut self, command: Command) {
+        self.typed.push_back(false);
+        self.worker.execute(command);
+    }
+
+    fn send_typed(&mut self, command: Command) {
+        self.typed.push_back(true);
+        self.worker.execute(command);
+    }
+
+    /// Takes in the reports that have arrived.
+    pub fn update(&mut self) {
+        for report in self.worker.poll() {
+            self.apply(report);
+        }
+    }
+
+    /// Waits for every command sent to be answered (for tests and
+    /// scripted use).
+    pub fn settle(&mut self) {
+        for report in self.worker.settle() {
+            self.apply(report);
+        }
+    }
+
+    pub fn busy(&self) -> bool {
+        self.worker.in_flight() > 0
+    }
+
+    fn apply(&mut self, report: Report) {
+        let typed = self.typed.pop_front().unwrap_or(false);
+        let loaded_before = self.loaded.as_ref().map(|(dir, _)| dir.clone());
+        self.snapshot = report.snapshot;
+        self.loaded = report.loaded;
+        self.jobs = report.jobs;
+        self.job_selected = self.job_selected.min(self.jobs.len().saturating_sub(1));
+        if self.loaded.as_ref().map(|(dir, _)| dir.clone()) != loaded_before {
+            self.channel = 0;
+        }
+        self.channel = self.channel.min(self.snapshot.channels.len().saturating_sub(1));
+        let Some(command) = report.command else {
+            return;
+        };
+        match report.result {
+            Ok(Outcome::Text(text)) => {
+                // Steps of the playback speak through the screen itself.
+                if matches!(command, Command::Step(_)) && !text.is_empty() && self.playing {
+                    return;
+                }
+                let mut lines = text.lines();
+                let first = lines.next().unwrap_or("").to_string();
+                if lines.next().is_some() && typed {
+                    self.output = Some(text.clone());
+                }
+                self.message = Message {
+                    text: first,
+                    error: false,
+                };
+            }
+            Ok(Outcome::Quit) => self.quit = true,
+            Err(text) => {
+                self.playing = false;
+                self.message = Message { text, error: true };
+            }
+        }
+    }
+
+    /// Moves playback on: asks for the steps that are due at `now`, and
+    /// for a refresh of the sessions now and then.
+    pub fn tick(&mut self, now: Instant) {
+        if self.busy() {
+            return;
+        }
+        if self.playing && self.loaded.is_some() {
+            if self.snapshot.over {
+                self.send(Command::Reset(None));
+                self.last_step = Some(now);
+                return;
+            }
+            let last = *self.last_step.get_or_insert(now);
+            let due = (now - last).as_secs_f64() * SPEEDS[self.speed];
+            if due >= 1.0 {
+                let n = (due as usize).min(MOST_STEPS_AT_ONCE);
+                self.send(Command::Step(n));
+                self.last_step = Some(if due as usize > MOST_STEPS_AT_ONCE {
+                    now
+                } else {
+                    last + Duration::from_secs_f64(n as f64 / SPEEDS[self.speed])
+                });
+            }
+            return;
+        }
+        let stale = self.last_refresh.is_none_or(|t| now - t >= Duration::from_millis(250));
+        if stale && (self.tab == Tab::Sessions || self.jobs_running()) {
+            self.refresh();
+            self.last_refresh = Some(now);
+        }
+    }
+
+    fn jobs_running(&self) -> bool {
+        self.jobs.iter().any(|j| matches!(j.status.state, JobState::Running(_)))
+    }
+
+    /// Whether the loaded checkpoint's networks can act with `strategy`
+    /// (and why not).
+    pub fn availability(&self, strategy: Strategy) -> Result<(), String> {
+        match &self.loaded {
+            Some((_, meta)) => strategy_available(meta.strategy, strategy),
+            None => Err("no checkpoint loaded".into()),
+        }
+    }
+
+    fn say(&mut self, text: impl Into<String>, error: bool) {
+        self.message = Message {
+            text: text.into(),
+            error,
+        };
+    }
+
+    fn set_tab(&mut self, tab: Tab) {
+        self.tab = tab;
+        if tab == Tab::Latent && self.loaded.is_some() && self.snapshot.imagine == ImagineMode::Off {
+            self.send(Command::Imagine(ImagineMode::Follow));
+        }
+        if tab == Tab::Sessions || tab == Tab::Checkpoints {
+            self.rescan();
+        }
+    }
+
+    /// What a key does.
+    pub fn handle_key(&mut self, key: KeyEvent) {
+        if key.kind != KeyEventKind::Press {
+            return;
+        }
+        if key.code == KeyCode::Char('c') && key.modifiers.contains(KeyModifiers::CONTROL) {
+            self.quit();
+            return;
+        }
+        if let Some(line) = self.prompt.as_mut() {
+            match key.code {
+                KeyCode::Esc => self.prompt = None,
+                KeyCode::Enter => {
+                    let line = std::mem::take(line);
+                    self.prompt = None;
+                    self.run_line(&line);
+                }
+                KeyCode::Backspace => {
+                    line.pop();
+                }
+                KeyCode::Tab => {
+                    if !line.contains(' ')
+                        && let [only] = command::complete(line).as_slice()
+                    {
+                        *line = format!("{only} ");
+                    }
+                }
+                KeyCode::Char(c) => line.push(c),
+                _ => {}
+            }
+            return;
+        }
+        if self.help || self.output.is_some() {
+            // Any key closes the window; `?` and `q` do what they say.
+            self.help = false;
+            self.output = None;
+            if !matches!(key.code, KeyCode::Char('q')) {
+                return;
+            }
+        }
+        match key.code {
+            KeyCode::Char('q') => self.quit(),
+            KeyCode::Char('?') => self.help = true,
+            KeyCode::Char(':') => self.prompt = Some(String::new()),
+            KeyCode::Tab => self.set_tab(Tab::ALL[(self.tab.index() + 1) % Tab::ALL.len()]),
+            KeyCode::BackTab => self.set_tab(Tab::ALL[(self.tab.index() + Tab::ALL.len() - 1) % Tab::ALL.len()]),
+            KeyCode::Char(c @ '1'..='4') => self.set_tab(Tab::ALL[c as usize - '1' as usize]),
+            _ => match self.tab {
+                Tab::Live | Tab::Latent => self.episode_key(key.code),
+                Tab::Sessions => self.sessions_key(key.code),
+                Tab::Checkpoints => self.checkpoints_key(key.code),
+            },
+        }
+    }
+
+    fn quit(&mut self) {
+        self.playing = false;
+        self.quitting = true;
+        self.say("quitting: stopping the sessions cleanly", false);
+        self.send(Command::Quit);
+    }
+
+    /// Runs a typed command line.
+    fn run_line(&mut self, line: &str) {
+        match command::parse(line) {
+            Ok(Some(command)) => {
+                if let Command::Load(_) = command {
+                    self.playing = false;
+                }
+                self.send_typed(command);
+            }
+            Ok(None) => {}
+            Err(e) => self.say(e.to_string(), true),
+        }
+    }
+
+    fn needs_checkpoint(&mut self) -> bool {
+        if self.loaded.is_none() {
+            self.say("no checkpoint loaded: press 4 to pick one, or 3 to train one", true);
+            self.set_tab(Tab::Checkpoints);
+            return true;
+        }
+        false
+    }
+
+    fn episode_key(&mut self, code: KeyCode) {
+        let strategy = |c| match c {
+            'E' => Some(Strategy::Extended),
+            'M' => Some(Strategy::Memoryless),
+            'L' => Some(Strategy::Latent),
+            'A' => Some(Strategy::Agnostic),
+            _ => None,
+        };
+        match code {
+            KeyCode::Char(']') | KeyCode::Right => self.send(Command::Delay(self.snapshot.delay + 1)),
+            KeyCode::Char('[') | KeyCode::Left => {
+                if self.snapshot.delay > 0 {
+                    self.send(Command::Delay(self.snapshot.delay - 1));
+                }
+            }
+            KeyCode::Char('+' | '=') => {
+                self.speed = (self.speed + 1).min(SPEEDS.len() - 1);
+                self.say(format!("{} steps per second", SPEEDS[self.speed]), false);
+            }
+            KeyCode::Char('-') => {
+                self.speed = self.speed.saturating_sub(1);
+                self.say(format!("{} steps per second", SPEEDS[self.speed]), false);
+            }
+            KeyCode::Up if self.tab == Tab::Latent => self.channel = self.channel.saturating_sub(1),
+            KeyCode::Down if self.tab == Tab::Latent => {
+                self.channel = (self.channel + 1).min(self.snapshot.channels.len().saturating_sub(1));
+            }
+            _ if self.needs_checkpoint() => {}
+            KeyCode::Char(' ') => {
+                self.playing = !self.playing;
+                self.last_step = None;
+                self.say(if self.playing { "playing" } else { "paused" }, false);
+            }
+            KeyCode::Char('n' | '.') => {
+                self.playing = false;
+                self.send(Command::Step(1));
+            }
+            KeyCode::Char('r') => self.send(Command::Reset(None)),
+            KeyCode::Char('s') => {
+                let current = self.snapshot.strategy.unwrap_or(Strategy::Agnostic);
+                let start = Strategy::ALL.iter().position(|&s| s == current).unwrap_or(0);
+                let next = (1..=Strategy::ALL.len())
+                    .map(|i| Strategy::ALL[(start + i) % Strategy::ALL.len()])
+                    .find(|&s| self.availability(s).is_ok());
+                if let Some(next) = next {
+                    self.send(Command::Strategy(next));
+                }
+            }
+            KeyCode::Char(c) if strategy(c).is_some() => {
+                let wanted = strategy(c).expect("matched");
+                match self.availability(wanted) {
+                    Ok(()) => self.send(Command::Strategy(wanted)),
+                    Err(why) => self.say(format!("{} is unavailable: {why}", wanted.name()), true),
+                }
+            }
+            KeyCode::Char('v') => {
+                let mode = match self.snapshot.mode {
+                    EvalMode::Sample => EvalMode::Mean,
+                    EvalMode::Mean => EvalMode::Sample,
+                };
+                self.send(Command::Mode(mode));
+            }
+            KeyCode::Char('i') => {
+                let mode = if self.snapshot.imagine == ImagineMode::Off {
+                    ImagineMode::Follow
+                } else {
+                    ImagineMode::Off
+                };
+                self.send(Command::Imagine(mode));
+            }
+            KeyCode::Char('f') => {
+                let mode = if self.snapshot.imagine == ImagineMode::Freeze {
+                    ImagineMode::Follow
+                } else {
+                    ImagineMode::Freeze
+                };
+                self.send(Command::Imagine(mode));
+            }
+            _ => {}
+        }
+    }
+
+    fn sessions_key(&mut self, code: KeyCode) {
+        match code {
+            KeyCode::Left => self.sessions_focus = SessionsFocus::Scenarios,
+            KeyCode::Right => self.sessions_focus = SessionsFocus::Jobs,
+            KeyCode::Up => match self.sessions_focus {
+                SessionsFocus::Scenarios => self.scenario_selected = self.scenario_selected.saturating_sub(1),
+                SessionsFocus::Jobs => self.job_selected = self.job_selected.saturating_sub(1),
+            },
+            KeyCode::Down => match self.sessions_focus {
+                SessionsFocus::Scenarios => {
+                    self.scenario_selected = (self.scenario_selected + 1).min(self.scenarios.len().saturating_sub(1));
+                }
+                SessionsFocus::Jobs => {
+                    self.job_selected = (self.job_selected + 1).min(self.jobs.len().saturating_sub(1));
+                }
+            },
+            KeyCode::Enter => {
+                let Some(entry) = self.scenarios.get(self.scenario_selected) else {
+                    return;
+                };
+                match &entry.summary {
+                    Ok((ScenarioKind::Eval, _)) => self.send(Command::EvalScenario(entry.path.clone())),
+                    Ok(_) => self.send(Command::Train(entry.path.clone())),
+                    Err(e) => {
+                        let text = format!("{}: {e}", entry.path.display());
+                        self.say(text, true);
+                        return;
+                    }
+                }
+                self.sessions_focus = SessionsFocus::Jobs;
+                self.job_selected = self.jobs.len();
+            }
+            KeyCode::Char('e') => self.send(Command::Eval(None)),
+            KeyCode::Char('c') => {
+                if let Some(job) = self.jobs.get(self.job_selected) {
+                    let id = job.id;
+                    self.say(format!("cancelling session {id} (a checkpoint is kept)"), false);
+                    self.send(Command::Cancel(id));
+                }
+            }
+            _ => {}
+        }
+    }
+
+    fn checkpoints_key(&mut self, code: KeyCode) {
+        match code {
+            KeyCode::Up => self.checkpoint_selected = self.checkpoint_selected.saturating_sub(1),
+            KeyCode::Down => {
+                self.checkpoint_selected = (self.checkpoint_selected + 1).min(self.checkpoints.len().saturating_sub(1));
+            }
+            KeyCode::Char('R') => {
+                self.rescan();
+                self.say(format!("{} checkpoints found", self.checkpoints.len()), false);
+            }
+            KeyCode::Enter => {
+                if let Some(entry) = self.checkpoints.get(self.checkpoint_selected) {
+                    let dir = entry.dir.clone();
+                    self.playing = false;
+                    self.send(Command::Load(dir));
+                    self.tab = Tab::Live;
+                }
+            }
+            _ => {}
+        }
+    }
+}

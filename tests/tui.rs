@@ -1,0 +1,266 @@
+//! The TUI driven by key sequences and drawn on ratatui's TestBackend,
+//! checked against insta snapshots (tests/snapshots/). The app runs its
+//! real workspace on a worker thread; `settle` waits for its answers, so
+//! each snapshot shows a state that is fully reached.
+//!
+//! Live episodes are seeded (the same seed plays the same episode), so
+//! their numbers repeat on the same kind of machine. A change of CPU may
+//! move a rounded digit; `cargo insta review` shows what moved.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+use delaylab::model::device::DeviceKind;
+use delaylab::session::JobState;
+use delaylab::session::worker::Worker;
+use delaylab::tui::{App, Places, Tab, view};
+use ratatui::Terminal;
+use ratatui::backend::TestBackend;
+use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+
+/// burn's random numbers are shared by the process: one test at a time,
+/// so that each episode's samples come from its own seed.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn app_with(scenarios: &Path) -> App {
+    let worker = Worker::new(DeviceKind::Flex).unwrap();
+    let mut app = App::new(
+        worker,
+        Places {
+            checkpoints: vec![repo().join("checkpoints")],
+            scenarios: scenarios.to_path_buf(),
+        },
+    );
+    app.settle();
+    app
+}
+
+fn app() -> App {
+    app_with(&repo().join("scenarios"))
+}
+
+fn press(app: &mut App, keys: &str) {
+    for c in keys.chars() {
+        app.handle_key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
+        app.settle();
+    }
+}
+
+fn key(app: &mut App, code: KeyCode) {
+    app.handle_key(KeyEvent::new(code, KeyModifiers::NONE));
+    app.settle();
+}
+
+fn render(app: &App, width: u16, height: u16) -> String {
+    let mut terminal = Terminal::new(TestBackend::new(width, height)).unwrap();
+    terminal.draw(|frame| view::draw(frame, app)).unwrap();
+    // Paths differ between checkouts.
+    terminal
+        .backend()
+        .to_string()
+        .replace(&repo().display().to_string(), "<repo>")
+}
+
+fn load_cartpole(app: &mut App) {
+    press(app, "4");
+    let index = app
+        .checkpoints
+        .iter()
+        .position(|c| c.dir.ends_with("cartpole-balance"))
+        .expect("the shipped checkpoint");
+    for _ in 0..index {
+        key(app, KeyCode::Down);
+    }
+    key(app, KeyCode::Enter);
+    assert_eq!(app.tab, Tab::Live);
+    assert!(app.loaded.is_some(), "{:?}", app.message);
+}
+
+#[test]
+fn the_first_screen_offers_to_load_or_train() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let app = app();
+    insta::assert_snapshot!("first_screen", render(&app, 80, 24));
+}
+
+#[test]
+fn question_mark_opens_the_keys_and_any_key_closes_them() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    press(&mut app, "?");
+    assert!(app.help);
+    insta::assert_snapshot!("help", render(&app, 80, 24));
+    press(&mut app, "x");
+    assert!(!app.help);
+}
+
+#[test]
+fn the_picker_loads_a_checkpoint_and_the_delay_and_strategy_change() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    press(&mut app, "4");
+    insta::assert_snapshot!("picker", render(&app, 80, 24));
+    load_cartpole(&mut app);
+    insta::assert_snapshot!("loaded", render(&app, 80, 24));
+
+    // Three steps later, then a new episode with Latent.
+    press(&mut app, "v]]]");
+    assert_eq!(app.snapshot.delay, 3);
+    press(&mut app, "nnnnn");
+    assert_eq!(app.snapshot.t, 5);
+    assert_eq!(app.snapshot.obs_time, 2);
+    insta::assert_snapshot!("delay_3_after_5_steps", render(&app, 80, 24));
+
+    press(&mut app, "L");
+    assert_eq!(app.snapshot.strategy, Some(delaylab::strategy::Strategy::Latent));
+    // The Agnostic checkpoint has no Extended actor: refused, with the reason.
+    press(&mut app, "E");
+    assert!(app.message.error);
+    assert!(app.message.text.contains("unavailable"), "{}", app.message.text);
+    insta::assert_snapshot!("latent_and_extended_refused", render(&app, 80, 24));
+
+    // The same screen on a larger terminal and on a tiny one draws.
+    render(&app, 160, 50);
+    render(&app, 20, 6);
+}
+
+#[test]
+fn the_latent_screen_sets_imagination_against_the_truth() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    load_cartpole(&mut app);
+    press(&mut app, "v]]]]nnnnnn");
+    press(&mut app, "2");
+    let trace = app
+        .snapshot
+        .latent
+        .clone()
+        .expect("opening the screen turns imagination on");
+    assert_eq!(trace.anchor, 2);
+    assert_eq!(trace.executed, 4);
+    assert_eq!(trace.imagined.len(), 4 + delaylab::session::IMAGINE_BEYOND);
+    insta::assert_snapshot!("latent", render(&app, 80, 24));
+
+    // Frozen, the truth arrives to meet the imagination.
+    press(&mut app, "f");
+    assert_eq!(
+        app.snapshot.imagine,
+        delaylab::command::ImagineMode::Freeze,
+        "{:?} {:?}",
+        app.message,
+        app.output
+    );
+    press(&mut app, "nnn");
+    let frozen = app.snapshot.latent.clone().unwrap();
+    assert_eq!((frozen.anchor, frozen.executed), (2, 7));
+    key(&mut app, KeyCode::Down);
+    assert_eq!(app.channel, 1);
+    insta::assert_snapshot!("latent_frozen_channel_2", render(&app, 80, 24));
+}
+
+fn wait_for(app: &mut App, what: &str, done: impl Fn(&App) -> bool) {
+    let start = Instant::now();
+    while !done(app) {
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "timed out waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+        app.tick(Instant::now());
+        app.settle();
+    }
+}
+
+#[test]
+fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoint() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = tempfile::tempdir().unwrap();
+    let scenarios = dir.path().join("scenarios");
+    std::fs::create_dir(&scenarios).unwrap();
+    let runs = dir.path().join("runs");
+    std::fs::write(
+        scenarios.join("short.ron"),
+        format!(
+            r#"Train(
+    name: "short",
+    task: "toy/pendulum",
+    strategy: Latent,
+    delay: Constant(1),
+    out_dir: "{}",
+    model: (preset: "tiny"),
+    train: (env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64),
+    eval: (episodes: 1, every: 50000),
+)"#,
+            runs.display()
+        ),
+    )
+    .unwrap();
+    let mut app = app_with(&scenarios);
+    press(&mut app, "3");
+    insta::assert_snapshot!("sessions", render(&app, 80, 24));
+
+    key(&mut app, KeyCode::Enter);
+    wait_for(&mut app, "training to pass its prefill", |app| {
+        app.jobs
+            .first()
+            .and_then(|j| j.status.steps)
+            .is_some_and(|(done, _)| done > 300)
+    });
+    press(&mut app, "c");
+    wait_for(&mut app, "the cancelled state", |app| {
+        matches!(app.jobs[0].status.state, JobState::Cancelled(_))
+    });
+    let JobState::Cancelled(text) = &app.jobs[0].status.state else {
+        unreachable!()
+    };
+    assert!(text.contains("checkpoint kept"), "{text}");
+    let kept = delaylab::tui::catalog::find_checkpoints(&[runs.clone()]);
+    assert_eq!(kept.len(), 1, "a checkpoint under {}", runs.display());
+    assert!(kept[0].meta.as_ref().unwrap().env_steps > 300);
+
+    let screen = render(&app, 80, 24).replace(&dir.path().display().to_string(), "<tmp>");
+    insta::with_settings!({filters => vec![(r"\d+(\.\d+)?", "N")]}, {
+        insta::assert_snapshot!("sessions_cancelled", screen);
+    });
+}
+
+#[test]
+fn typed_commands_run_and_bad_ones_say_why() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    press(&mut app, ":delay 7");
+    assert_eq!(app.prompt.as_deref(), Some("delay 7"));
+    key(&mut app, KeyCode::Enter);
+    assert_eq!(app.snapshot.delay, 7);
+    press(&mut app, ":dleay 2");
+    key(&mut app, KeyCode::Enter);
+    assert!(app.message.error);
+    assert!(
+        app.message.text.contains("unknown command `dleay`"),
+        "{}",
+        app.message.text
+    );
+    // Tab completes a command name.
+    press(&mut app, ":str");
+    key(&mut app, KeyCode::Tab);
+    assert_eq!(app.prompt.as_deref(), Some("strategy "));
+    key(&mut app, KeyCode::Esc);
+    assert_eq!(app.prompt, None);
+    // Without a checkpoint, playing asks for one.
+    press(&mut app, "1 ");
+    assert_eq!(app.tab, Tab::Checkpoints);
+    assert!(app.message.error);
+}
+
+#[test]
+fn q_quits_after_the_workspace_has_stopped() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    press(&mut app, "q");
+    assert!(app.quit);
+}
