@@ -683,7 +683,7 @@ fn repl_scripts_steer_a_live_session_and_stop_at_the_first_failure() {
     assert!(stdout.contains("t 13 (sees o_8)"), "{stdout}");
     assert!(stdout.contains("strategy memoryless (a new episode)"), "{stdout}");
     assert!(stdout.contains("1 episodes:"), "{stdout}");
-    assert!(stdout.contains("session 1: Finished(\"return"), "{stdout}");
+    assert!(stdout.contains("session 1: done: return"), "{stdout}");
 
     // A failing command ends the script with its line and a failure status.
     let output = repl_script("help\ndelay 3\nstep\n");

@@ -219,13 +219,23 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
         unreachable!()
     };
     assert!(text.contains("checkpoint kept"), "{text}");
-    let kept = delaylab::tui::catalog::find_checkpoints(&[runs.clone()]);
+    let kept = delaylab::tui::catalog::find_checkpoints(std::slice::from_ref(&runs));
     assert_eq!(kept.len(), 1, "a checkpoint under {}", runs.display());
     assert!(kept[0].meta.as_ref().unwrap().env_steps > 300);
 
+    // The top of the screen (the charts below depend on how far the run
+    // got), less the session's line, whose step count varies in length.
     let screen = render(&app, 80, 24).replace(&dir.path().display().to_string(), "<tmp>");
-    insta::with_settings!({filters => vec![(r"\d+(\.\d+)?", "N")]}, {
-        insta::assert_snapshot!("sessions_cancelled", screen);
+    let lines: Vec<&str> = screen.lines().take(8).collect();
+    assert!(lines[3].contains("cancelled: stopped at step"), "{}", lines[3]);
+    let top: Vec<&str> = lines
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != 3)
+        .map(|(_, l)| *l)
+        .collect();
+    insta::with_settings!({filters => vec![(r"\d+", "N")]}, {
+        insta::assert_snapshot!("sessions_cancelled", top.join("\n"));
     });
 }
 

@@ -439,6 +439,17 @@ impl JobStatus {
     }
 }
 
+impl std::fmt::Display for JobState {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            JobState::Running(t) => write!(f, "running: {t}"),
+            JobState::Finished(t) => write!(f, "done: {t}"),
+            JobState::Failed(t) => write!(f, "failed: {t}"),
+            JobState::Cancelled(t) => write!(f, "cancelled: {t}"),
+        }
+    }
+}
+
 /// A background session.
 pub struct Job {
     pub id: usize,
@@ -747,7 +758,7 @@ impl Workspace {
                 } else {
                     self.jobs
                         .iter()
-                        .map(|j| format!("{:>3}  {:<40} {:?}", j.id, j.label, j.state()))
+                        .map(|j| format!("{:>3}  {:<40} {}", j.id, j.label, j.state()))
                         .collect::<Vec<_>>()
                         .join("\n")
                 }
@@ -761,7 +772,7 @@ impl Workspace {
                 for id in ids {
                     let job = self.job(id)?;
                     job.wait();
-                    lines.push(format!("session {id}: {:?}", job.state()));
+                    lines.push(format!("session {id}: {}", job.state()));
                 }
                 lines.join("\n")
             }
@@ -769,7 +780,7 @@ impl Workspace {
                 let job = self.job(id)?;
                 job.cancel();
                 job.wait();
-                format!("session {id}: {:?}", job.state())
+                format!("session {id}: {}", job.state())
             }
             Command::Imagine(mode) => {
                 self.live.set_imagine(mode);

@@ -401,10 +401,8 @@ impl App {
         };
         match code {
             KeyCode::Char(']') | KeyCode::Right => self.send(Command::Delay(self.snapshot.delay + 1)),
-            KeyCode::Char('[') | KeyCode::Left => {
-                if self.snapshot.delay > 0 {
-                    self.send(Command::Delay(self.snapshot.delay - 1));
-                }
+            KeyCode::Char('[') | KeyCode::Left if self.snapshot.delay > 0 => {
+                self.send(Command::Delay(self.snapshot.delay - 1));
             }
             KeyCode::Char('+' | '=') => {
                 self.speed = (self.speed + 1).min(SPEEDS.len() - 1);

@@ -8,8 +8,8 @@ use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CanvasLine};
 use ratatui::widgets::{
-    Axis, Block, Chart, Clear, Dataset, Gauge, GraphType, LegendPosition, List, ListItem, ListState, Paragraph, Row,
-    Sparkline, Table, TableState, Tabs, Wrap,
+    Axis, Block, Chart, Clear, Dataset, Gauge, GraphType, List, ListItem, ListState, Paragraph, Row, Sparkline, Table,
+    TableState, Tabs, Wrap,
 };
 
 use super::app::{App, SPEEDS, SessionsFocus, Tab};
@@ -371,19 +371,16 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
     let x = [trace.anchor as f64, time(trace.imagined.len() - 1)];
     let datasets = vec![
         Dataset::default()
-            .name("imagined")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
             .style(Style::new().fg(Color::Magenta))
             .data(&imagined),
         Dataset::default()
-            .name("truth")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
             .style(Style::new().fg(Color::Green))
             .data(&truth),
         Dataset::default()
-            .name("now")
             .marker(Marker::Braille)
             .graph_type(GraphType::Line)
             .style(Style::new().fg(Color::DarkGray))
@@ -391,14 +388,19 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
     ];
     frame.render_widget(
         Chart::new(datasets)
-            .block(Block::bordered().title(format!(" {name} (↑↓ channel {}/{}) ", c + 1, s.channels.len())))
+            .block(Block::bordered().title(Line::from(vec![
+                Span::raw(format!(" {name} ({}/{}, ↑↓): ", c + 1, s.channels.len())),
+                Span::styled("imagined", Style::new().fg(Color::Magenta)),
+                Span::raw(" "),
+                Span::styled("truth", Style::new().fg(Color::Green)),
+                Span::raw(" "),
+                Span::styled("now ", Style::new().fg(Color::DarkGray)),
+            ])))
             .x_axis(Axis::default().title("t").bounds(x).labels(vec![
                 Line::from(format!("{}", trace.anchor)),
                 Line::from(format!("{}", trace.anchor + trace.imagined.len())),
             ]))
-            .y_axis(Axis::default().bounds(y).labels(axis_labels(y)))
-            .legend_position(Some(LegendPosition::BottomRight))
-            .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2))),
+            .y_axis(Axis::default().bounds(y).labels(axis_labels(y))),
         left,
     );
 
@@ -421,27 +423,28 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
     frame.render_widget(
         Chart::new(vec![
             Dataset::default()
-                .name("now")
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
                 .style(Style::new().fg(Color::Magenta))
                 .data(&this),
             Dataset::default()
-                .name("episode")
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
                 .style(Style::new().fg(Color::Cyan))
                 .data(&mean),
         ])
-        .block(Block::bordered().title(" Obs. error vs steps ahead "))
+        .block(Block::bordered().title(Line::from(vec![
+            Span::raw(" Error by steps ahead: "),
+            Span::styled("now", Style::new().fg(Color::Magenta)),
+            Span::raw(" "),
+            Span::styled("episode ", Style::new().fg(Color::Cyan)),
+        ])))
         .x_axis(
             Axis::default()
                 .bounds([1.0, kmax])
                 .labels(vec![Line::from("1"), Line::from(format!("{kmax}"))]),
         )
-        .y_axis(Axis::default().bounds(ey).labels(axis_labels(ey)))
-        .legend_position(Some(LegendPosition::TopLeft))
-        .hidden_legend_constraints((Constraint::Ratio(1, 2), Constraint::Ratio(1, 2))),
+        .y_axis(Axis::default().bounds(ey).labels(axis_labels(ey))),
         right,
     );
 
@@ -480,12 +483,29 @@ fn format_duration(seconds: f64) -> String {
 }
 
 fn state_text(state: &JobState) -> (String, Color) {
-    match state {
-        JobState::Running(t) => (format!("running: {t}"), Color::Yellow),
-        JobState::Finished(t) => (format!("done: {t}"), Color::Green),
-        JobState::Failed(t) => (format!("failed: {t}"), Color::Red),
-        JobState::Cancelled(t) => (format!("cancelled: {t}"), Color::DarkGray),
-    }
+    let color = match state {
+        JobState::Running(_) => Color::Yellow,
+        JobState::Finished(_) => Color::Green,
+        JobState::Failed(_) => Color::Red,
+        JobState::Cancelled(_) => Color::DarkGray,
+    };
+    (state.to_string(), color)
+}
+
+/// A session's label with each path cut to its last two parts.
+fn short_label(label: &str) -> String {
+    label
+        .split(' ')
+        .map(|word| {
+            let parts: Vec<&str> = word.split('/').filter(|p| !p.is_empty()).collect();
+            if parts.len() > 2 {
+                parts[parts.len() - 2..].join("/")
+            } else {
+                word.to_string()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
 }
 
 fn draw_sessions(frame: &mut Frame, area: Rect, app: &App) {
@@ -566,11 +586,15 @@ fn draw_sessions(frame: &mut Frame, area: Rect, app: &App) {
         (Some(eta), Some(rate)) if matches!(status.state, JobState::Running(_)) => {
             format!("{:.1} steps/s, ETA {}", rate, format_duration(eta))
         }
-        _ => format!("{} in {}", job.label, format_duration(status.wall_seconds)),
+        _ => format!(
+            "{} in {}",
+            short_label(&job.label),
+            format_duration(status.wall_seconds)
+        ),
     };
     frame.render_widget(
         Gauge::default()
-            .block(Block::bordered().title(format!(" {} ", job.label)))
+            .block(Block::bordered().title(format!(" {} ", short_label(&job.label))))
             .gauge_style(Style::new().fg(Color::Blue))
             .ratio(status.fraction().unwrap_or(0.0))
             .label(label),
@@ -711,4 +735,21 @@ fn draw_window(frame: &mut Frame, area: Rect, title: &str, text: &str) {
         Paragraph::new(text.to_string()).block(Block::bordered().title(format!(" {title} "))),
         window,
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_keep_the_last_two_parts_of_paths() {
+        assert_eq!(short_label("train /tmp/x/scenarios/a.ron"), "train scenarios/a.ron");
+        assert_eq!(short_label("eval runs/a at delay 3"), "eval runs/a at delay 3");
+    }
+
+    #[test]
+    fn durations_read_as_minutes_or_hours() {
+        assert_eq!(format_duration(65.4), "1m05s");
+        assert_eq!(format_duration(7322.0), "2h02m");
+    }
 }
