@@ -694,3 +694,36 @@ fn repl_scripts_steer_a_live_session_and_stop_at_the_first_failure() {
     let stderr = String::from_utf8(output.stderr).unwrap();
     assert!(stderr.contains("line 1: unknown command `stpe`"), "{stderr}");
 }
+
+#[test]
+fn without_a_terminal_the_main_command_prints_a_text_rollout() {
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let checkpoint = format!("{repo}/checkpoints/cartpole-balance");
+    let stdout = stdout_of(&["--checkpoint", &checkpoint]);
+    assert!(stdout.contains("no terminal for the interactive screen"), "{stdout}");
+    assert!(stdout.contains("checkpoint: dmc/cartpole-balance"), "{stdout}");
+    assert!(stdout.contains("imagined from o_"), "{stdout}");
+    assert!(stdout.contains("1 episodes: "), "{stdout}");
+
+    let stderr = stderr_of_failure(&["--checkpoint", "no/such/dir"]);
+    assert!(stderr.contains("--checkpoint"), "{stderr}");
+    let stderr = stderr_of_failure(&["--checkpoint", &checkpoint, "env", "list"]);
+    assert!(stderr.contains("is for the TUI"), "{stderr}");
+}
+
+#[test]
+fn the_repl_imagines_and_evaluates_scenarios_by_name() {
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let script = format!(
+        "load {repo}/checkpoints/cartpole-balance\ndelay 2\nstep 4\nimagine follow\nimagine off\neval {repo}/scenarios/quickstart.ron\n"
+    );
+    let output = repl_script(&script);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    // The table: one line per step ahead, the first two with the truth.
+    assert!(stdout.contains("imagined from o_2 at t 4 (2 executed actions"), "{stdout}");
+    assert!(stdout.contains("imagination off"), "{stdout}");
+    // A training scenario is not evaluated: the script stops there.
+    assert!(!output.status.success());
+    assert!(stderr.contains("is a train scenario: `train` it"), "{stderr}");
+}
