@@ -647,6 +647,15 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
         let text = std::fs::read_to_string(report_dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
         assert!(!text.is_empty());
     }
+    for file in ["curves-toy-pendulum.png", "delay-toy-pendulum.png"] {
+        let bytes = std::fs::read(report_dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{file}");
+    }
+    let markdown = std::fs::read_to_string(report_dir.join("report.md")).unwrap();
+    assert!(
+        markdown.contains("![curves-toy-pendulum.png](curves-toy-pendulum.png)"),
+        "{markdown}"
+    );
     let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(err.contains("not a directory"), "{err}");
 }
@@ -721,7 +730,10 @@ fn the_repl_imagines_and_evaluates_scenarios_by_name() {
     let stdout = String::from_utf8_lossy(&output.stdout);
     let stderr = String::from_utf8_lossy(&output.stderr);
     // The table: one line per step ahead, the first two with the truth.
-    assert!(stdout.contains("imagined from o_2 at t 4 (2 executed actions"), "{stdout}");
+    assert!(
+        stdout.contains("imagined from o_2 at t 4 (2 executed actions"),
+        "{stdout}"
+    );
     assert!(stdout.contains("imagination off"), "{stdout}");
     // A training scenario is not evaluated: the script stops there.
     assert!(!output.status.success());

@@ -27,12 +27,30 @@ fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
+/// A `checkpoints` folder holding only the shipped cartpole checkpoint
+/// (linked), so that the screens do not change when checkpoints/ gains
+/// others.
+fn checkpoint_root() -> PathBuf {
+    static ROOT: std::sync::OnceLock<tempfile::TempDir> = std::sync::OnceLock::new();
+    let dir = ROOT.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::create_dir(dir.path().join("checkpoints")).unwrap();
+        std::os::unix::fs::symlink(
+            repo().join("checkpoints/cartpole-balance"),
+            dir.path().join("checkpoints/cartpole-balance"),
+        )
+        .unwrap();
+        dir
+    });
+    dir.path().join("checkpoints")
+}
+
 fn app_with(scenarios: &Path) -> App {
     let worker = Worker::new(DeviceKind::Flex).unwrap();
     let mut app = App::new(
         worker,
         Places {
-            checkpoints: vec![repo().join("checkpoints")],
+            checkpoints: vec![checkpoint_root()],
             scenarios: scenarios.to_path_buf(),
         },
     );

@@ -61,44 +61,47 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     let mut figures = Vec::new();
     for (task, _) in &tasks {
         let slug = task.replace(['/', ' '], "-");
-        let mut write_chart = |name: String, svg: String| -> anyhow::Result<()> {
-            let path = out_dir.join(&name);
-            std::fs::write(&path, svg).with_context(|| format!("cannot write {}", path.display()))?;
-            figures.push(name);
-            Ok(())
+        // Each figure as SVG and as PNG; the Markdown shows the PNG.
+        let mut write_chart = |name: &str, title: String, x: &str, y: &str, series: &[report::Series]| {
+            let svg = out_dir.join(format!("{name}.svg"));
+            std::fs::write(&svg, report::line_chart(&title, x, y, series))
+                .with_context(|| format!("cannot write {}", svg.display()))?;
+            report::png::line_chart_png(&out_dir.join(format!("{name}.png")), &title, x, y, series)?;
+            figures.push(format!("{name}.png"));
+            anyhow::Ok(())
         };
         let curves = report::curves(&runs, task);
         if !curves.is_empty() {
-            let svg = report::line_chart(
-                &format!("{task}: learning curves"),
+            write_chart(
+                &format!("curves-{slug}"),
+                format!("{task}: learning curves"),
                 "env steps",
                 "evaluation return",
                 &curves,
-            );
-            write_chart(format!("curves-{slug}.svg"), svg)?;
+            )?;
         }
         let by_delay = report::against(&runs, task, report::constant_delay);
         if by_delay.iter().any(|s| s.points.len() > 1) {
-            let svg = report::line_chart(
-                &format!("{task}: return against delay"),
+            write_chart(
+                &format!("delay-{slug}"),
+                format!("{task}: return against delay"),
                 "delay (steps)",
                 "final return",
                 &by_delay,
-            );
-            write_chart(format!("delay-{slug}.svg"), svg)?;
+            )?;
         }
         let by_rho = report::against(&runs, task, report::masked_fraction);
         if runs
             .iter()
             .any(|r| r.meta.task == *task && matches!(r.meta.observability, Observability::VelocityMask { .. }))
         {
-            let svg = report::line_chart(
-                &format!("{task}: return against masked fraction"),
+            write_chart(
+                &format!("masking-{slug}"),
+                format!("{task}: return against masked fraction"),
                 "rho",
                 "final return",
                 &by_rho,
-            );
-            write_chart(format!("masking-{slug}.svg"), svg)?;
+            )?;
         }
     }
     if !figures.is_empty() {

@@ -11,6 +11,9 @@ use crate::session::checkpoint_dir;
 pub struct CheckpointEntry {
     /// The directory to `load`.
     pub dir: PathBuf,
+    /// Its path from the folder searched, that folder's name first
+    /// (`checkpoints/cartpole-balance`), for showing.
+    pub label: String,
     pub meta: Result<CheckpointMeta, String>,
 }
 
@@ -22,18 +25,20 @@ const DEPTH: usize = 4;
 pub fn find_checkpoints(roots: &[PathBuf]) -> Vec<CheckpointEntry> {
     let mut out = Vec::new();
     for root in roots {
-        visit(root, DEPTH, &mut out);
+        let base = root.parent().unwrap_or(root);
+        visit(root, base, DEPTH, &mut out);
     }
     out.sort_by(|a, b| a.dir.cmp(&b.dir));
     out.dedup_by(|a, b| a.dir == b.dir);
     out
 }
 
-fn visit(dir: &Path, depth: usize, out: &mut Vec<CheckpointEntry>) {
+fn visit(dir: &Path, base: &Path, depth: usize, out: &mut Vec<CheckpointEntry>) {
     let inner = checkpoint_dir(dir);
     if checkpoint::resolve(&inner).is_ok() {
         out.push(CheckpointEntry {
             dir: dir.to_path_buf(),
+            label: dir.strip_prefix(base).unwrap_or(dir).display().to_string(),
             meta: checkpoint::read_meta(&inner).map_err(|e| e.to_string()),
         });
         return;
@@ -47,7 +52,7 @@ fn visit(dir: &Path, depth: usize, out: &mut Vec<CheckpointEntry>) {
     let mut children: Vec<PathBuf> = entries.flatten().map(|e| e.path()).filter(|p| p.is_dir()).collect();
     children.sort();
     for child in children {
-        visit(&child, depth - 1, out);
+        visit(&child, base, depth - 1, out);
     }
 }
 
@@ -81,6 +86,7 @@ mod tests {
             .find(|c| c.dir.ends_with("cartpole-balance"))
             .expect("the shipped cartpole checkpoint");
         assert_eq!(cartpole.meta.as_ref().unwrap().task, "dmc/cartpole-balance");
+        assert_eq!(cartpole.label, "checkpoints/cartpole-balance");
         let scenarios = find_scenarios(&repo().join("scenarios"));
         assert!(scenarios.iter().any(|p| p.ends_with("quickstart.ron")));
         assert!(find_checkpoints(&[repo().join("no-such-dir")]).is_empty());

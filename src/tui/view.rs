@@ -651,7 +651,7 @@ fn draw_checkpoints(frame: &mut Frame, area: Rect, app: &App) {
         .checkpoints
         .iter()
         .map(|c| {
-            let dir = c.dir.display().to_string();
+            let dir = c.label.clone();
             match &c.meta {
                 Ok(m) => Row::new(vec![
                     dir,

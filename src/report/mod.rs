@@ -2,7 +2,10 @@
 //! into the paper's tables and figures: final returns by task x delay x
 //! strategy (raw, and normalised so that the random policy is 0 and the
 //! undelayed agent 1), learning curves, return against delay, and return
-//! against the masked fraction rho. Figures are SVG, written directly.
+//! against the masked fraction rho. Figures are SVG, written directly, and
+//! PNG ([`png`], plotters).
+
+pub mod png;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -158,11 +161,11 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-const COLOURS: [&str; 8] = [
+pub(crate) const COLOURS: [&str; 8] = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
 ];
 
-fn nice_range(lo: f64, hi: f64) -> (f64, f64) {
+pub(crate) fn nice_range(lo: f64, hi: f64) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
         return (0.0, 1.0);
     }
