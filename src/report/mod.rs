@@ -165,7 +165,7 @@ pub(crate) const COLOURS: [&str; 8] = [
     "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf",
 ];
 
-pub(crate) fn nice_range(lo: f64, hi: f64) -> (f64, f64) {
+fn nice_range(lo: f64, hi: f64) -> (f64, f64) {
     if !lo.is_finite() || !hi.is_finite() {
         return (0.0, 1.0);
     }
@@ -180,18 +180,25 @@ fn escape(text: &str) -> String {
     text.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
 
+/// The padded x and y ranges that hold every point of `series`.
+pub(crate) fn chart_ranges(series: &[Series]) -> ((f64, f64), (f64, f64)) {
+    let points = || series.iter().flat_map(|s| s.points.iter().copied());
+    let range = |values: Vec<f64>| {
+        nice_range(
+            values.iter().copied().fold(f64::INFINITY, f64::min),
+            values.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+        )
+    };
+    (
+        range(points().map(|p| p.0).collect()),
+        range(points().map(|p| p.1).collect()),
+    )
+}
+
 /// An SVG line chart with axes, five ticks each and a legend.
 pub fn line_chart(title: &str, x_label: &str, y_label: &str, series: &[Series]) -> String {
     let (w, h, left, right, top, bottom) = (720.0, 440.0, 80.0, 180.0, 40.0, 50.0);
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.points.iter().copied()).collect();
-    let (x0, x1) = nice_range(
-        all.iter().map(|p| p.0).fold(f64::INFINITY, f64::min),
-        all.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max),
-    );
-    let (y0, y1) = nice_range(
-        all.iter().map(|p| p.1).fold(f64::INFINITY, f64::min),
-        all.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max),
-    );
+    let ((x0, x1), (y0, y1)) = chart_ranges(series);
     let px = |x: f64| left + (x - x0) / (x1 - x0) * (w - left - right);
     let py = |y: f64| h - bottom - (y - y0) / (y1 - y0) * (h - top - bottom);
     let mut svg = format!(

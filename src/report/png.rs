@@ -8,7 +8,7 @@ use std::sync::Once;
 use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
-use super::{COLOURS, Series, nice_range};
+use super::{COLOURS, Series, chart_ranges};
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
 const FAMILY: &str = "sans-serif";
@@ -47,15 +47,7 @@ pub fn line_chart_png(
         path: path.display().to_string(),
         message: e.to_string(),
     };
-    let all: Vec<(f64, f64)> = series.iter().flat_map(|s| s.points.iter().copied()).collect();
-    let (x0, x1) = nice_range(
-        all.iter().map(|p| p.0).fold(f64::INFINITY, f64::min),
-        all.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max),
-    );
-    let (y0, y1) = nice_range(
-        all.iter().map(|p| p.1).fold(f64::INFINITY, f64::min),
-        all.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max),
-    );
+    let ((x0, x1), (y0, y1)) = chart_ranges(series);
     let root = BitMapBackend::new(path, (720, 440)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| fail(&e))?;
     let mut chart = ChartBuilder::on(&root)

@@ -743,7 +743,7 @@ mod tests {
 
     #[test]
     fn labels_keep_the_last_two_parts_of_paths() {
-        assert_eq!(short_label("train /tmp/x/scenarios/a.ron"), "train scenarios/a.ron");
+        assert_eq!(short_label("train home/x/scenarios/a.ron"), "train scenarios/a.ron");
         assert_eq!(short_label("eval runs/a at delay 3"), "eval runs/a at delay 3");
     }
 
