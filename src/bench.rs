@@ -247,26 +247,44 @@ pub struct UpdateCost {
 /// `strategy` trains at constant delay `delay` (Extended and Memoryless
 /// imagine H + d steps; Latent rolls d prior steps first).
 #[allow(clippy::too_many_arguments)]
-pub fn update_cost(
-    config: &crate::model::ModelConfig,
-    strategy: crate::strategy::Strategy,
-    delay: usize,
-    device: crate::model::device::DeviceKind,
-    batch: usize,
-    seq_len: usize,
-    updates: usize,
-) -> Result<UpdateCost, crate::model::device::DeviceError> {
+/// One case of [`update_cost`].
+pub struct UpdateCase<'a> {
+    pub config: &'a crate::model::ModelConfig,
+    pub strategy: crate::strategy::Strategy,
+    pub delay: usize,
+    pub device: crate::model::device::DeviceKind,
+    pub batch: usize,
+    pub seq_len: usize,
+    pub updates: usize,
+    /// Pictures of this size instead of HalfCheetah's vector.
+    pub frame: Option<crate::env::FrameShape>,
+}
+
+pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::device::DeviceError> {
+    let &UpdateCase {
+        config,
+        strategy,
+        delay,
+        device,
+        batch,
+        seq_len,
+        updates,
+        frame,
+    } = case;
     use crate::agent::Agent;
     use crate::replay::Batch;
     use burn::module::Module;
+    use rand::RngExt;
     use rand_distr::{Distribution, Normal, Uniform};
 
     let dev = device.training_device()?;
     let config = config.clone();
     let horizon = config.horizon;
-    let (obs_dim, action_dim) = (17, 6);
+    let (obs_dim, action_dim) = (if frame.is_some() { 0 } else { 17 }, 6);
+    let frame_len = frame.map_or(0, |f| f.len());
     let shape = crate::agent::Shape {
         obs_dim,
+        frame,
         action_dim,
         strategy,
         max_delay: delay,
@@ -285,6 +303,8 @@ pub fn update_cost(
             obs_dim,
             action_dim,
             obs: (0..steps * obs_dim).map(|_| normal.sample(&mut rng)).collect(),
+            frame_len,
+            frames: (0..steps * frame_len).map(|_| rng.random::<u8>()).collect(),
             action: (0..steps * action_dim).map(|_| uniform.sample(&mut rng)).collect(),
             reward: (0..steps).map(|_| normal.sample(&mut rng)).collect(),
             is_first: (0..steps).map(|i| f32::from(u8::from(i % seq_len == 0))).collect(),
@@ -346,6 +366,7 @@ pub fn act_latency(
     let (obs_dim, action_dim) = (17, 6);
     let shape = Shape {
         obs_dim,
+        frame: None,
         action_dim,
         strategy,
         max_delay: delay,
@@ -371,4 +392,54 @@ pub fn act_latency(
     }
     times.sort_by(f64::total_cmp);
     Ok(times[times.len() / 2])
+}
+
+/// What rendering costs for one task.
+#[derive(Clone, Debug, Serialize)]
+pub struct RenderCost {
+    pub task: String,
+    pub size: usize,
+    /// Pictures drawn per second (scene update, drawing and read-back).
+    pub frames_per_second: f64,
+    /// Control steps per second of the task observed through the camera
+    /// (physics and a picture per step).
+    pub steps_per_second: f64,
+}
+
+/// Times `frames` pictures of `task` at `size` x `size`: drawing alone
+/// (the same state redrawn) and stepping with a picture per step.
+pub fn render_cost(task: &str, size: usize, frames: usize) -> Result<RenderCost, EnvError> {
+    use crate::env::{FrameShape, PixelObs, pixels};
+    let shape = FrameShape::square(size);
+    let mut env = env::make(task)?;
+    env.reset(Some(0));
+    let mut env = PixelObs::new(env, 0, shape)?;
+    let action = vec![0.0; env.spec().action_dim()];
+    let mut picture = vec![0; shape.len()];
+    let name = env.spec().name.clone();
+    let mut draw = |env: &mut PixelObs<Box<dyn Env>>| -> Result<(), EnvError> {
+        let sim = env.sim_mut().expect("a pixel task has a simulation");
+        Ok(pixels::render(&name, sim, 0, shape, &mut picture)?)
+    };
+    for _ in 0..10 {
+        draw(&mut env)?;
+    }
+    let start = Instant::now();
+    for _ in 0..frames {
+        draw(&mut env)?;
+    }
+    let frames_per_second = frames as f64 / start.elapsed().as_secs_f64();
+    let start = Instant::now();
+    for _ in 0..frames {
+        if env.step(&action)?.is_last() {
+            env.reset(None);
+        }
+    }
+    let steps_per_second = frames as f64 / start.elapsed().as_secs_f64();
+    Ok(RenderCost {
+        task: task.to_string(),
+        size,
+        frames_per_second,
+        steps_per_second,
+    })
 }

@@ -45,6 +45,9 @@ pub struct CheckpointMeta {
     pub run_index: usize,
     pub task: String,
     pub obs_dim: usize,
+    /// The picture's size, for pixel observations (then `obs_dim` is 0).
+    #[serde(default)]
+    pub frame: Option<crate::env::FrameShape>,
     pub action_dim: usize,
     /// The environment's action bounds (the agent acts in [-1, 1]).
     pub action_low: Vec<f64>,

@@ -289,6 +289,22 @@ pub enum BenchCommand {
         /// The constant training delay.
         #[arg(long, default_value_t = 0)]
         delay: usize,
+        /// Pictures of N x N pixels instead of HalfCheetah's vector (the
+        /// image encoder and decoder; the paper's DMC vision uses 64).
+        #[arg(long, value_name = "N")]
+        pixels: Option<usize>,
+    },
+    /// Frames per second of offscreen rendering (EGL; Mesa's software
+    /// renderer on a machine without a GPU) for every DMC task.
+    Render {
+        /// Only these tasks (default: every dmc/ task).
+        tasks: Vec<String>,
+        /// Picture size, N x N.
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        /// Frames timed per task (after 10 warm-up frames).
+        #[arg(long, default_value_t = 300)]
+        frames: usize,
     },
     /// Seconds per policy step (acting for a batch of environments) by
     /// strategy, delay and batch size.

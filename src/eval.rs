@@ -44,11 +44,13 @@ pub struct Inputs {
 }
 
 impl Inputs {
-    pub fn new(envs: usize, obs_dim: usize, action_dim: usize) -> Self {
+    /// Buffers for `envs` environments whose agent reads `input_dim`
+    /// numbers ([`crate::agent::Shape::input_dim`]).
+    pub fn new(envs: usize, input_dim: usize, action_dim: usize) -> Self {
         Self {
             views: vec![
                 View {
-                    obs: vec![0.0; obs_dim],
+                    obs: vec![0.0; input_dim],
                     previous: vec![0.0; action_dim],
                     ..View::default()
                 };
@@ -61,8 +63,7 @@ impl Inputs {
 
 /// What `env` shows the agent now, written into `view`.
 pub fn view_of(env: &AgentEnv, low: &[f64], high: &[f64], view: &mut View) {
-    view.obs.clear();
-    view.obs.extend(env.observation().iter().map(|&v| v as f32));
+    env.write_input(&mut view.obs);
     view.obs_time = env.obs_time();
     view.episode_start = env.time() == 0;
     let history = env.history();
@@ -153,8 +154,8 @@ pub fn run_episodes(
     let Some(first) = envs.first() else {
         return Ok(Vec::new());
     };
-    let (obs_dim, action_dim) = (first.spec().obs_dim(), first.spec().action_dim());
-    let mut inputs = Inputs::new(envs.len(), obs_dim, action_dim);
+    let (input_dim, action_dim) = (first.spec().input_dim(), first.spec().action_dim());
+    let mut inputs = Inputs::new(envs.len(), input_dim, action_dim);
     for (env, &seed) in envs.iter_mut().zip(seeds) {
         env.reset(Some(seed));
     }
@@ -206,6 +207,7 @@ mod tests {
                     Default::default(),
                     1,
                     &Observability::Full,
+                    None,
                     &DelaySpec::Constant(0),
                     0,
                 )
@@ -324,6 +326,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
                 crate::env::TaskParams::default(),
                 meta.action_repeat,
                 &observability,
+                meta.frame,
                 &request.delay,
                 meta.train.max_delay,
             )

@@ -44,18 +44,21 @@
 //! beside its target and renamed into place, so an interrupted save leaves
 //! the previous checkpoint intact.
 //!
-//! Format, version 1, every number little-endian:
+//! Format, version 2, every number little-endian (version 1, without
+//! frames, is still read):
 //!
 //! ```text
 //! magic        8 bytes  "DLREPLAY"
-//! version      u32      1
-//! config       5 x u64  capacity, obs_dim, action_dim, max_delay, streams
+//! version      u32      2
+//! config       6 x u64  capacity, obs_dim, action_dim, max_delay, streams,
+//!                       frame_len (version 1: the first five)
 //! generator    32 bytes ChaCha8 seed, u64 stream, u128 word position
 //! counters     2 x u64  episodes started, sequences sampled
 //! per stream   u64 len (steps kept), u64 inserted (steps ever inserted),
 //!              then the kept steps, oldest first, field by field:
 //!              time      u64 x len
 //!              obs       f32 x len * obs_dim
+//!              frames    u8  x len * frame_len (not in version 1)
 //!              action    f32 x len * action_dim
 //!              reward    f32 x len
 //!              flags     u8  x len   (bit 0 is_first, 1 is_last, 2 is_terminal)
@@ -87,6 +90,9 @@ pub struct ReplayConfig {
     pub max_delay: usize,
     /// Parallel environments, one stream each.
     pub streams: usize,
+    /// Bytes of each step's camera picture (pixel observations; else 0).
+    /// Frames are kept as the bytes they are, not as numbers.
+    pub frame_len: usize,
 }
 
 impl ReplayConfig {
@@ -103,7 +109,7 @@ impl ReplayConfig {
     /// Bytes one stored step takes (in memory and in a saved file).
     pub fn bytes_per_step(&self) -> usize {
         // time (8), reward (4), flags (1), delay (4), and the f32 vectors.
-        17 + 4 * (self.obs_dim + self.action_dim + self.action_next_dim())
+        17 + self.frame_len + 4 * (self.obs_dim + self.action_dim + self.action_next_dim())
     }
 
     /// The fields in which `self` differs from `expected`.
@@ -114,6 +120,7 @@ impl ReplayConfig {
             ("action_dim", self.action_dim, expected.action_dim),
             ("max_delay", self.max_delay, expected.max_delay),
             ("streams", self.streams, expected.streams),
+            ("frame_len", self.frame_len, expected.frame_len),
         ];
         fields
             .into_iter()
@@ -135,13 +142,14 @@ impl ReplayConfig {
         if u32::try_from(self.max_delay).is_err() {
             return Err(format!("max_delay {} is too large", self.max_delay));
         }
-        let values = self
+        let bytes = self
             .max_delay
             .checked_mul(self.action_dim)
             .and_then(|next| next.checked_add(self.obs_dim)?.checked_add(self.action_dim))
+            .and_then(|per_step| per_step.checked_mul(4)?.checked_add(self.frame_len))
             .and_then(|per_step| per_step.checked_mul(self.capacity));
-        match values {
-            Some(values) if values.checked_mul(4).is_some_and(|bytes| bytes <= isize::MAX as usize) => Ok(()),
+        match bytes {
+            Some(bytes) if bytes <= isize::MAX as usize => Ok(()),
             _ => Err(format!(
                 "capacity {} of steps with obs_dim {}, action_dim {} and max_delay {} does not fit in memory",
                 self.capacity, self.obs_dim, self.action_dim, self.max_delay
@@ -232,7 +240,7 @@ const SAMPLE_STREAM: u64 = 0x5265_706c_6179_2d31;
 
 const MAGIC: &[u8; 8] = b"DLREPLAY";
 const END: &[u8; 8] = b"DLRP-END";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
 
 /// One environment's ring of steps.
 #[derive(Clone, Debug)]
@@ -246,6 +254,7 @@ struct Stream {
     inserted: u64,
     time: Vec<u64>,
     obs: Vec<f32>,
+    frames: Vec<u8>,
     action: Vec<f32>,
     reward: Vec<f32>,
     flags: Vec<u8>,
@@ -262,6 +271,7 @@ impl Stream {
             inserted: 0,
             time: vec![0; capacity],
             obs: vec![0.0; capacity * config.obs_dim],
+            frames: vec![0; capacity * config.frame_len],
             action: vec![0.0; capacity * config.action_dim],
             reward: vec![0.0; capacity],
             flags: vec![0; capacity],
@@ -302,10 +312,13 @@ pub struct Batch {
     /// Steps per sequence.
     pub seq_len: usize,
     pub obs_dim: usize,
+    pub frame_len: usize,
     pub action_dim: usize,
     pub max_delay: usize,
     /// [batch][seq_len][obs_dim]
     pub obs: Vec<f32>,
+    /// [batch][seq_len][frame_len]: camera pictures, for pixel observations.
+    pub frames: Vec<u8>,
     /// [batch][seq_len][action_dim]: the action taken at each observation.
     pub action: Vec<f32>,
     /// [batch][seq_len]: the reward that led to each observation.
@@ -341,6 +354,21 @@ impl Batch {
         &self.obs[i * self.obs_dim..(i + 1) * self.obs_dim]
     }
 
+    pub fn frame_at(&self, b: usize, t: usize) -> &[u8] {
+        let i = self.index(b, t);
+        &self.frames[i * self.frame_len..(i + 1) * self.frame_len]
+    }
+
+    /// What the agent reads at every step, as numbers, [batch][seq_len][input]:
+    /// the observation vectors, or the frames' bytes (0 to 255).
+    pub fn inputs(&self) -> (Vec<f32>, usize) {
+        if self.frame_len == 0 {
+            (self.obs.clone(), self.obs_dim)
+        } else {
+            (self.frames.iter().map(|&v| f32::from(v)).collect(), self.frame_len)
+        }
+    }
+
     pub fn action_at(&self, b: usize, t: usize) -> &[f32] {
         let i = self.index(b, t);
         &self.action[i * self.action_dim..(i + 1) * self.action_dim]
@@ -358,9 +386,11 @@ impl Batch {
         self.batch = batch;
         self.seq_len = seq_len;
         self.obs_dim = config.obs_dim;
+        self.frame_len = config.frame_len;
         self.action_dim = config.action_dim;
         self.max_delay = config.max_delay;
         self.obs.resize(steps * config.obs_dim, 0.0);
+        self.frames.resize(steps * config.frame_len, 0);
         self.action.resize(steps * config.action_dim, 0.0);
         self.reward.resize(steps, 0.0);
         self.is_first.resize(steps, 0.0);
@@ -470,6 +500,7 @@ impl Replay {
         let config = &self.config;
         let shapes = [
             ("obs", config.obs_dim, transition.obs.len()),
+            ("frame", config.frame_len, transition.frame.len()),
             ("action", config.action_dim, transition.action.len()),
             ("action_next", config.action_next_dim(), transition.action_next.len()),
         ];
@@ -506,6 +537,8 @@ impl Replay {
         let (obs_dim, action_dim, next_dim) = (config.obs_dim, config.action_dim, config.action_next_dim());
         s.time[at] = transition.time as u64;
         narrow(&mut s.obs[at * obs_dim..(at + 1) * obs_dim], transition.obs);
+        let frame_len = config.frame_len;
+        s.frames[at * frame_len..(at + 1) * frame_len].copy_from_slice(transition.frame);
         narrow(&mut s.action[at * action_dim..(at + 1) * action_dim], transition.action);
         s.reward[at] = transition.reward as f32;
         s.flags[at] = (u8::from(transition.is_first) * FIRST)
@@ -580,6 +613,8 @@ impl Replay {
             let ring = at..at + count;
             let scaled = |range: &std::ops::Range<usize>, dim: usize| range.start * dim..range.end * dim;
             out.obs[scaled(&rows, obs_dim)].copy_from_slice(&s.obs[scaled(&ring, obs_dim)]);
+            let frame_len = self.config.frame_len;
+            out.frames[scaled(&rows, frame_len)].copy_from_slice(&s.frames[scaled(&ring, frame_len)]);
             out.action[scaled(&rows, action_dim)].copy_from_slice(&s.action[scaled(&ring, action_dim)]);
             out.action_next[scaled(&rows, next_dim)].copy_from_slice(&s.action_next[scaled(&ring, next_dim)]);
             out.reward[rows.clone()].copy_from_slice(&s.reward[ring.clone()]);
@@ -620,7 +655,7 @@ impl Replay {
         let c = &self.config;
         w.write_all(MAGIC)?;
         w.write_all(&VERSION.to_le_bytes())?;
-        for value in [c.capacity, c.obs_dim, c.action_dim, c.max_delay, c.streams] {
+        for value in [c.capacity, c.obs_dim, c.action_dim, c.max_delay, c.streams, c.frame_len] {
             w.write_all(&(value as u64).to_le_bytes())?;
         }
         w.write_all(&self.rng.get_seed())?;
@@ -638,6 +673,9 @@ impl Replay {
             }
             for range in each(c.obs_dim) {
                 write_values(w, &s.obs[range], &mut buf)?;
+            }
+            for range in each(c.frame_len) {
+                w.write_all(&s.frames[range])?;
             }
             for range in each(c.action_dim) {
                 write_values(w, &s.action[range], &mut buf)?;
@@ -676,25 +714,28 @@ impl Replay {
             return Err(ReplayError::Magic { path: r.path });
         }
         let version = u32::from_le_bytes(r.array("the header")?);
-        if version != VERSION {
+        if !(1..=VERSION).contains(&version) {
             return Err(ReplayError::Version {
                 path: r.path,
                 found: version,
                 supported: VERSION,
             });
         }
-        let mut sizes = [0; 5];
-        for size in &mut sizes {
+        // Version 1 has no frames.
+        let mut sizes = [0; 6];
+        let stored = if version == 1 { 5 } else { 6 };
+        for size in &mut sizes[..stored] {
             let value = u64::from_le_bytes(r.array("the configuration")?);
             *size = usize::try_from(value).map_err(|_| r.corrupt(format!("size {value} is too large")))?;
         }
-        let [capacity, obs_dim, action_dim, max_delay, streams] = sizes;
+        let [capacity, obs_dim, action_dim, max_delay, streams, frame_len] = sizes;
         let config = ReplayConfig {
             capacity,
             obs_dim,
             action_dim,
             max_delay,
             streams,
+            frame_len,
         };
         let mut replay = Replay::new(config, 0).map_err(|e| r.corrupt(e.to_string()))?;
         let seed: [u8; 32] = r.array("the generator state")?;
@@ -722,6 +763,7 @@ impl Replay {
             s.inserted = inserted;
             r.values(&mut s.time[..len], "the times")?;
             r.values(&mut s.obs[..len * obs_dim], "the observations")?;
+            r.read(&mut s.frames[..len * frame_len], "the frames")?;
             r.values(&mut s.action[..len * action_dim], "the actions")?;
             r.values(&mut s.reward[..len], "the rewards")?;
             r.read(&mut s.flags[..len], "the flags")?;
@@ -896,6 +938,7 @@ mod tests {
             Transition {
                 time: self.time,
                 obs: &self.obs,
+                frame: &[],
                 action: &self.action,
                 reward: self.reward,
                 is_first: self.is_first,
@@ -915,6 +958,7 @@ mod tests {
             action_dim: 1,
             max_delay: 2,
             streams,
+            frame_len: 0,
         }
     }
 

@@ -28,6 +28,7 @@ impl Clock {
                 },
                 dt: 1.0,
                 episode_limit: limit,
+                frame: None,
             },
             k: 0,
             obs: [0.0],
@@ -73,6 +74,9 @@ impl Env for Clock {
         })
     }
     fn sim(&self) -> Option<&MjSim> {
+        None
+    }
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
         None
     }
     fn sketch(&self) -> Vec<delaylab::env::Segment> {

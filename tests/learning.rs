@@ -47,6 +47,7 @@ fn the_tiny_agent_learns_the_pendulum() {
                 Default::default(),
                 1,
                 &Observability::Full,
+                None,
                 &DelaySpec::Constant(0),
                 0,
             )

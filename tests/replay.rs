@@ -73,6 +73,7 @@ fn sampled_sequences_are_what_the_delayed_environments_handed_over() {
         action_dim: spec.action_dim(),
         max_delay,
         streams,
+        frame_len: 0,
     };
     let mut replay = Replay::new(config, 7).unwrap();
     let mut handed: Vec<Vec<Stored>> = vec![Vec::new(); streams];
@@ -119,6 +120,7 @@ fn the_papers_sizes_work() {
         action_dim: 6,
         max_delay: 8,
         streams: 4,
+        frame_len: 0,
     };
     let mut replay = Replay::new(config, 0).unwrap();
     assert!(replay.sample(16, 64).is_none());
@@ -128,6 +130,7 @@ fn the_papers_sizes_work() {
             let t = Transition {
                 time,
                 obs: &obs,
+                frame: &[],
                 action: &action,
                 reward: 1.0,
                 is_first: time == 0,

@@ -359,7 +359,7 @@ mod tests {
         let device = Device::flex().autodiff();
         let config = ModelConfig::for_tests();
         let mut rng = TaskRng::seed_from_u64(5);
-        let world_model = WorldModel::new(&config, 3, 2, &mut rng, &device);
+        let world_model = WorldModel::new(&config, 3, None, 2, &mut rng, &device);
         let features = world_model.rssm.feature_size();
         let actor = Actor::new(&config, features + extra_inputs, 2, &mut rng, &device);
         (world_model, actor, device)
@@ -448,7 +448,7 @@ mod tests {
             ..ModelConfig::for_tests()
         };
         let mut rng = TaskRng::seed_from_u64(3);
-        let world_model = WorldModel::new(&config, 5, 2, &mut rng, &device);
+        let world_model = WorldModel::new(&config, 5, None, 2, &mut rng, &device);
         let features = world_model.rssm.feature_size();
         let actor = Actor::new(&config, features, 2, &mut rng, &device);
         let critic = Critic::new(&config, features, &mut rng, &device);

@@ -17,7 +17,7 @@ use rand::SeedableRng;
 use rand::seq::index;
 use serde::Serialize;
 
-use crate::env::{TaskRng, stream_seed};
+use crate::env::{FrameShape, TaskRng, stream_seed};
 
 /// The sub-stream of the run's seed that picks imagination starts.
 const IMAGINATION_STREAM: u64 = 7;
@@ -46,12 +46,19 @@ pub struct AgentNets {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Shape {
     pub obs_dim: usize,
+    /// The picture's size, for pixel observations (then `obs_dim` is 0).
+    pub frame: Option<FrameShape>,
     pub action_dim: usize,
     pub strategy: Strategy,
     pub max_delay: usize,
 }
 
 impl Shape {
+    /// Numbers in the agent's input: the vector's or the picture's.
+    pub fn input_dim(&self) -> usize {
+        self.obs_dim + self.frame.map_or(0, |f| f.len())
+    }
+
     /// The pending actions the actor reads: max_delay x action_dim for
     /// Extended, none for the others.
     pub fn actor_action_inputs(&self) -> usize {
@@ -67,10 +74,13 @@ impl AgentNets {
     /// same weights).
     pub fn new(config: &ModelConfig, shape: Shape, seed: u64, device: &Device) -> Self {
         let Shape {
-            obs_dim, action_dim, ..
+            obs_dim,
+            frame,
+            action_dim,
+            ..
         } = shape;
         let mut rng = TaskRng::seed_from_u64(seed);
-        let world_model = WorldModel::new(config, obs_dim, action_dim, &mut rng, device);
+        let world_model = WorldModel::new(config, obs_dim, frame, action_dim, &mut rng, device);
         let features = world_model.rssm.feature_size();
         let actor = Actor::new(
             config,
@@ -235,8 +245,9 @@ impl Agent {
         let tensor3 =
             |values: &[f32], width: usize| Tensor::from_data(TensorData::new(values.to_vec(), [b, t, width]), d);
         let tensor2 = |values: &[f32]| Tensor::from_data(TensorData::new(values.to_vec(), [b, t]), d);
+        let (inputs, input_dim) = batch.inputs();
         SequenceBatch {
-            obs: tensor3(&batch.obs, batch.obs_dim),
+            obs: tensor3(&inputs, input_dim),
             action: tensor3(&batch.action, batch.action_dim),
             reward: tensor2(&batch.reward),
             is_first: tensor2(&batch.is_first),
@@ -421,6 +432,7 @@ mod tests {
     fn shape(strategy: Strategy, max_delay: usize) -> Shape {
         Shape {
             obs_dim: 3,
+            frame: None,
             action_dim: 2,
             strategy,
             max_delay,
@@ -437,6 +449,7 @@ mod tests {
                 action_dim,
                 max_delay,
                 streams: 1,
+                frame_len: 0,
             },
             0,
         )
@@ -451,6 +464,7 @@ mod tests {
                     &Transition {
                         time: k,
                         obs: &obs,
+                        frame: &[],
                         action: &action_at(k),
                         reward: (k as f64 * 0.1).sin(),
                         is_first: k == 0,

@@ -129,7 +129,7 @@ impl Policy {
     pub fn act(&mut self, views: &[View], mode: ActMode) -> Vec<f32> {
         let n = self.envs();
         assert_eq!(views.len(), n, "one view per environment");
-        let (obs_dim, adim) = (self.shape.obs_dim, self.shape.action_dim);
+        let (input_dim, adim) = (self.shape.input_dim(), self.shape.action_dim);
         let slice = |v: &[f32], r: usize| v[r * adim..(r + 1) * adim].to_vec();
 
         // Bring each posterior up to its newest observation.
@@ -150,7 +150,7 @@ impl Policy {
         let obs: Vec<f32> = views.iter().flat_map(|v| v.obs.iter().copied()).collect();
         let previous: Vec<f32> = views.iter().flat_map(|v| v.previous.iter().copied()).collect();
         let first = self.mask(views.iter().map(|v| v.episode_start));
-        let embed = self.world_model.embed(self.rows(obs, obs_dim));
+        let embed = self.world_model.embed(self.rows(obs, input_dim));
         let (post, _) = self
             .world_model
             .rssm
@@ -206,6 +206,7 @@ mod tests {
     fn shape(strategy: Strategy) -> Shape {
         Shape {
             obs_dim: 3,
+            frame: None,
             action_dim: 2,
             strategy,
             max_delay: 2,

@@ -187,7 +187,7 @@ impl LatentProbe {
             .expect("observations are f32");
         for (k, state) in states[1..].iter().enumerate() {
             let time = anchor + k + 1;
-            let imagined = decoded[k * self.shape.obs_dim..(k + 1) * self.shape.obs_dim].to_vec();
+            let imagined = decoded[k * self.shape.input_dim()..(k + 1) * self.shape.input_dim()].to_vec();
             let truth = self.observations.get(time).cloned();
             let obs_error = truth.as_ref().map(|t| rms(&imagined, t));
             let latent_error = self.posteriors.get(time).map(|post| {
@@ -234,6 +234,7 @@ mod tests {
         let device = Device::flex();
         let shape = Shape {
             obs_dim: 3,
+            frame: None,
             action_dim: 2,
             strategy,
             max_delay: 2,

@@ -18,7 +18,14 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             starts,
             strategy,
             delay,
+            pixels,
         } => {
+            let frame = match pixels {
+                Some(n) if n < 16 || !n.is_power_of_two() => {
+                    anyhow::bail!("--pixels {n}: use a power of two of at least 16 (the encoder halves it to 4 x 4)")
+                }
+                n => n.map(delaylab::env::FrameShape::square),
+            };
             let strategy: delaylab::strategy::Strategy =
                 strategy.parse().map_err(anyhow::Error::msg).context("--strategy")?;
             anyhow::ensure!(
@@ -58,7 +65,16 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 );
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
-                    let cost = bench::update_cost(&config, strategy, delay, device, batch, seq_len, updates)?;
+                    let cost = bench::update_cost(&bench::UpdateCase {
+                        config: &config,
+                        strategy,
+                        delay,
+                        device,
+                        batch,
+                        seq_len,
+                        updates,
+                        frame,
+                    })?;
                     let starts = config
                         .imagination_starts
                         .map_or(batch * seq_len, |k| k.min(batch * seq_len));
@@ -76,6 +92,33 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     )?;
                     out.flush()?;
                 }
+            }
+            Ok(())
+        }
+        BenchCommand::Render { tasks, size, frames } => {
+            anyhow::ensure!(frames > 0, "--frames must be at least 1");
+            anyhow::ensure!(size > 0, "--size must be at least 1");
+            let tasks: Vec<String> = if tasks.is_empty() {
+                delaylab::env::task_names()
+                    .into_iter()
+                    .filter(|t| t.starts_with("dmc/"))
+                    .map(String::from)
+                    .collect()
+            } else {
+                tasks
+            };
+            writeln!(out, "{:<24} {:>8} {:>12} {:>14}", "task", "size", "frames/s", "steps/s")?;
+            for task in &tasks {
+                let cost = bench::render_cost(task, size, frames)?;
+                writeln!(
+                    out,
+                    "{:<24} {:>8} {:>12.0} {:>14.0}",
+                    task,
+                    format!("{size}x{size}"),
+                    cost.frames_per_second,
+                    cost.steps_per_second
+                )?;
+                out.flush()?;
             }
             Ok(())
         }

@@ -137,6 +137,7 @@ fn random_return(task: &str, action_repeat: usize, episodes: usize) -> anyhow::R
                 Default::default(),
                 action_repeat,
                 &Observability::Full,
+                None,
                 &DelaySpec::Constant(0),
                 0,
             )

@@ -82,6 +82,8 @@ pub struct Transition<'a> {
     /// k, the environment time of the observation.
     pub time: usize,
     pub obs: &'a [f64],
+    /// The camera picture of o_k, for pixel observations (else empty).
+    pub frame: &'a [u8],
     /// a_k (zeros for the last observation of an episode: nothing is
     /// executed after it).
     pub action: &'a [f64],
@@ -107,6 +109,14 @@ pub enum DelayError {
     EpisodeOver,
 }
 
+/// The numbers an agent reads from an observation: the vector, or for
+/// pixel observations the frame's bytes (0 to 255). Clears `out` first.
+pub fn agent_input(obs: &[f64], frame: &[u8], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(obs.iter().map(|&v| v as f32));
+    out.extend(frame.iter().map(|&v| f32::from(v)));
+}
+
 /// An environment seen through observation delay.
 pub struct DelayedEnv<E: Env> {
     env: E,
@@ -117,6 +127,8 @@ pub struct DelayedEnv<E: Env> {
     action_rng: TaskRng,
     /// o_0 .. o_n of this episode, flattened (n = observations produced).
     observations: Vec<f64>,
+    /// The frames of o_0 .. o_n, for pixel observations (else empty).
+    frames: Vec<u8>,
     rewards: Vec<f64>,
     arrivals: Vec<usize>,
     /// a_0 .. a_{t-1} as the agent took them, flattened.
@@ -156,6 +168,7 @@ impl<E: Env> DelayedEnv<E> {
             delay_rng: TaskRng::seed_from_u64(0),
             action_rng: TaskRng::seed_from_u64(ACTION_STREAM),
             observations: Vec::with_capacity((spec.episode_limit + 1) * obs_dim),
+            frames: Vec::with_capacity((spec.episode_limit + 1) * spec.frame_len()),
             rewards: Vec::with_capacity(spec.episode_limit + 1),
             arrivals: Vec::with_capacity(spec.episode_limit + 1),
             actions: Vec::with_capacity(steps * action_dim),
@@ -210,6 +223,7 @@ impl<E: Env> DelayedEnv<E> {
         self.env.reset(seed);
         prepare(&mut self.env)?;
         self.observations.clear();
+        self.frames.clear();
         self.rewards.clear();
         self.arrivals.clear();
         self.actions.clear();
@@ -220,6 +234,7 @@ impl<E: Env> DelayedEnv<E> {
         self.started = true;
         let delay = self.sampler.sample(&mut self.delay_rng);
         self.observations.extend_from_slice(self.env.observation());
+        self.frames.extend_from_slice(self.env.frame());
         self.rewards.push(0.0);
         self.arrivals.push(delay);
         Ok(())
@@ -256,6 +271,7 @@ impl<E: Env> DelayedEnv<E> {
             let delay = self.sampler.sample(&mut self.delay_rng);
             let previous = *self.arrivals.last().expect("o_0 is there");
             self.observations.extend_from_slice(self.env.observation());
+            self.frames.extend_from_slice(self.env.frame());
             self.rewards.push(reward);
             self.arrivals.push((k + delay).max(previous));
             if terminated || truncated {
@@ -305,6 +321,29 @@ impl<E: Env> DelayedEnv<E> {
         &self.observations[k * n..(k + 1) * n]
     }
 
+    /// The camera picture of the delivered observation (pixel
+    /// observations; else empty).
+    pub fn frame(&self) -> &[u8] {
+        self.frame_at(self.delivered)
+    }
+
+    fn frame_at(&self, k: usize) -> &[u8] {
+        let n = self.spec.frame_len();
+        &self.frames[k * n..(k + 1) * n]
+    }
+
+    /// What the agent reads from the delivered observation, into `out`
+    /// (see [`agent_input`]).
+    pub fn write_input(&self, out: &mut Vec<f32>) {
+        agent_input(self.observation(), self.frame(), out);
+    }
+
+    /// What the agent would read from the true current observation, for
+    /// analysis (see [`agent_input`]).
+    pub fn write_true_input(&self, out: &mut Vec<f32>) {
+        agent_input(self.true_observation(), self.true_frame(), out);
+    }
+
     /// k_t: the environment time of the delivered observation.
     pub fn obs_time(&self) -> usize {
         self.delivered
@@ -337,6 +376,11 @@ impl<E: Env> DelayedEnv<E> {
     /// the current true observation o_t (after the end: the last one).
     pub fn true_observation(&self) -> &[f64] {
         self.env.observation()
+    }
+
+    /// The current true camera picture (pixel observations; else empty).
+    pub fn true_frame(&self) -> &[u8] {
+        self.env.frame()
     }
 
     /// The wrapped environment, with the true physics state.
@@ -399,6 +443,7 @@ impl<E: Env> DelayedEnv<E> {
             sink(&Transition {
                 time: k,
                 obs: &self.observations[k * self.spec.obs_dim()..(k + 1) * self.spec.obs_dim()],
+                frame: self.frame_at(k),
                 action,
                 reward: self.rewards[k],
                 is_first: k == 0,

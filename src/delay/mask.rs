@@ -135,6 +135,14 @@ impl<E: Env> Env for VelocityMask<E> {
         self.inner.sim()
     }
 
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        self.inner.sim_mut()
+    }
+
+    fn frame(&self) -> &[u8] {
+        self.inner.frame()
+    }
+
     fn sketch(&self) -> Vec<crate::env::Segment> {
         self.inner.sketch()
     }

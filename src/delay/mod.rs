@@ -26,13 +26,14 @@ pub enum StackError {
 
 /// The environment an agent acts in, built in the one order every command
 /// uses: the task (with `params`), action repeat, the observability mask,
-/// then the delay (`max_delay` bounds what [`DelayedEnv::set_delay`] may
+/// the camera when `frame` asks for pictures, then the delay (`max_delay` bounds what [`DelayedEnv::set_delay`] may
 /// set later).
 pub fn agent_env(
     task: &str,
     params: crate::env::TaskParams,
     action_repeat: usize,
     observability: &Observability,
+    frame: Option<crate::env::FrameShape>,
     delay: &DelaySpec,
     max_delay: usize,
 ) -> Result<DelayedEnv<Box<dyn crate::env::Env>>, StackError> {
@@ -46,6 +47,12 @@ pub fn agent_env(
     let env: Box<dyn Env> = match *observability {
         Observability::Full => env,
         Observability::VelocityMask { rho, mode, seed } => Box::new(VelocityMask::new(env, rho, mode, seed)?),
+    };
+    // dm_control's pixel tasks look through camera 0 (only its quadrupeds,
+    // which delaylab lacks, use another).
+    let env: Box<dyn Env> = match frame {
+        None => env,
+        Some(frame) => Box::new(crate::env::PixelObs::new(env, 0, frame)?),
     };
     let sampler = DelaySampler::new(delay)?;
     let max_delay = max_delay.max(sampler.max());

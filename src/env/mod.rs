@@ -10,11 +10,13 @@
 
 pub mod dmc;
 pub mod gym;
+pub mod pixels;
 pub mod registry;
 pub mod sim;
 pub mod toy;
 mod wrappers;
 
+pub use pixels::{FrameShape, PixelObs};
 pub use registry::{TaskParams, make, make_with, task_names};
 pub use sim::{MjSim, PhysicsState, Segment};
 pub use wrappers::ActionRepeat;
@@ -86,6 +88,11 @@ pub enum EnvError {
     },
     #[error("action repeat must be at least 1, got {0}")]
     ActionRepeat(usize),
+    #[error(transparent)]
+    Pixels(#[from] pixels::RenderError),
+    /// A rendering failure on reset, reported by the step after it.
+    #[error("{0}")]
+    Render(String),
 }
 
 /// What kind of quantity an observation component is: the velocity-masking
@@ -162,6 +169,9 @@ pub struct EnvSpec {
     pub dt: f64,
     /// Control steps after which an episode is truncated.
     pub episode_limit: usize,
+    /// The camera picture's size, for pixel observations (then
+    /// `obs_fields` is empty).
+    pub frame: Option<FrameShape>,
 }
 
 impl EnvSpec {
@@ -171,6 +181,16 @@ impl EnvSpec {
 
     pub fn action_dim(&self) -> usize {
         self.action.dim()
+    }
+
+    /// Bytes of one frame (0 for vector observations).
+    pub fn frame_len(&self) -> usize {
+        self.frame.map_or(0, |f| f.len())
+    }
+
+    /// Numbers in the agent's input: the vector's or the frame's.
+    pub fn input_dim(&self) -> usize {
+        self.obs_dim() + self.frame_len()
     }
 
     /// Indices of the observation components that are velocities.
@@ -217,8 +237,14 @@ pub trait Env: Send {
     /// `None` continues its stream, so successive episodes differ.
     fn reset(&mut self, seed: Option<u64>);
     fn step(&mut self, action: &[f64]) -> Result<Step, EnvError>;
-    /// The current observation, flattened in the reference's order.
+    /// The current observation, flattened in the reference's order (empty
+    /// for pixel observations).
     fn observation(&self) -> &[f64];
+    /// The current camera picture, height x width x RGB, for pixel
+    /// observations; empty otherwise.
+    fn frame(&self) -> &[u8] {
+        &[]
+    }
     /// Control steps since the last reset.
     fn elapsed_steps(&self) -> usize;
     /// qpos and qvel, for MuJoCo tasks.
@@ -229,6 +255,8 @@ pub trait Env: Send {
     fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError>;
     /// The MuJoCo simulation behind the task, for analysis and drawing.
     fn sim(&self) -> Option<&MjSim>;
+    /// The same, writable: the renderer updates its scene from the data.
+    fn sim_mut(&mut self) -> Option<&mut MjSim>;
     /// The body seen from the side, for drawing (empty where a task has no
     /// body to show).
     fn sketch(&self) -> Vec<Segment>;
@@ -358,6 +386,10 @@ impl<T: Task> Env for TaskEnv<T> {
         self.task.sim()
     }
 
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        self.task.sim_mut()
+    }
+
     fn sketch(&self) -> Vec<Segment> {
         self.task.sketch()
     }
@@ -376,6 +408,9 @@ impl Env for Box<dyn Env> {
     fn observation(&self) -> &[f64] {
         (**self).observation()
     }
+    fn frame(&self) -> &[u8] {
+        (**self).frame()
+    }
     fn elapsed_steps(&self) -> usize {
         (**self).elapsed_steps()
     }
@@ -387,6 +422,9 @@ impl Env for Box<dyn Env> {
     }
     fn sim(&self) -> Option<&MjSim> {
         (**self).sim()
+    }
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        (**self).sim_mut()
     }
     fn sketch(&self) -> Vec<Segment> {
         (**self).sketch()

@@ -29,9 +29,15 @@ fn truncated_normal(rng: &mut TaskRng) -> f64 {
 /// Weights [fan_in, fan_out] as DreamerV3 initialises them:
 /// outscale * sqrt(1 / fan_avg) / 0.8796 * truncated normal.
 pub fn dreamer_weights(fan_in: usize, fan_out: usize, outscale: f64, rng: &mut TaskRng) -> Vec<f32> {
+    dreamer_values(fan_in * fan_out, fan_in, fan_out, outscale, rng)
+}
+
+/// `count` weights drawn as [`dreamer_weights`] draws them, for layers whose
+/// fans are not their shape (a convolution's fans count the kernel area).
+pub fn dreamer_values(count: usize, fan_in: usize, fan_out: usize, outscale: f64, rng: &mut TaskRng) -> Vec<f32> {
     let fan_avg = (fan_in + fan_out) as f64 / 2.0;
     let std = outscale * (1.0 / fan_avg).sqrt() / TRUNCATED_NORMAL_STD;
-    (0..fan_in * fan_out)
+    (0..count)
         .map(|_| {
             if outscale == 0.0 {
                 0.0

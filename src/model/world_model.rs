@@ -1,6 +1,7 @@
-//! The world model for vector observations: symlog MLP encoder, RSSM,
-//! symlog-MSE decoder, two-hot reward head and Bernoulli continue head,
-//! trained with DreamerV3's balanced KL and free bits.
+//! The world model: an encoder (symlog MLP for vectors, convolutions for
+//! pictures), the RSSM, a decoder (symlog squared error for vectors,
+//! squared error for pictures), a two-hot reward head and a Bernoulli
+//! continue head, trained with DreamerV3's balanced KL and free bits.
 
 use burn::module::Module;
 use burn::nn::Linear;
@@ -8,14 +9,17 @@ use burn::tensor::activation::log_sigmoid;
 use burn::tensor::{Device, Tensor};
 
 use super::ModelConfig;
+use super::conv::{ConvDecoder, ConvEncoder};
 use super::dist::{TwoHot, balanced_kl, symexp, symlog};
 use super::nets::{Mlp, linear};
 use super::rssm::{LatentState, Rssm, RssmSizes};
-use crate::env::TaskRng;
+use crate::env::{FrameShape, TaskRng};
 
 /// A batch of replayed sequences, batch-major: [B, T, ...].
 #[derive(Clone, Debug)]
 pub struct SequenceBatch {
+    /// What the agent reads: observation vectors, or pictures' bytes as
+    /// numbers (0 to 255), H x W x C flattened.
     pub obs: Tensor<3>,
     /// a_t, the action taken at o_t.
     pub action: Tensor<3>,
@@ -74,13 +78,19 @@ pub struct WorldModelLoss {
     pub prior_entropy: Tensor<1>,
 }
 
+/// Exactly one encoder-decoder pair is present: the MLPs for vector
+/// observations or the convolutions for pictures. (The MLPs keep the names
+/// they had before pictures, so older checkpoints load.)
 #[derive(Module, Debug)]
 pub struct WorldModel {
-    encoder: Mlp,
+    encoder: Option<Mlp>,
     pub rssm: Rssm,
-    decoder: Head,
+    decoder: Option<Head>,
+    image_encoder: Option<ConvEncoder>,
+    image_decoder: Option<ConvDecoder>,
     reward: Head,
     cont: Head,
+    /// Numbers per input: the vector's size or the picture's bytes.
     obs_dim: usize,
     action_dim: usize,
     embed_size: usize,
@@ -91,7 +101,20 @@ pub struct WorldModel {
 }
 
 impl WorldModel {
-    pub fn new(config: &ModelConfig, obs_dim: usize, action_dim: usize, rng: &mut TaskRng, device: &Device) -> Self {
+    /// A model for vector observations of `obs_dim` values, or, when
+    /// `frame` is given, for pictures of that size.
+    pub fn new(
+        config: &ModelConfig,
+        obs_dim: usize,
+        frame: Option<FrameShape>,
+        action_dim: usize,
+        rng: &mut TaskRng,
+        device: &Device,
+    ) -> Self {
+        let image_encoder = frame.map(|f| ConvEncoder::new(f, config.cnn_depth, rng, device));
+        let embed = image_encoder
+            .as_ref()
+            .map_or(config.encoder_units, ConvEncoder::output_size);
         let rssm = Rssm::new(
             RssmSizes {
                 deter: config.deter,
@@ -99,31 +122,51 @@ impl WorldModel {
                 stoch: config.stoch,
                 classes: config.classes,
                 action_dim,
-                embed: config.encoder_units,
+                embed,
                 unimix: config.unimix,
             },
             rng,
             device,
         );
         let features = rssm.feature_size();
-        Self {
-            encoder: Mlp::new(obs_dim, config.encoder_units, config.encoder_layers.max(1), rng, device),
-            decoder: Head::new(
-                features,
-                config.encoder_units,
-                config.encoder_layers,
-                obs_dim,
-                1.0,
-                rng,
-                device,
+        let (encoder, decoder, image_decoder) = match frame {
+            None => (
+                Some(Mlp::new(
+                    obs_dim,
+                    config.encoder_units,
+                    config.encoder_layers.max(1),
+                    rng,
+                    device,
+                )),
+                Some(Head::new(
+                    features,
+                    config.encoder_units,
+                    config.encoder_layers,
+                    obs_dim,
+                    1.0,
+                    rng,
+                    device,
+                )),
+                None,
             ),
+            Some(f) => (
+                None,
+                None,
+                Some(ConvDecoder::new(features, f, config.cnn_depth, rng, device)),
+            ),
+        };
+        Self {
+            encoder,
+            decoder,
+            image_encoder,
+            image_decoder,
             // The reward head starts at zero (outscale 0), as in the reference.
             reward: Head::new(features, config.units, config.layers, config.bins, 0.0, rng, device),
             cont: Head::new(features, config.units, config.layers, 1, 1.0, rng, device),
             rssm,
-            obs_dim,
+            obs_dim: frame.map_or(obs_dim, |f| f.len()),
             action_dim,
-            embed_size: config.encoder_units,
+            embed_size: embed,
             free_bits: config.free_bits,
             kl_dynamics_scale: config.kl_dynamics_scale,
             kl_representation_scale: config.kl_representation_scale,
@@ -131,19 +174,48 @@ impl WorldModel {
         }
     }
 
+    /// The decoder's raw output for features [N, F]: symlog values for
+    /// vectors, centred pixels (x / 255 - 0.5) for pictures.
+    fn decoder_output(&self, features: Tensor<2>) -> Tensor<2> {
+        match (&self.decoder, &self.image_decoder) {
+            (Some(mlp), _) => mlp.forward(features),
+            (None, Some(conv)) => conv.forward(features),
+            (None, None) => unreachable!("a world model has a decoder"),
+        }
+    }
+
+    /// What the decoder's output is compared with: the inputs [N, D] in its
+    /// space.
+    fn decoder_target(&self, obs: Tensor<2>) -> Tensor<2> {
+        if self.image_decoder.is_some() {
+            obs.div_scalar(255.0).sub_scalar(0.5)
+        } else {
+            symlog(obs)
+        }
+    }
+
     pub fn two_hot(&self) -> TwoHot {
         TwoHot::new(self.bins, -20.0, 20.0)
     }
 
-    /// Embeds observations [N, obs_dim] (symlog first).
+    /// Embeds inputs [N, obs_dim]: vectors (symlog first) or pictures.
     pub fn embed(&self, obs: Tensor<2>) -> Tensor<2> {
-        self.encoder.forward(symlog(obs))
+        match (&self.encoder, &self.image_encoder) {
+            (Some(mlp), _) => mlp.forward(symlog(obs)),
+            (None, Some(conv)) => conv.forward(obs),
+            (None, None) => unreachable!("a world model has an encoder"),
+        }
     }
 
-    /// The observations [N, obs_dim] the decoder reads from features
-    /// [N, F] (it predicts them in symlog space).
+    /// The inputs [N, obs_dim] the decoder reads from features [N, F], in
+    /// the inputs' units (pictures: 0 to 255, not clamped).
     pub fn decode(&self, features: Tensor<2>) -> Tensor<2> {
-        symexp(self.decoder.forward(features))
+        let out = self.decoder_output(features);
+        if self.image_decoder.is_some() {
+            out.add_scalar(0.5).mul_scalar(255.0)
+        } else {
+            symexp(out)
+        }
     }
 
     /// Predicted rewards [N] of features [N, F].
@@ -188,8 +260,8 @@ impl WorldModel {
         (posts, priors)
     }
 
-    /// The loss of one batch: decoder (symlog squared error summed over
-    /// the observation), reward (two-hot), continue (Bernoulli on
+    /// The loss of one batch: decoder (squared error summed over the
+    /// observation, in symlog space for vectors), reward (two-hot), continue (Bernoulli on
     /// 1 - is_terminal), and the balanced KL with free bits, each averaged
     /// over batch and time. Also returns the posteriors for imagination.
     pub fn loss(&self, batch: &SequenceBatch) -> (WorldModelLoss, Vec<LatentState>) {
@@ -207,8 +279,8 @@ impl WorldModel {
         let post_probs = stack3(posts.iter().map(|p| p.probs.clone()).collect());
         let prior_probs = stack3(priors.iter().map(|p| p.probs.clone()).collect());
 
-        let target = symlog(batch.obs.clone().reshape([n, self.obs_dim]));
-        let decoder = (self.decoder.forward(features.clone()) - target)
+        let target = self.decoder_target(batch.obs.clone().reshape([n, self.obs_dim]));
+        let decoder = (self.decoder_output(features.clone()) - target)
             .square()
             .sum_dim(1)
             .mean();
@@ -282,7 +354,7 @@ mod tests {
     #[test]
     fn observe_gives_one_state_per_step() {
         let device = Device::flex();
-        let model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(0), &device);
         let (posts, priors) = model.observe(&batch(3, 4, 5, 2, &device), None);
         assert_eq!((posts.len(), priors.len()), (4, 4));
         assert_eq!(posts[0].features().dims(), [3, 32 + 16]);
@@ -297,7 +369,7 @@ mod tests {
     #[test]
     fn is_first_restarts_from_the_initial_state() {
         let device = Device::flex();
-        let model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(0), &device);
         let mut a = batch(2, 3, 5, 2, &device);
         let b = batch(2, 3, 5, 2, &device);
         // Same observations from step 1 on, with an episode start there: the
@@ -321,7 +393,7 @@ mod tests {
     #[test]
     fn training_on_one_batch_lowers_the_loss() {
         let device = Device::flex().autodiff();
-        let mut model = WorldModel::new(&tiny(), 5, 2, &mut TaskRng::seed_from_u64(0), &device);
+        let mut model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(0), &device);
         let data = batch(4, 6, 5, 2, &device);
         let mut optimizer = AdamConfig::new().with_epsilon(1e-8).init();
         let loss_of = |model: &WorldModel| model.loss(&data).0;

@@ -106,6 +106,16 @@ pub enum Obs {
     },
 }
 
+impl Obs {
+    /// The picture's size, for pixel observations.
+    pub fn frame(&self) -> Option<crate::env::FrameShape> {
+        match *self {
+            Obs::Proprio => None,
+            Obs::Pixels { size } => Some(crate::env::FrameShape::square(size as usize)),
+        }
+    }
+}
+
 /// The agent: a preset, optionally with some of its sizes and
 /// hyperparameters replaced (every field of [`crate::model::ModelConfig`]).
 #[derive(Clone, Debug, Deserialize)]

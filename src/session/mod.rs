@@ -53,6 +53,11 @@ pub struct Snapshot {
     /// o_{t-d}, what the agent sees, and o_t, the truth.
     pub seen: Vec<f64>,
     pub truth: Vec<f64>,
+    /// The picture's size for pixel observations, and the pictures of
+    /// o_{t-d} and o_t (height x width x RGB).
+    pub frame: Option<crate::env::FrameShape>,
+    pub seen_frame: Vec<u8>,
+    pub true_frame: Vec<u8>,
     pub pending: Vec<f64>,
     pub over: bool,
     /// The rewards of the episode so far, one per step.
@@ -197,6 +202,7 @@ impl Live {
             Default::default(),
             meta.action_repeat,
             &meta.observability,
+            meta.frame,
             &DelaySpec::Constant(self.delay),
             LIVE_MAX_DELAY.max(meta.train.max_delay),
         )?;
@@ -208,7 +214,7 @@ impl Live {
         let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
         let mut probe = LatentProbe::new(&loaded.nets, shape, strategy, &self.device);
         probe.reset(&agent_observation(&env));
-        let inputs = Inputs::new(1, meta.obs_dim, meta.action_dim);
+        let inputs = Inputs::new(1, crate::train::shape(&meta).input_dim(), meta.action_dim);
         self.policy = Some(policy);
         self.probe = Some(probe);
         self.inputs = Some(inputs);
@@ -349,6 +355,9 @@ impl Live {
             last_reward: self.last_reward,
             seen: env.observation().to_vec(),
             truth: env.true_observation().to_vec(),
+            frame: env.spec().frame,
+            seen_frame: env.frame().to_vec(),
+            true_frame: env.true_frame().to_vec(),
             pending: env.history().pending.to_vec(),
             over: env.is_over(),
             rewards: self.rewards.clone(),
@@ -367,7 +376,9 @@ impl Live {
 
 /// The observation the agent's model reads, undelayed.
 fn agent_observation(env: &AgentEnv) -> Vec<f32> {
-    env.true_observation().iter().map(|&v| v as f32).collect()
+    let mut input = Vec::new();
+    env.write_true_input(&mut input);
+    input
 }
 
 /// One name per observation channel: the field's name, with an index

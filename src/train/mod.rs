@@ -37,7 +37,7 @@ use crate::env::{TaskParams, TaskRng, stream_seed};
 use crate::eval::{AgentEnv, Chooser, Inputs, action_bounds, mean_std, run_episodes, step_all};
 use crate::model::device::{DeviceError, DeviceKind};
 use crate::replay::{Replay, ReplayConfig, ReplayError};
-use crate::scenario::{EvalMode, Job, Obs, Run};
+use crate::scenario::{EvalMode, Job, Run};
 use metrics::{MetricsLog, Row};
 
 /// The checkpoint's folder inside a run directory.
@@ -240,11 +240,6 @@ impl Trainer {
                 "this is an evaluation, not a training run: use `delaylab eval`".into(),
             ));
         };
-        if let Obs::Pixels { .. } = job.obs {
-            return Err(TrainError::Unsupported(
-                "training from pixels is not supported yet: use obs: Proprio".into(),
-            ));
-        }
         let checkpoint_dir = run.dir.join(CHECKPOINT_DIR);
         if checkpoint::resolve(&checkpoint_dir).is_ok() {
             return Err(TrainError::Exists { dir: run.dir.clone() });
@@ -256,6 +251,7 @@ impl Trainer {
                 TaskParams::default(),
                 train.action_repeat,
                 &run.observability,
+                job.obs.frame(),
                 delay,
                 train.max_delay,
             )
@@ -276,6 +272,7 @@ impl Trainer {
             run_index: run.index,
             task: job.task.clone(),
             obs_dim: spec.obs_dim(),
+            frame: spec.frame,
             action_dim: spec.action_dim(),
             action_low: low.to_vec(),
             action_high: high.to_vec(),
@@ -370,6 +367,7 @@ impl Trainer {
                 TaskParams::default(),
                 meta.action_repeat,
                 &meta.observability,
+                meta.frame,
                 delay,
                 meta.train.max_delay,
             )
@@ -386,7 +384,7 @@ impl Trainer {
         let eval_envs = (0..meta.eval.episodes)
             .map(|_| make(&meta.eval_delay))
             .collect::<Result<Vec<_>, _>>()?;
-        let inputs = Inputs::new(envs.len(), meta.obs_dim, meta.action_dim);
+        let inputs = Inputs::new(envs.len(), shape(&meta).input_dim(), meta.action_dim);
         let prefill_rng = TaskRng::seed_from_u64(stream_seed(stream_seed(meta.seed, PREFILL_STREAM), meta.env_steps));
         let wall_before = meta.wall_seconds;
         let last_log = (meta.env_steps, meta.updates, wall_before);
@@ -697,6 +695,7 @@ pub fn store_transitions(
 pub fn shape(meta: &CheckpointMeta) -> Shape {
     Shape {
         obs_dim: meta.obs_dim,
+        frame: meta.frame,
         action_dim: meta.action_dim,
         strategy: meta.strategy,
         max_delay: meta.train.max_delay,
@@ -718,6 +717,7 @@ fn replay_config(meta: &CheckpointMeta) -> ReplayConfig {
         action_dim: meta.action_dim,
         max_delay: meta.train.max_delay,
         streams: meta.train.envs,
+        frame_len: meta.frame.map_or(0, |f| f.len()),
     }
 }
 
@@ -739,6 +739,7 @@ mod tests {
             TaskParams::default(),
             1,
             &Observability::Full,
+            None,
             &DelaySpec::Constant(d),
             5,
         )
@@ -750,6 +751,7 @@ mod tests {
                 action_dim: 1,
                 max_delay: 5,
                 streams: 1,
+                frame_len: 0,
             },
             0,
         )

@@ -6,6 +6,7 @@
 
 pub mod app;
 pub mod catalog;
+pub mod picture;
 pub mod view;
 
 use std::path::PathBuf;

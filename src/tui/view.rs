@@ -13,7 +13,10 @@ use ratatui::widgets::{
 };
 
 use super::app::{App, SPEEDS, SessionsFocus, Tab};
+use super::picture::{Picture, to_bytes};
+use crate::agent::probe::LatentTrace;
 use crate::command::ImagineMode;
+use crate::env::FrameShape;
 use crate::session::{JobState, Snapshot};
 use crate::strategy::Strategy;
 
@@ -238,6 +241,18 @@ fn draw_live(frame: &mut Frame, area: Rect, app: &App) {
         reward,
     );
 
+    if let Some(shape) = s.frame {
+        let [seen, truth] = Layout::horizontal([Constraint::Ratio(1, 2); 2]).areas(table);
+        let picture = |pixels, title: String| Picture {
+            pixels,
+            shape,
+            block: Block::bordered().title(title),
+        };
+        frame.render_widget(picture(&s.seen_frame, format!(" sees o_{} ", s.obs_time)), seen);
+        frame.render_widget(picture(&s.true_frame, format!(" truth o_{} ", s.t)), truth);
+        draw_body(frame, right, s);
+        return;
+    }
     let rows: Vec<Row> = s
         .channels
         .iter()
@@ -351,6 +366,41 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
     let [charts, info] = Layout::vertical([Constraint::Min(8), Constraint::Length(5)]).areas(area);
     let [left, right] = Layout::horizontal([Constraint::Percentage(60), Constraint::Percentage(40)]).areas(charts);
 
+    if let Some(shape) = s.frame {
+        draw_imagined_pictures(frame, left, s, trace, shape);
+    } else {
+        draw_imagined_channel(frame, left, app, trace);
+    }
+    draw_error_by_horizon(frame, right, s, trace);
+
+    let last_latent = trace.latent_error.iter().rev().find_map(|e| *e);
+    let mode = match s.imagine {
+        ImagineMode::Freeze => "frozen here (f follows again)",
+        ImagineMode::Follow => "following the delivered observation (f freezes)",
+        ImagineMode::Off => "off",
+    };
+    let lines = vec![
+        Line::from(format!(
+            "Imagined from o_{} at t {}: {} steps on executed actions, {} on the actor's.",
+            trace.anchor,
+            trace.present,
+            trace.executed,
+            trace.imagined.len() - trace.executed
+        )),
+        Line::from(format!(
+            "Latent RMS error at the newest known step: {}; {mode}.",
+            last_latent.map_or_else(|| "-".to_string(), |e| format!("{e:.4}"))
+        )),
+    ];
+    frame.render_widget(
+        Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered()),
+        info,
+    );
+}
+
+/// One observation channel (↑↓ chooses), imagined against the truth.
+fn draw_imagined_channel(frame: &mut Frame, area: Rect, app: &App, trace: &LatentTrace) {
+    let s = &app.snapshot;
     let c = app.channel.min(s.channels.len().saturating_sub(1));
     let name = s.channels.get(c).map_or("?", String::as_str);
     let time = |k: usize| (trace.anchor + k + 1) as f64;
@@ -401,9 +451,46 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
                 Line::from(format!("{}", trace.anchor + trace.imagined.len())),
             ]))
             .y_axis(Axis::default().bounds(y).labels(axis_labels(y))),
-        left,
+        area,
     );
+}
 
+/// For pictures: what the agent sees, the world model's picture of the
+/// present (decoded from its imagination), and the present itself.
+fn draw_imagined_pictures(frame: &mut Frame, area: Rect, s: &Snapshot, trace: &LatentTrace, shape: FrameShape) {
+    let [seen, imagined, truth] = Layout::horizontal([Constraint::Ratio(1, 3); 3]).areas(area);
+    // imagined[k] is time anchor + k + 1; the present is t.
+    let now = trace
+        .present
+        .checked_sub(trace.anchor + 1)
+        .map(|k| k.min(trace.imagined.len() - 1));
+    let guess = match now {
+        Some(k) => to_bytes(&trace.imagined[k]),
+        // The delivered observation is the present: nothing imagined yet.
+        None => s.seen_frame.clone(),
+    };
+    let picture = |pixels, title: String, color| Picture {
+        pixels,
+        shape,
+        block: Block::bordered().title(title).border_style(Style::new().fg(color)),
+    };
+    frame.render_widget(
+        picture(&s.seen_frame, format!(" sees o_{} ", s.obs_time), Color::Reset),
+        seen,
+    );
+    frame.render_widget(
+        picture(&guess, format!(" imagined o_{} ", s.t), Color::Magenta),
+        imagined,
+    );
+    frame.render_widget(
+        picture(&s.true_frame, format!(" truth o_{} ", s.t), Color::Green),
+        truth,
+    );
+}
+
+/// The error of the decoded imagination against steps ahead: this
+/// imagination's and the episode's mean.
+fn draw_error_by_horizon(frame: &mut Frame, area: Rect, s: &Snapshot, trace: &LatentTrace) {
     let this: Vec<(f64, f64)> = trace
         .obs_error
         .iter()
@@ -445,31 +532,7 @@ fn draw_latent(frame: &mut Frame, area: Rect, app: &App) {
                 .labels(vec![Line::from("1"), Line::from(format!("{kmax}"))]),
         )
         .y_axis(Axis::default().bounds(ey).labels(axis_labels(ey))),
-        right,
-    );
-
-    let last_latent = trace.latent_error.iter().rev().find_map(|e| *e);
-    let mode = match s.imagine {
-        ImagineMode::Freeze => "frozen here (f follows again)",
-        ImagineMode::Follow => "following the delivered observation (f freezes)",
-        ImagineMode::Off => "off",
-    };
-    let lines = vec![
-        Line::from(format!(
-            "Imagined from o_{} at t {}: {} steps on executed actions, {} on the actor's.",
-            trace.anchor,
-            trace.present,
-            trace.executed,
-            trace.imagined.len() - trace.executed
-        )),
-        Line::from(format!(
-            "Latent RMS error at the newest known step: {}; {mode}.",
-            last_latent.map_or_else(|| "-".to_string(), |e| format!("{e:.4}"))
-        )),
-    ];
-    frame.render_widget(
-        Paragraph::new(lines).wrap(Wrap { trim: true }).block(Block::bordered()),
-        info,
+        area,
     );
 }
 

@@ -323,6 +323,7 @@ impl DmcTask {
             action: ActionSpace::Continuous { low, high },
             dt,
             episode_limit,
+            frame: None,
         };
         let layout = Layout::new(kind, &sim)?;
         let rk4 = sim.model().opt().integrator == MjtIntegrator::mjINT_RK4 as i32;

@@ -130,6 +130,7 @@ impl GymTask {
             action: ActionSpace::Continuous { low, high },
             dt: sim.timestep() * kind.frame_skip() as f64,
             episode_limit: kind.episode_limit(),
+            frame: None,
         };
         let reacher_bodies = match kind {
             GymTaskKind::Reacher => Some((sim.body_id(name, "fingertip")?, sim.body_id(name, "target")?)),

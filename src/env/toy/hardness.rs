@@ -35,6 +35,7 @@ impl HardnessMdp {
                 action: ActionSpace::Discrete { n: ACTIONS },
                 dt: 1.0,
                 episode_limit: 200,
+                frame: None,
             },
             delta,
             state: 0,

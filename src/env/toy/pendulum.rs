@@ -48,6 +48,7 @@ impl Pendulum {
                 },
                 dt: DT,
                 episode_limit: 200,
+                frame: None,
             },
             theta: 0.0,
             theta_dot: 0.0,
