@@ -251,6 +251,18 @@ pub struct RolloutArgs {
     /// Seed of the permutation that chooses the masked components.
     #[arg(long, default_value_t = 0, requires = "mask_velocities")]
     pub mask_seed: u64,
+    /// What the task shows: its observation vector, or pictures from its
+    /// camera 0 as a pixel agent sees them (dmc/ tasks; the printed
+    /// observation is then empty).
+    #[arg(long, value_enum, default_value_t = ObsKind::Proprio, conflicts_with = "mask_velocities")]
+    pub obs: ObsKind,
+    /// Picture size with --obs pixels: N x N.
+    #[arg(long, value_name = "N", default_value_t = 64)]
+    pub size: usize,
+    /// With --obs pixels, write each step's picture (in a delayed rollout the
+    /// one the agent sees) to DIR/t00012.png.
+    #[arg(long, value_name = "DIR")]
+    pub save_frames: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = RolloutFormat::Table)]
     pub format: RolloutFormat,
 }
@@ -355,6 +367,12 @@ pub enum BenchCommand {
 pub enum ListFormat {
     Table,
     Json,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum ObsKind {
+    Proprio,
+    Pixels,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]

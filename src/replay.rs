@@ -217,7 +217,7 @@ pub enum ReplayError {
     },
     #[error("{}: not a delaylab replay file (wrong magic bytes)", path.display())]
     Magic { path: PathBuf },
-    #[error("{}: replay file format version {found}, this build reads version {supported}", path.display())]
+    #[error("{}: replay file format version {found}, this build reads versions 1 to {supported}", path.display())]
     Version { path: PathBuf, found: u32, supported: u32 },
     #[error("{}: the replay file is truncated: it ends inside {what}", path.display())]
     Truncated { path: PathBuf, what: String },
@@ -1347,9 +1347,9 @@ mod tests {
         let mut original = used_replay();
         original.save(&path).unwrap();
         assert!(!dir.path().join("replay.bin.tmp").exists());
-        // 124 header bytes, 16 per stream, 8 at the end, 17 + 4 * 5 per step.
+        // 132 header bytes, 16 per stream, 8 at the end, 17 + 4 * 5 per step.
         let size = std::fs::metadata(&path).unwrap().len();
-        assert_eq!(size, 124 + 2 * 16 + 8 + 9 * 37);
+        assert_eq!(size, 132 + 2 * 16 + 8 + 9 * 37);
         let mut loaded = Replay::load_matching(&path, original.config()).unwrap();
         assert_eq!(loaded.stats(), original.stats());
         assert_eq!((loaded.stream_len(0), loaded.stream_len(1)), (5, 4));
@@ -1370,6 +1370,83 @@ mod tests {
         // Saving again overwrites the file.
         loaded.save(&path).unwrap();
         assert_eq!(Replay::load(&path).unwrap().stats(), loaded.stats());
+    }
+
+    #[test]
+    fn frames_are_kept_as_bytes_and_survive_a_save() {
+        let config = ReplayConfig {
+            obs_dim: 0,
+            frame_len: 6,
+            ..config(8, 1)
+        };
+        assert_eq!(config.bytes_per_step(), 17 + 6 + 4 * 3);
+        let mut replay = Replay::new(config, 3).unwrap();
+        for n in 0..5 {
+            let frame: Vec<u8> = (0..6).map(|i| (40 * n + i) as u8).collect();
+            let step = Step {
+                obs: vec![],
+                ..step(0, n)
+            };
+            let transition = Transition {
+                frame: &frame,
+                ..step.transition()
+            };
+            replay.insert(0, &transition).unwrap();
+        }
+        // A frame of the wrong size is refused.
+        let step = Step {
+            obs: vec![],
+            ..step(0, 5)
+        };
+        let error = replay
+            .insert(
+                0,
+                &Transition {
+                    frame: &[1, 2],
+                    ..step.transition()
+                },
+            )
+            .unwrap_err();
+        assert!(error.to_string().contains("field `frame` has 2 values"), "{error}");
+
+        let batch = replay.sample(2, 3).unwrap();
+        for b in 0..2 {
+            for t in 0..3 {
+                let n = batch.time[batch.index(b, t)] as u8;
+                assert_eq!(
+                    batch.frame_at(b, t),
+                    &[40 * n, 40 * n + 1, 40 * n + 2, 40 * n + 3, 40 * n + 4, 40 * n + 5]
+                );
+            }
+        }
+        // The agent reads the bytes as numbers.
+        let (inputs, width) = batch.inputs();
+        assert_eq!(width, 6);
+        assert_eq!(
+            inputs[..6],
+            batch.frames[..6].iter().map(|&v| f32::from(v)).collect::<Vec<_>>()[..]
+        );
+
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("frames.bin");
+        replay.save(&path).unwrap();
+        let mut loaded = Replay::load_matching(&path, &config).unwrap();
+        assert_eq!(loaded.sample(4, 2), replay.sample(4, 2));
+    }
+
+    #[test]
+    fn version_1_files_without_frames_still_load() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.bin");
+        let original = used_replay();
+        original.save(&path).unwrap();
+        // Version 1: the same file without the sixth size (frame_len).
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes[8..12].copy_from_slice(&1u32.to_le_bytes());
+        bytes.drain(12 + 5 * 8..12 + 6 * 8);
+        std::fs::write(&path, &bytes).unwrap();
+        let loaded = Replay::load_matching(&path, original.config()).unwrap();
+        assert_eq!(loaded.stats(), original.stats());
     }
 
     #[test]
@@ -1413,10 +1490,10 @@ mod tests {
             format!("{shown}: not a delaylab replay file (wrong magic bytes)")
         );
         let mut bytes = good.clone();
-        bytes[8..12].copy_from_slice(&2u32.to_le_bytes());
+        bytes[8..12].copy_from_slice(&3u32.to_le_bytes());
         assert_eq!(
             load(&bytes).to_string(),
-            format!("{shown}: replay file format version 2, this build reads version 1")
+            format!("{shown}: replay file format version 3, this build reads versions 1 to 2")
         );
 
         // Cut anywhere: truncated, saying where.
@@ -1427,9 +1504,9 @@ mod tests {
         assert_eq!(truncated(0), "the header");
         assert_eq!(truncated(20), "the configuration");
         assert_eq!(truncated(60), "the generator state");
-        assert_eq!(truncated(124 + 8), "the stream header of stream 0");
+        assert_eq!(truncated(132 + 8), "the stream header of stream 0");
         // Stream 0: 40 bytes of times, then 40 of observations.
-        assert_eq!(truncated(140 + 50), "the observations of stream 0");
+        assert_eq!(truncated(148 + 50), "the observations of stream 0");
         assert_eq!(truncated(good.len() - 9), "the delays of stream 1");
         assert_eq!(truncated(good.len() - 1), "the end marker");
         for cut in 0..good.len() {
@@ -1450,7 +1527,7 @@ mod tests {
             format!("{shown}: the replay file is corrupt: it goes on after the end marker")
         );
         let mut bytes = good.clone();
-        bytes[124..132].copy_from_slice(&6u64.to_le_bytes());
+        bytes[132..140].copy_from_slice(&6u64.to_le_bytes());
         assert_eq!(
             load(&bytes).to_string(),
             format!(

@@ -739,3 +739,87 @@ fn the_repl_imagines_and_evaluates_scenarios_by_name() {
     assert!(!output.status.success());
     assert!(stderr.contains("is a train scenario: `train` it"), "{stderr}");
 }
+
+#[test]
+fn a_pixel_rollout_writes_the_pictures_the_agent_sees() {
+    // Refusals need no renderer.
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "toy/pendulum",
+        "--obs",
+        "pixels",
+        "--random",
+        "2",
+    ]);
+    assert!(err.contains("no simulation to draw"), "{err}");
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cheetah-run",
+        "--save-frames",
+        "x",
+        "--random",
+        "2",
+    ]);
+    assert!(err.contains("--save-frames needs --obs pixels"), "{err}");
+    if let Err(why) = delaylab::env::pixels::availability() {
+        eprintln!("skipped: no offscreen rendering here ({why})");
+        return;
+    }
+    let err = stderr_of_failure(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cheetah-run",
+        "--obs",
+        "pixels",
+        "--size",
+        "4096",
+        "--random",
+        "2",
+    ]);
+    assert!(err.contains("larger than the offscreen buffer"), "{err}");
+    let tmp = tempfile::tempdir().unwrap();
+    let frames = tmp.path().join("frames");
+    let out = stdout_of(&[
+        "env",
+        "rollout",
+        "--task",
+        "dmc/cheetah-run",
+        "--obs",
+        "pixels",
+        "--size",
+        "32",
+        "--delay",
+        "2",
+        "--random",
+        "4",
+        "--save-frames",
+        frames.to_str().unwrap(),
+    ]);
+    assert!(out.contains("obs 0, action 6"), "{out}");
+    let mut names: Vec<String> = std::fs::read_dir(&frames)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    names.sort();
+    assert_eq!(
+        names,
+        ["t00000.png", "t00001.png", "t00002.png", "t00003.png", "t00004.png"]
+    );
+    let png = std::fs::read(frames.join("t00004.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+    // Width and height in the header chunk.
+    assert_eq!(
+        (&png[16..20], &png[20..24]),
+        (&32u32.to_be_bytes()[..], &32u32.to_be_bytes()[..])
+    );
+    // With a delay of 2 the agent still sees o_0 at t = 1 and 2: the same picture.
+    assert_eq!(
+        std::fs::read(frames.join("t00001.png")).unwrap(),
+        std::fs::read(frames.join("t00002.png")).unwrap()
+    );
+}

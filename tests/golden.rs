@@ -291,3 +291,72 @@ golden_tests! {
     dmc_hopper_hop, dmc_hopper_hop_reset: "dmc-hopper-hop.json.gz";
     dmc_walker_walk, dmc_walker_walk_reset: "dmc-walker-walk.json.gz";
 }
+
+/// A golden camera frame: its task, the state drawn, and the PPM file
+/// that dm_control 1.0.50 rendered of it (`scripts/golden/frames.py`).
+const FRAMES: [(&str, &[f64], &str); 2] = [
+    ("dmc/cartpole-balance", &[0.3, 0.5], "dmc-cartpole-balance-64.ppm"),
+    (
+        "dmc/cheetah-run",
+        &[0.0, 0.0, 0.1, 0.3, -0.3, 0.2, -0.2, 0.4, -0.1],
+        "dmc-cheetah-run-64.ppm",
+    ),
+];
+
+fn read_ppm(path: &Path) -> (usize, usize, Vec<u8>) {
+    let bytes = std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let header = b"P6\n64 64\n255\n";
+    assert!(bytes.starts_with(header), "{}: not a 64 x 64 P6 file", path.display());
+    (64, 64, bytes[header.len()..].to_vec())
+}
+
+/// Our frames against dm_control's, drawn by the same MuJoCo library with
+/// the same settings (camera 0, shadows and multisampling off). On the
+/// same Mesa they agree byte for byte (so they do on the machine that made
+/// them: Mesa 22.3.6, llvmpipe); another GL driver rasterises geom edges
+/// and shades slightly differently, which moves a few percent of the
+/// pixels along edges and leaves the mean nearly unchanged. Hence: a mean
+/// absolute difference of at most 1 level (of 255) and at most 3 % of the
+/// pixels off by more than 24 levels in some channel. A wrong camera or a
+/// missing texture changes most of the picture; shadows left on change
+/// pixels by up to 90 levels on these frames.
+#[test]
+fn camera_frames_match_dm_control() {
+    use delaylab::env::{FrameShape, PixelObs};
+    if let Err(why) = delaylab::env::pixels::availability() {
+        eprintln!("skipped: no offscreen rendering here ({why})");
+        return;
+    }
+    for (task, qpos, file) in FRAMES {
+        let (height, width, golden) = read_ppm(&golden_dir().join("frames").join(file));
+        let mut inner = env::make(task).unwrap();
+        inner.reset(Some(0));
+        let mut env = PixelObs::new(inner, 0, FrameShape { height, width }).unwrap();
+        env.reset(Some(0));
+        let state = PhysicsState {
+            qpos: qpos.to_vec(),
+            qvel: vec![0.0; qpos.len()],
+        };
+        env.set_physics_state(&state).unwrap();
+        let ours = env.frame();
+        assert_eq!(ours.len(), golden.len(), "{task}");
+        let mean = ours
+            .iter()
+            .zip(&golden)
+            .map(|(&a, &b)| f64::from(a.abs_diff(b)))
+            .sum::<f64>()
+            / golden.len() as f64;
+        let far = ours
+            .chunks(3)
+            .zip(golden.chunks(3))
+            .filter(|(a, b)| a.iter().zip(b.iter()).any(|(&x, &y)| x.abs_diff(y) > 24))
+            .count();
+        let pixels = height * width;
+        eprintln!("{task}: mean difference {mean:.3} levels, {far} of {pixels} pixels off by more than 24");
+        assert!(mean <= 1.0, "{task}: mean difference {mean:.3} levels");
+        assert!(
+            far * 100 <= 3 * pixels,
+            "{task}: {far} of {pixels} pixels differ by more than 24 levels"
+        );
+    }
+}

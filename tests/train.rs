@@ -153,16 +153,6 @@ fn a_checkpoint_without_its_replay_resumes_by_collecting_again() {
 fn unsupported_runs_are_refused_with_the_reason() {
     let tmp = tempfile::tempdir().unwrap();
     let text = format!(
-        "Train(task: \"dmc/cartpole-balance\", obs: Pixels(size: 64), model: {SMALL_MODEL}, out_dir: {:?})",
-        tmp.path().display().to_string()
-    );
-    let s = scenario::parse(&text, &tmp.path().join("d.ron")).unwrap();
-    let err = Trainer::new(&s.runs[0], None, "d", TrainOptions::default())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(err.contains("pixels is not supported yet"), "{err}");
-    let text = format!(
         "Train(task: \"toy/hardness-mdp\", strategy: Agnostic, model: {SMALL_MODEL}, out_dir: {:?})",
         tmp.path().display().to_string()
     );
@@ -230,6 +220,59 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
     }
 }
 
+/// The pixel smoke test: every strategy trains briefly on cartpole-balance
+/// from 16 x 16 pictures (the CNN at its smallest), saves, reloads and
+/// evaluates under delay. Skips, saying why, where nothing renders.
+#[test]
+fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
+    use delaylab::delay::DelaySpec;
+    use delaylab::env::FrameShape;
+    use delaylab::eval::{EvalRequest, evaluate_checkpoint};
+    use delaylab::model::device::DeviceKind;
+    use delaylab::scenario::EvalMode;
+    use delaylab::strategy::Strategy;
+
+    if let Err(why) = delaylab::env::pixels::availability() {
+        eprintln!("skipped: no offscreen rendering here ({why})");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let model = SMALL_MODEL.replace("(preset", "(cnn_depth: 4, preset");
+    for strategy in Strategy::ALL {
+        let text = format!(
+            "Train(name: \"{}\", task: \"dmc/cartpole-balance\", obs: Pixels(size: 16), strategy: {strategy:?}, \
+             delay: Constant(2), seed: 1, model: {model}, \
+             train: (env_steps: 60, prefill: 40, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, action_repeat: 4, \
+             checkpoint_every: 0), eval: (episodes: 1, every: 0), out_dir: {:?})",
+            strategy.name(),
+            tmp.path().display().to_string()
+        );
+        let s = scenario::parse(&text, &tmp.path().join("p.ron")).unwrap();
+        let run = &s.runs[0];
+        let mut trainer = Trainer::new(run, None, strategy.name(), TrainOptions::default()).unwrap();
+        let summary = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+        assert_eq!(summary.env_steps, 60, "{strategy:?}");
+        drop(trainer);
+        let ckpt = run.dir.join(CHECKPOINT_DIR);
+        let meta = checkpoint::read_meta(&ckpt).unwrap();
+        assert_eq!((meta.obs_dim, meta.frame), (0, Some(FrameShape::square(16))));
+        let request = EvalRequest {
+            delay: DelaySpec::Constant(2),
+            strategy: None,
+            observability: None,
+            episodes: 1,
+            mode: EvalMode::Mean,
+            seed: 9,
+            device: DeviceKind::Flex,
+        };
+        let result = evaluate_checkpoint(&ckpt, &request).unwrap();
+        assert!(
+            result.mean_return.is_finite() && result.mean_return >= 0.0,
+            "{strategy:?}"
+        );
+    }
+}
+
 #[test]
 fn the_shipped_checkpoints_load_and_act() {
     use delaylab::delay::DelaySpec;
@@ -237,20 +280,27 @@ fn the_shipped_checkpoints_load_and_act() {
     use delaylab::model::device::DeviceKind;
     use delaylab::scenario::EvalMode;
 
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/cartpole-balance/checkpoint");
-    let meta = checkpoint::read_meta(&dir).unwrap();
-    assert_eq!(meta.task, "dmc/cartpole-balance");
-    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join(meta.scenario.as_ref().unwrap());
-    assert!(scenario.is_file(), "made by {}", scenario.display());
-    let request = EvalRequest {
-        delay: DelaySpec::Constant(2),
-        strategy: None,
-        observability: None,
-        episodes: 1,
-        mode: EvalMode::Mean,
-        seed: 0,
-        device: DeviceKind::Flex,
-    };
-    let result = evaluate_checkpoint(&dir, &request).unwrap();
-    assert!(result.mean_return.is_finite() && result.mean_return > 0.0);
+    // Each is better than random actions (cartpole about 300, the
+    // pendulum about -1200).
+    for (name, task, better_than) in [
+        ("cartpole-balance", "dmc/cartpole-balance", 350.0),
+        ("pendulum", "toy/pendulum", -700.0),
+    ] {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("checkpoints/{name}/checkpoint"));
+        let meta = checkpoint::read_meta(&dir).unwrap();
+        assert_eq!(meta.task, task);
+        let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join(meta.scenario.as_ref().unwrap());
+        assert!(scenario.is_file(), "made by {}", scenario.display());
+        let request = EvalRequest {
+            delay: DelaySpec::Constant(2),
+            strategy: None,
+            observability: None,
+            episodes: 2,
+            mode: EvalMode::Mean,
+            seed: 0,
+            device: DeviceKind::Flex,
+        };
+        let result = evaluate_checkpoint(&dir, &request).unwrap();
+        assert!(result.mean_return > better_than, "{name}: {}", result.mean_return);
+    }
 }

@@ -3,13 +3,13 @@ use std::time::Instant;
 
 use anyhow::Context;
 use delaylab::delay::{DelaySampler, DelaySpec, DelayedEnv, VelocityMask};
-use delaylab::env::{self, ActionRepeat, ActionSpace, Env, EnvSpec, TaskParams, TaskRng};
+use delaylab::env::{self, ActionRepeat, ActionSpace, Env, EnvSpec, FrameShape, PixelObs, TaskParams, TaskRng, pixels};
 use delaylab::input;
 use rand::SeedableRng;
 use serde::Serialize;
 use serde_json::json;
 
-use crate::cli::{EnvCommand, ListFormat, RolloutArgs, RolloutFormat};
+use crate::cli::{EnvCommand, ListFormat, ObsKind, RolloutArgs, RolloutFormat};
 
 pub fn run(command: EnvCommand, out: &mut impl Write) -> anyhow::Result<()> {
     match command {
@@ -124,12 +124,35 @@ fn make_env(args: &RolloutArgs) -> anyhow::Result<Box<dyn Env>> {
         None => env,
         Some(k) => Box::new(ActionRepeat::new(env, k).context("--action-repeat")?),
     };
-    Ok(match args.mask_velocities {
+    let env: Box<dyn Env> = match args.mask_velocities {
         None => env,
         Some(rho) => {
             Box::new(VelocityMask::new(env, rho, args.mask_mode, args.mask_seed).context("--mask-velocities")?)
         }
+    };
+    Ok(match args.obs {
+        ObsKind::Proprio => {
+            anyhow::ensure!(args.save_frames.is_none(), "--save-frames needs --obs pixels");
+            env
+        }
+        ObsKind::Pixels => {
+            anyhow::ensure!(args.size > 0, "--size must be at least 1");
+            Box::new(PixelObs::new(env, 0, FrameShape::square(args.size)).context("--obs pixels")?)
+        }
     })
+}
+
+/// Writes the picture of step `t` into the --save-frames folder, if any.
+fn save_frame(args: &RolloutArgs, t: usize, frame: &[u8]) -> anyhow::Result<()> {
+    let Some(dir) = &args.save_frames else {
+        return Ok(());
+    };
+    if t == 0 {
+        std::fs::create_dir_all(dir).with_context(|| format!("--save-frames: cannot create {}", dir.display()))?;
+    }
+    let path = dir.join(format!("t{t:05}.png"));
+    pixels::write_png(&path, frame, FrameShape::square(args.size))
+        .with_context(|| format!("--save-frames: cannot write {}", path.display()))
 }
 
 /// The delay the flags ask for, if any.
@@ -163,12 +186,14 @@ fn rollout(args: &RolloutArgs, out: &mut impl Write) -> anyhow::Result<()> {
     let steps = actions.steps(args.random, spec.episode_limit);
     let mut printer = Printer::new(args.format, &spec, out)?;
     printer.reset(env.observation())?;
+    save_frame(args, 0, env.frame())?;
     let mut total = 0.0;
     for t in 0..steps {
         let action = actions.action(t, &spec);
         let step = env.step(&action).with_context(|| format!("step {}", t + 1))?;
         total += step.reward;
         printer.step(t + 1, env.observation(), &step, total)?;
+        save_frame(args, t + 1, env.frame())?;
         if step.is_last() && !args.past_end {
             if t + 1 < steps {
                 eprintln!(
@@ -308,11 +333,13 @@ fn delayed_rollout(
     } else {
         writeln!(out, "{}", line(0, &env, None)?)?;
     }
+    save_frame(args, 0, env.frame())?;
     let mut total = 0.0;
     for t in 0..steps {
         let proposed = actions.action(t, &spec);
         let step = env.step(&proposed).with_context(|| format!("step {}", t + 1))?;
         total += step.reward;
+        save_frame(args, t + 1, env.frame())?;
         match args.format {
             RolloutFormat::Jsonl => writeln!(out, "{}", line(t + 1, &env, Some((&step, false)))?)?,
             RolloutFormat::Table => writeln!(

@@ -279,6 +279,17 @@ impl<E: Env> Env for PixelObs<E> {
     }
 }
 
+/// Writes a picture (height x width x RGB) as a PNG file.
+pub fn write_png(path: &std::path::Path, frame: &[u8], shape: FrameShape) -> std::io::Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path)?);
+    let mut encoder = png::Encoder::new(file, shape.width as u32, shape.height as u32);
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(std::io::Error::other)?;
+    writer.write_image_data(frame).map_err(std::io::Error::other)?;
+    writer.finish().map_err(std::io::Error::other)
+}
+
 /// Whether this machine can render offscreen; `Err` says why not. Tests
 /// that need a renderer skip with this reason.
 pub fn availability() -> Result<(), String> {

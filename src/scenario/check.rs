@@ -136,7 +136,7 @@ impl Checker<'_> {
         self.task(&f.task, &root().field("task"));
         let delay = self.delay(&f.delay, &root().field("delay"));
         self.observability(&f.observability, &root().field("observability"), tasks);
-        self.obs(&f.obs, tasks);
+        self.obs(&f.obs, tasks, std::slice::from_ref(&f.observability));
         let model = self.model(&f.model);
         let eval = self.eval_section(&f.eval);
         self.check_train(&f.train);
@@ -192,7 +192,7 @@ impl Checker<'_> {
         let delays = self.delays(&f.delays);
         self.observabilities(&f.observability, &f.tasks);
         self.seeds(&f.seeds);
-        self.obs(&f.obs, &f.tasks);
+        self.obs(&f.obs, &f.tasks, &f.observability);
         let model = self.model(&f.model);
         let eval = self.eval_section(&f.eval);
         self.check_train(&f.train);
@@ -547,11 +547,19 @@ impl Checker<'_> {
         }
     }
 
-    fn obs(&mut self, obs: &Obs, tasks: &[String]) {
+    fn obs(&mut self, obs: &Obs, tasks: &[String], observabilities: &[Observability]) {
         let Obs::Pixels { size } = *obs else {
             return;
         };
         let at = root().field("obs");
+        if observabilities.iter().any(|o| *o != Observability::Full) {
+            self.error(
+                &at,
+                "velocity masking removes parts of the observation vector, and pixel observations have \
+                 none: use obs: Proprio with a mask, or observability: Full with pixels"
+                    .to_string(),
+            );
+        }
         if !(16..=256).contains(&size) || !size.is_power_of_two() {
             self.error(
                 &at.field("size"),

@@ -232,6 +232,9 @@ fn semantic_errors_point_at_the_value() {
     assert_problem_at(text, "Pixels", "`gym/Swimmer-v4`");
     let text = "Train(task: \"dmc/cheetah-run\", obs: Pixels(size: 48))";
     assert_problem_at(text, "48", "pixel size 48");
+    // Pixels cannot have their velocities masked.
+    let text = "Train(task: \"dmc/cheetah-run\", observability: VelocityMask(rho: 0.5), obs: Pixels(size: 64))";
+    assert_problem_at(text, "Pixels", "pixel observations have none");
     // A duplicate, at the second one.
     let text = "Study(tasks: [\"toy/pendulum\"], delays: [Constant(1)], seeds: [3, 4, 3])";
     assert_problem_at(text, "3])", "seed 3 is listed twice");

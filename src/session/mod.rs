@@ -214,7 +214,7 @@ impl Live {
         let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
         let mut probe = LatentProbe::new(&loaded.nets, shape, strategy, &self.device);
         probe.reset(&agent_observation(&env));
-        let inputs = Inputs::new(1, crate::train::shape(&meta).input_dim(), meta.action_dim);
+        let inputs = Inputs::new(1, crate::train::shape(meta).input_dim(), meta.action_dim);
         self.policy = Some(policy);
         self.probe = Some(probe);
         self.inputs = Some(inputs);
