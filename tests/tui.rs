@@ -292,3 +292,56 @@ fn q_quits_after_the_workspace_has_stopped() {
     press(&mut app, "q");
     assert!(app.quit);
 }
+
+/// A pixel agent: the live screen shows the picture the agent sees beside
+/// the true one, and the latent screen adds the world model's picture of
+/// the present, in half blocks. Trains a very small 16 x 16 checkpoint
+/// first (seconds); skips, saying why, where nothing renders.
+#[test]
+fn pixel_agents_show_seen_imagined_and_true_pictures() {
+    use std::sync::atomic::AtomicBool;
+
+    use delaylab::train::{CHECKPOINT_DIR, Quiet, TrainOptions, Trainer};
+
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if let Err(why) = delaylab::env::pixels::availability() {
+        eprintln!("skipped: no offscreen rendering here ({why})");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let text = format!(
+        "Train(name: \"pix\", task: \"dmc/cartpole-balance\", obs: Pixels(size: 16), strategy: Latent, \
+         delay: Constant(2), seed: 1, model: (preset: \"tiny\", cnn_depth: 4, deter: 16, units: 16, layers: 1, \
+         stoch: 4, classes: 4, horizon: 3, imagination_starts: 8), \
+         train: (env_steps: 30, prefill: 20, envs: 1, batch: 2, seq_len: 4, train_ratio: 8, action_repeat: 4, \
+         checkpoint_every: 0), eval: (episodes: 1, every: 0), out_dir: {:?})",
+        tmp.path().display().to_string()
+    );
+    let scenario = delaylab::scenario::parse(&text, &tmp.path().join("pix.ron")).unwrap();
+    let run = &scenario.runs[0];
+    let mut trainer = Trainer::new(run, None, "pix", TrainOptions::default()).unwrap();
+    trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
+    drop(trainer);
+
+    let mut app = app();
+    press(&mut app, &format!(":load {}", run.dir.join(CHECKPOINT_DIR).display()));
+    key(&mut app, KeyCode::Enter);
+    assert!(app.loaded.is_some(), "{:?}", app.message);
+    press(&mut app, ":delay 2");
+    key(&mut app, KeyCode::Enter);
+    press(&mut app, "nnnnn");
+    let s = &app.snapshot;
+    assert_eq!((s.t, s.obs_time), (5, 3));
+    assert_eq!((s.seen_frame.len(), s.true_frame.len()), (16 * 16 * 3, 16 * 16 * 3));
+    let screen = render(&app, 80, 24);
+    assert!(
+        screen.contains(" sees o_3 ") && screen.contains(" truth o_5 "),
+        "{screen}"
+    );
+    assert!(screen.matches('▀').count() > 100, "{screen}");
+
+    press(&mut app, "2");
+    let screen = render(&app, 80, 24);
+    assert!(screen.contains(" imagined o_5 "), "{screen}");
+    assert!(screen.matches('▀').count() > 150, "{screen}");
+}
