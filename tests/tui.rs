@@ -327,6 +327,8 @@ fn pixel_agents_show_seen_imagined_and_true_pictures() {
     press(&mut app, &format!(":load {}", run.dir.join(CHECKPOINT_DIR).display()));
     key(&mut app, KeyCode::Enter);
     assert!(app.loaded.is_some(), "{:?}", app.message);
+    let said = format!("{:?} {:?}", app.message.text, app.output);
+    assert!(said.contains("from 16 x 16 pixels"), "{said}");
     press(&mut app, ":delay 2");
     key(&mut app, KeyCode::Enter);
     press(&mut app, "nnnnn");
