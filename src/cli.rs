@@ -305,6 +305,9 @@ pub enum BenchCommand {
         /// image encoder and decoder; the paper's DMC vision uses 64).
         #[arg(long, value_name = "N")]
         pixels: Option<usize>,
+        /// The image encoder's first channel count (default: the preset's).
+        #[arg(long, value_name = "N", requires = "pixels")]
+        cnn_depth: Option<usize>,
     },
     /// Frames per second of offscreen rendering (EGL; Mesa's software
     /// renderer on a machine without a GPU) for every DMC task.

@@ -19,6 +19,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             strategy,
             delay,
             pixels,
+            cnn_depth,
         } => {
             let frame = match pixels {
                 Some(n) if n < 16 || !n.is_power_of_two() => {
@@ -58,6 +59,11 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 }
                 if let Some(s) = starts {
                     config.imagination_starts = s;
+                }
+                if let Some(depth) = cnn_depth {
+                    anyhow::ensure!(depth > 0, "--cnn-depth must be at least 1");
+                    config.cnn_depth = depth;
+                    label = format!("{label}-c{depth}");
                 }
                 let extended_like = matches!(
                     strategy,
