@@ -238,16 +238,13 @@ pub struct UpdateCost {
     pub world_model_seconds: f64,
     /// The first update, warm-up included (burn compiles nothing ahead).
     pub first_seconds: f64,
+    /// The parts the behaviour update ran in.
+    pub shards: usize,
 }
 
-/// Times `updates` full updates ([`Agent::update`]) on random data of
-/// HalfCheetah's shapes (17 observations, 6 actions).
-///
-/// [`Agent::update`]: crate::agent::Agent::update
-/// `strategy` trains at constant delay `delay` (Extended and Memoryless
-/// imagine H + d steps; Latent rolls d prior steps first).
-#[allow(clippy::too_many_arguments)]
-/// One case of [`update_cost`].
+/// One case of [`update_cost`]: `strategy` trains at constant delay
+/// `delay` (Extended and Memoryless imagine H + d steps; Latent rolls d
+/// prior steps first).
 pub struct UpdateCase<'a> {
     pub config: &'a crate::model::ModelConfig,
     pub strategy: crate::strategy::Strategy,
@@ -258,8 +255,14 @@ pub struct UpdateCase<'a> {
     pub updates: usize,
     /// Pictures of this size instead of HalfCheetah's vector.
     pub frame: Option<crate::env::FrameShape>,
+    /// The behaviour update's parts (`None`: the device's default).
+    pub shards: Option<usize>,
 }
 
+/// Times `updates` full updates ([`Agent::update`]) on random data of
+/// HalfCheetah's shapes (17 observations, 6 actions) or of pictures.
+///
+/// [`Agent::update`]: crate::agent::Agent::update
 pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::device::DeviceError> {
     let &UpdateCase {
         config,
@@ -270,6 +273,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         seq_len,
         updates,
         frame,
+        shards,
     } = case;
     use crate::agent::Agent;
     use crate::replay::Batch;
@@ -290,6 +294,9 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         max_delay: delay,
     };
     let mut agent = Agent::new(config, shape, delay, 0, &dev);
+    if let Some(shards) = shards {
+        agent.behavior_shards = shards;
+    }
     let mut rng = TaskRng::seed_from_u64(0);
     let normal = Normal::new(0.0f32, 1.0).expect("valid");
     let uniform = Uniform::new_inclusive(-1.0f32, 1.0).expect("valid");
@@ -346,6 +353,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         seconds: median_after_warmup(&times),
         world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,
+        shards: agent.behavior_shards,
     })
 }
 

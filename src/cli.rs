@@ -286,8 +286,9 @@ pub enum BenchCommand {
         /// Timed updates after the first (warm-up) one; the median is shown.
         #[arg(long, default_value_t = 3)]
         updates: usize,
-        /// Set the GRU state and the hidden layers to N units (the reference's
-        /// "128" model is `--presets tiny --width 128`).
+        /// Set every width (GRU state, hidden layers, vector encoder and
+        /// decoder) to N units (the reference's "128" model is `--presets
+        /// small --width 128`).
         #[arg(long, value_name = "N")]
         width: Option<usize>,
         /// Imagination starts: `all` (batch x seq_len, the paper's) or a
@@ -308,6 +309,10 @@ pub enum BenchCommand {
         /// The image encoder's first channel count (default: the preset's).
         #[arg(long, value_name = "N", requires = "pixels")]
         cnn_depth: Option<usize>,
+        /// Parts the behaviour update splits its starts into, one thread each
+        /// (a list compares them; default: the device's, one per CPU thread).
+        #[arg(long, value_delimiter = ',', value_name = "N,...")]
+        shards: Vec<usize>,
     },
     /// Frames per second of offscreen rendering (EGL; Mesa's software
     /// renderer on a machine without a GPU) for every DMC task.
@@ -333,6 +338,8 @@ pub enum BenchCommand {
         /// Policy steps timed per case (after 5 warm-up steps).
         #[arg(long, default_value_t = 50)]
         steps: usize,
+        /// Set every width (GRU state, hidden layers, vector encoder and
+        /// decoder) to N units.
         #[arg(long, value_name = "N")]
         width: Option<usize>,
         #[arg(long, default_value = "flex")]

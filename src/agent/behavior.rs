@@ -6,15 +6,20 @@
 //! Actions live in [-1, 1] per component here; environments with other
 //! bounds are reached through [`to_env_action`].
 
+use std::ops::Range;
+
 use burn::module::Module;
+use burn::optim::GradientsParams;
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::env::TaskRng;
 use crate::model::ModelConfig;
 use crate::model::dist::{ReturnScale, TwoHot, lambda_returns};
+use crate::model::optim::sum_gradients;
 use crate::model::rssm::LatentState;
 use crate::model::world_model::{Head, WorldModel};
+use rayon::prelude::*;
 
 /// Maps an agent action in [-1, 1] (clipped first) to the environment's
 /// bounds [low, high].
@@ -57,7 +62,15 @@ pub struct ActionDist {
 impl ActionDist {
     /// A reparameterised sample (gradients flow to mean and std).
     pub fn sample(&self) -> Tensor<2> {
-        let noise = Tensor::random(self.mean.dims(), Distribution::Normal(0.0, 1.0), &self.mean.device());
+        self.sample_with(Tensor::random(
+            self.mean.dims(),
+            Distribution::Normal(0.0, 1.0),
+            &self.mean.device(),
+        ))
+    }
+
+    /// The reparameterised sample for given standard normal `noise`.
+    pub fn sample_with(&self, noise: Tensor<2>) -> Tensor<2> {
         self.mean.clone() + self.std.clone() * noise
     }
 
@@ -136,17 +149,83 @@ pub struct Imagined {
     pub first_action: usize,
 }
 
-/// Rolls the world model's prior `horizon` steps from `start` (detached),
-/// acting with `actor` in each state.
-pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, horizon: usize) -> Imagined {
+/// The random numbers an imagination consumes, drawn before imagining, on
+/// the calling thread, so that the parts of a behaviour update (running on
+/// other threads) take the same numbers in whatever order they run: standard
+/// normal draws for the actions, [decisions, N, action_dim], and uniform
+/// draws for the latents of each prior step, [steps, N, stoch].
+#[derive(Clone, Debug)]
+pub struct ImaginationNoise {
+    actions: Tensor<3>,
+    latents: Tensor<3>,
+}
+
+impl ImaginationNoise {
+    /// Noise for `decisions` actions and `steps` prior steps of `batch`
+    /// trajectories.
+    pub fn draw(
+        world_model: &WorldModel,
+        decisions: usize,
+        steps: usize,
+        batch: usize,
+        action_dim: usize,
+        device: &Device,
+    ) -> Self {
+        Self {
+            actions: Tensor::random([decisions, batch, action_dim], Distribution::Normal(0.0, 1.0), device),
+            latents: Tensor::random(
+                [steps, batch, world_model.rssm.latent_shape().0],
+                Distribution::Uniform(0.0, 1.0),
+                device,
+            ),
+        }
+    }
+
+    /// How many decisions the noise covers.
+    pub fn decisions(&self) -> usize {
+        self.actions.dims()[0]
+    }
+
+    fn at(noise: &Tensor<3>, j: usize) -> Tensor<2> {
+        let [_, n, width] = noise.dims();
+        noise.clone().slice([j..j + 1, 0..n, 0..width]).reshape([n, width])
+    }
+
+    /// The action draws of decision `j`, [N, action_dim].
+    fn action(&self, j: usize) -> Tensor<2> {
+        Self::at(&self.actions, j)
+    }
+
+    /// The latent draws of prior step `j`, [N, stoch].
+    fn latent(&self, j: usize) -> Tensor<2> {
+        Self::at(&self.latents, j)
+    }
+
+    /// The draws of some rows of the batch.
+    fn rows(&self, rows: Range<usize>) -> Self {
+        let of = |noise: &Tensor<3>| {
+            let [steps, _, width] = noise.dims();
+            noise.clone().slice([0..steps, rows.clone(), 0..width])
+        };
+        Self {
+            actions: of(&self.actions),
+            latents: of(&self.latents),
+        }
+    }
+}
+
+/// Rolls the world model's prior from `start` (detached), acting with
+/// `actor` in each state, one step per decision in `noise`.
+pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, noise: &ImaginationNoise) -> Imagined {
+    let horizon = noise.decisions();
     let mut states = vec![start.detach()];
     let mut dists = Vec::with_capacity(horizon);
     let mut actions = Vec::with_capacity(horizon);
-    for _ in 0..horizon {
+    for j in 0..horizon {
         let state = states.last().expect("at least the start");
         let dist = actor.forward(state.features().detach());
-        let action = dist.sample();
-        let next = world_model.rssm.img_step(state, action.clone());
+        let action = dist.sample_with(noise.action(j));
+        let next = world_model.rssm.img_step_with(state, action.clone(), noise.latent(j));
         dists.push(dist);
         actions.push(action);
         states.push(next);
@@ -163,17 +242,19 @@ pub fn imagine(world_model: &WorldModel, actor: &Actor, start: LatentState, hori
 /// the state and the d actions still to execute, Memoryless the state
 /// only): from s_0 with the real pending actions a_0 .. a_{d-1}
 /// (`pending`, d tensors [N, action_dim]), for j in 0..H + d,
-/// s_{j+1} = img_step(s_j, a_j), and for j < H the actor in s_j picks
-/// a_{j+d}. `pad` is the actor's whole action input (max_delay x
-/// action_dim): Extended's inputs are zero-padded to it.
+/// s_{j+1} = img_step(s_j, a_j), and for j < H (the decisions in `noise`,
+/// which needs H + d prior steps) the actor in s_j picks a_{j+d}. `extended_pad` is the actor's whole
+/// action input (max_delay x action_dim): Extended's inputs are
+/// zero-padded to it.
 pub fn imagine_ahead(
     world_model: &WorldModel,
     actor: &Actor,
     start: LatentState,
     pending: Vec<Tensor<2>>,
-    horizon: usize,
+    noise: &ImaginationNoise,
     extended_pad: Option<usize>,
 ) -> Imagined {
+    let horizon = noise.decisions();
     let d = pending.len();
     let mut actions: Vec<Tensor<2>> = pending.into_iter().map(Tensor::detach).collect();
     let mut states = vec![start.detach()];
@@ -196,10 +277,12 @@ pub fn imagine_ahead(
                 }
             };
             let dist = actor.forward(input);
-            actions.push(dist.sample());
+            actions.push(dist.sample_with(noise.action(j)));
             dists.push(dist);
         }
-        let next = world_model.rssm.img_step(state, actions[j].clone());
+        let next = world_model
+            .rssm
+            .img_step_with(state, actions[j].clone(), noise.latent(j));
         states.push(next);
     }
     actions.truncate(horizon + d);
@@ -211,13 +294,11 @@ pub fn imagine_ahead(
     }
 }
 
-/// The losses and statistics of one behaviour update.
-pub struct BehaviorLoss {
-    /// The actor's and the critic's losses summed: they read disjoint
-    /// parameters (the actor's path sees the world model and the critic
-    /// without parameter gradients, the critic's loss reads detached
-    /// states), so one backward pass gives each its own gradients.
-    pub total: Tensor<1>,
+/// The outcome of one behaviour update: the actor's and the critic's
+/// gradients (not yet clipped) and the statistics of the update.
+pub struct BehaviorUpdate {
+    pub actor_grads: GradientsParams,
+    pub critic_grads: GradientsParams,
     pub actor: f32,
     pub critic: f32,
     /// Mean lambda return, mean entropy and the return scale's divisor.
@@ -236,6 +317,7 @@ pub struct BehaviorNets<'a> {
 }
 
 /// How imagination starts for a behaviour update.
+#[derive(Clone, Debug)]
 pub enum Imagination {
     /// The standard rollout from these states.
     From(LatentState),
@@ -249,102 +331,310 @@ pub enum Imagination {
     },
 }
 
-/// DreamerV3's actor and critic losses on an imagined trajectory.
-/// `first_continue` [N] is 1 - is_terminal of the start states.
-pub fn behavior_loss(
+impl Imagination {
+    /// How many trajectories start.
+    pub fn batch(&self) -> usize {
+        match self {
+            Imagination::From(start) | Imagination::Ahead { start, .. } => start.batch(),
+        }
+    }
+
+    /// The actions executed before the actor's first decision does.
+    pub fn delay(&self) -> usize {
+        match self {
+            Imagination::From(_) => 0,
+            Imagination::Ahead { pending, .. } => pending.len(),
+        }
+    }
+
+    /// The same imagination for some of the starts.
+    fn rows(&self, rows: Range<usize>) -> Self {
+        match self {
+            Imagination::From(start) => Imagination::From(start.rows(rows)),
+            Imagination::Ahead {
+                start,
+                pending,
+                extended_pad,
+            } => Imagination::Ahead {
+                start: start.rows(rows.clone()),
+                pending: pending
+                    .iter()
+                    .map(|a| {
+                        let width = a.dims()[1];
+                        a.clone().slice([rows.clone(), 0..width])
+                    })
+                    .collect(),
+                extended_pad: *extended_pad,
+            },
+        }
+    }
+}
+
+/// How many parts a behaviour update on `device` splits its starts into,
+/// each imagined and differentiated on its own thread. On the CPU
+/// backends one per thread of rayon's pool: the element-wise kernels of
+/// burn's CPU backends run on the calling thread, so one imagination
+/// leaves all cores but one idle outside the matrix products. A GPU
+/// backend runs a single part.
+pub fn behavior_shards(device: &Device) -> usize {
+    let device = device.clone().inner();
+    #[allow(deprecated)] // the ndarray backend is deprecated upstream but offered
+    if device == Device::flex() || device == Device::ndarray() {
+        rayon::current_num_threads()
+    } else {
+        1
+    }
+}
+
+/// The fewest starts a part of a behaviour update gets: below this the
+/// matrix products are too thin for the split to pay.
+const MIN_STARTS_PER_SHARD: usize = 32;
+
+/// DreamerV3's actor and critic losses on an imagined trajectory, and their
+/// gradients. `first_continue` [N] is 1 - is_terminal of the start states.
+///
+/// The starts are split into up to `shards` contiguous parts, imagined,
+/// scored and differentiated in parallel, each with its own copy of the
+/// actor and the critic (its own autodiff graph); the parts meet once, for
+/// the return scale's percentiles over all returns, and their gradients are
+/// added, each loss weighted by its share of the starts, so the result is
+/// the single-part update up to the order of floating-point sums. The
+/// action noise is drawn for all starts first, so the imagined
+/// trajectories do not depend on the split.
+pub fn behavior_update(
     config: &ModelConfig,
     nets: BehaviorNets<'_>,
     imagination: Imagination,
     first_continue: Tensor<1>,
     scale: &mut ReturnScale,
-) -> BehaviorLoss {
+    shards: usize,
+) -> BehaviorUpdate {
+    let n = imagination.batch();
+    let device = first_continue.device();
+    let steps = config.horizon + imagination.delay();
+    let noise = ImaginationNoise::draw(
+        nets.world_model,
+        config.horizon,
+        steps,
+        n,
+        nets.actor.action_dim,
+        &device,
+    );
     // The actor learns by backpropagation through the dynamics, the reward
     // head and the critic's values, but none of those is stepped by this
     // loss: without parameter gradients the backward pass skips their
     // weight gradients (most of its cost).
-    let world_model = nets.world_model.clone().no_grad();
-    let critic_on_actor_path = nets.critic.clone().no_grad();
-    let (actor, critic, slow_critic) = (nets.actor, nets.critic, nets.slow_critic);
-    let imagined = match imagination {
-        Imagination::From(start) => imagine(&world_model, actor, start, config.horizon),
-        Imagination::Ahead {
-            start,
-            pending,
-            extended_pad,
-        } => imagine_ahead(&world_model, actor, start, pending, config.horizon, extended_pad),
+    let shared = SharedNets {
+        world_model: nets.world_model.clone().no_grad(),
+        critic_on_actor_path: nets.critic.clone().no_grad(),
+        slow_critic: nets.slow_critic.clone().no_grad(),
     };
-    // L imagined steps; the actor's loss covers [first, L).
-    let horizon = imagined.states.len() - 1;
-    let first = imagined.first_action;
-    let n = imagined.states[0].batch();
-    let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
-    let all = Tensor::cat(features.clone(), 0); // [(H + 1) N, F]
-    let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
-    // The continue head's mode carries no gradient.
-    let continues = world_model
-        .predict_continue(all.clone().detach())
-        .reshape([horizon + 1, n])
-        .greater_elem(0.5)
-        .float();
-    // The start state's continue is known from the data.
-    let continues = Tensor::cat(
-        vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
-        0,
-    );
-    let values = critic_on_actor_path.value(all).reshape([horizon + 1, n]);
-    let returns = lambda_returns(
-        rewards.slice([1..horizon + 1, 0..n]),
-        continues.clone().slice([1..horizon + 1, 0..n]),
-        values.clone(),
-        config.gamma,
-        config.lambda,
-    ); // [H, N]
-    // w_t = prod_{i <= t} (gamma c_i) / gamma: how much state t still counts.
-    let discounts = continues.mul_scalar(config.gamma);
-    let weight = discounts.cumprod(0).div_scalar(config.gamma).detach(); // [H + 1, N]
-    let weight_h = weight.slice([0..horizon, 0..n]);
-
-    let returns_cpu: Vec<f32> = returns
-        .clone()
-        .detach()
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap_or_default();
-    let divisor = scale.update(&returns_cpu);
-    // The advantage of the state in which each imagined action executes.
-    let baseline = values.slice([first..horizon, 0..n]).detach();
-    let advantage = (returns.clone().slice([first..horizon, 0..n]) - baseline).div_scalar(divisor);
-    let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [L - first, N]
-    let actor_weight = weight_h.clone().slice([first..horizon, 0..n]);
-    let actor_loss = (actor_weight * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
-        .neg()
-        .mean();
-
-    // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
-    let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [H N, F]
-    let logits = critic.logits(critic_features.clone());
-    let two_hot = critic.two_hot();
-    let target = returns.detach().reshape([horizon * n]);
-    let slow_target = slow_critic.value(critic_features).detach();
-    let w = weight_h.reshape([horizon * n]);
-    let critic_loss =
-        (w * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg())).mean();
-    let actor_value = actor_loss.clone().into_scalar::<f32>();
-    let critic_value = critic_loss.clone().into_scalar::<f32>();
-    BehaviorLoss {
-        total: actor_loss + critic_loss,
-        actor: actor_value,
-        critic: critic_value,
-        mean_return: returns_cpu.iter().sum::<f32>() / returns_cpu.len().max(1) as f32,
-        entropy: entropy.detach().mean().into_scalar::<f32>(),
+    let parts = shards.clamp(1, (n / MIN_STARTS_PER_SHARD).max(1));
+    let ranges: Vec<Range<usize>> = (0..parts).map(|i| i * n / parts..(i + 1) * n / parts).collect();
+    let rollouts: Vec<Rollout> = ranges
+        .par_iter()
+        .map(|rows| {
+            let shard = Shard {
+                // `fork` gives the copy fresh autodiff leaves: each part's
+                // graph is its own, so the parts never wait on each other.
+                actor: nets.actor.clone().fork(&device),
+                critic: nets.critic.clone().fork(&device),
+                imagination: imagination.rows(rows.clone()),
+                first_continue: first_continue.clone().slice([rows.clone()]),
+                noise: noise.rows(rows.clone()),
+                share: rows.len() as f32 / n as f32,
+            };
+            shard.roll_out(config, &shared)
+        })
+        .collect();
+    let all_returns: Vec<f32> = rollouts.iter().flat_map(|r| r.returns_cpu.iter().copied()).collect();
+    let divisor = scale.update(&all_returns);
+    let losses: Vec<ShardLoss> = rollouts
+        .into_par_iter()
+        .map(|rollout| rollout.differentiate(config, &shared, divisor))
+        .collect();
+    let total = |value: fn(&ShardLoss) -> f32| losses.iter().map(value).sum::<f32>();
+    let (actor, critic, entropy) = (total(|l| l.actor), total(|l| l.critic), total(|l| l.entropy));
+    let (actor_parts, critic_parts): (Vec<_>, Vec<_>) =
+        losses.into_iter().map(|l| (l.actor_grads, l.critic_grads)).unzip();
+    BehaviorUpdate {
+        actor_grads: sum_gradients(nets.actor, actor_parts),
+        critic_grads: sum_gradients(nets.critic, critic_parts),
+        actor,
+        critic,
+        mean_return: all_returns.iter().sum::<f32>() / all_returns.len().max(1) as f32,
+        entropy,
         return_scale: divisor,
+    }
+}
+
+/// What every part of a behaviour update reads without training it.
+struct SharedNets {
+    world_model: WorldModel,
+    critic_on_actor_path: Critic,
+    slow_critic: Critic,
+}
+
+/// One part of a behaviour update: its starts and its own trained copies.
+struct Shard {
+    actor: Actor,
+    critic: Critic,
+    imagination: Imagination,
+    first_continue: Tensor<1>,
+    noise: ImaginationNoise,
+    /// Its starts as a fraction of all: the weight of its mean losses.
+    share: f32,
+}
+
+/// A part's imagined trajectories with their returns, before the return
+/// scale is known.
+struct Rollout {
+    shard: Shard,
+    imagined: Imagined,
+    features: Vec<Tensor<2>>,
+    values: Tensor<2>,
+    returns: Tensor<2>,
+    returns_cpu: Vec<f32>,
+    /// w_t [H + 1, N].
+    weight: Tensor<2>,
+}
+
+/// A part's losses (already weighted by its share) and gradients.
+struct ShardLoss {
+    actor_grads: GradientsParams,
+    critic_grads: GradientsParams,
+    actor: f32,
+    critic: f32,
+    entropy: f32,
+}
+
+impl Shard {
+    /// Imagines from the part's starts and computes their lambda returns.
+    fn roll_out(self, config: &ModelConfig, shared: &SharedNets) -> Rollout {
+        let world_model = &shared.world_model;
+        let imagined = match &self.imagination {
+            Imagination::From(start) => imagine(world_model, &self.actor, start.clone(), &self.noise),
+            Imagination::Ahead {
+                start,
+                pending,
+                extended_pad,
+            } => imagine_ahead(
+                world_model,
+                &self.actor,
+                start.clone(),
+                pending.clone(),
+                &self.noise,
+                *extended_pad,
+            ),
+        };
+        // L imagined steps.
+        let horizon = imagined.states.len() - 1;
+        let n = imagined.states[0].batch();
+        let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
+        let all = Tensor::cat(features.clone(), 0); // [(L + 1) N, F]
+        let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
+        // The continue head's mode carries no gradient.
+        let continues = world_model
+            .predict_continue(all.clone().detach())
+            .reshape([horizon + 1, n])
+            .greater_elem(0.5)
+            .float();
+        // The start state's continue is known from the data.
+        let continues = Tensor::cat(
+            vec![
+                self.first_continue.clone().reshape([1, n]),
+                continues.slice([1..horizon + 1, 0..n]),
+            ],
+            0,
+        );
+        let values = shared.critic_on_actor_path.value(all).reshape([horizon + 1, n]);
+        let returns = lambda_returns(
+            rewards.slice([1..horizon + 1, 0..n]),
+            continues.clone().slice([1..horizon + 1, 0..n]),
+            values.clone(),
+            config.gamma,
+            config.lambda,
+        ); // [L, N]
+        // w_t = prod_{i <= t} (gamma c_i) / gamma: how much state t still counts.
+        let discounts = continues.mul_scalar(config.gamma);
+        let weight = discounts.cumprod(0).div_scalar(config.gamma).detach();
+        let returns_cpu: Vec<f32> = returns
+            .clone()
+            .detach()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        Rollout {
+            shard: self,
+            imagined,
+            features,
+            values,
+            returns,
+            returns_cpu,
+            weight,
+        }
+    }
+}
+
+impl Rollout {
+    /// The part's actor and critic losses with the return scale's
+    /// `divisor`, and their gradients (one backward pass: the losses read
+    /// disjoint parameters, the actor's path sees the world model and the
+    /// critic without parameter gradients, the critic's loss reads
+    /// detached states).
+    fn differentiate(self, config: &ModelConfig, shared: &SharedNets, divisor: f32) -> ShardLoss {
+        let Rollout {
+            shard,
+            imagined,
+            features,
+            values,
+            returns,
+            weight,
+            ..
+        } = self;
+        let horizon = imagined.states.len() - 1;
+        let first = imagined.first_action;
+        let n = imagined.states[0].batch();
+        let weight_h = weight.slice([0..horizon, 0..n]);
+        // The advantage of the state in which each imagined action executes.
+        let baseline = values.slice([first..horizon, 0..n]).detach();
+        let advantage = (returns.clone().slice([first..horizon, 0..n]) - baseline).div_scalar(divisor);
+        let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [L - first, N]
+        let actor_weight = weight_h.clone().slice([first..horizon, 0..n]);
+        let actor_loss = (actor_weight * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
+            .neg()
+            .mean()
+            .mul_scalar(shard.share);
+
+        // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
+        let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [L N, F]
+        let logits = shard.critic.logits(critic_features.clone());
+        let two_hot = shard.critic.two_hot();
+        let target = returns.detach().reshape([horizon * n]);
+        let slow_target = shared.slow_critic.value(critic_features).detach();
+        let w = weight_h.reshape([horizon * n]);
+        let critic_loss = (w
+            * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg()))
+        .mean()
+        .mul_scalar(shard.share);
+        let actor_value = actor_loss.clone().into_scalar::<f32>();
+        let critic_value = critic_loss.clone().into_scalar::<f32>();
+        let entropy_value = entropy.detach().mean().into_scalar::<f32>() * shard.share;
+        let mut grads = (actor_loss + critic_loss).backward();
+        ShardLoss {
+            actor_grads: GradientsParams::from_module(&mut grads, &shard.actor),
+            critic_grads: GradientsParams::from_module(&mut grads, &shard.critic),
+            actor: actor_value,
+            critic: critic_value,
+            entropy: entropy_value,
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::optim::GradientsParams;
+    use crate::model::optim::global_norm;
     use rand::SeedableRng;
 
     #[test]
@@ -373,7 +663,14 @@ mod tests {
         let pending: Vec<Tensor<2>> = (0..d)
             .map(|i| Tensor::ones([4, 2], &device).mul_scalar(0.5 - i as f64))
             .collect();
-        let imagined = imagine_ahead(&world_model, &actor, start.clone(), pending.clone(), h, Some(pad));
+        let imagined = imagine_ahead(
+            &world_model,
+            &actor,
+            start.clone(),
+            pending.clone(),
+            &ImaginationNoise::draw(&world_model, h, h + d, 4, 2, &device),
+            Some(pad),
+        );
         // H + d steps, H decisions, the loss from step d on.
         assert_eq!(imagined.states.len(), h + d + 1);
         assert_eq!(
@@ -411,12 +708,26 @@ mod tests {
         let (world_model, actor, device) = nets(0);
         let start = world_model.rssm.initial(2);
         let pending = vec![Tensor::zeros([2, 2], &device)];
-        let imagined = imagine_ahead(&world_model, &actor, start.clone(), pending, 4, None);
+        let imagined = imagine_ahead(
+            &world_model,
+            &actor,
+            start.clone(),
+            pending,
+            &ImaginationNoise::draw(&world_model, 4, 5, 2, 2, &device),
+            None,
+        );
         for j in 0..4 {
             let mean = actor.forward(imagined.states[j].features()).mean;
             assert_eq!(mean.into_data(), imagined.dists[j].mean.clone().into_data());
         }
-        let plain = imagine_ahead(&world_model, &actor, start, Vec::new(), 4, None);
+        let plain = imagine_ahead(
+            &world_model,
+            &actor,
+            start,
+            Vec::new(),
+            &ImaginationNoise::draw(&world_model, 4, 4, 2, 2, &device),
+            None,
+        );
         assert_eq!((plain.states.len(), plain.first_action), (5, 0));
     }
 
@@ -440,6 +751,22 @@ mod tests {
         assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
     }
 
+    /// Behaviour nets for tests: world model, actor, critic, slow critic.
+    /// The actor reads `extra_inputs` numbers besides the features.
+    fn behavior_nets(
+        config: &ModelConfig,
+        extra_inputs: usize,
+        device: &Device,
+    ) -> (WorldModel, Actor, Critic, Critic) {
+        let mut rng = TaskRng::seed_from_u64(3);
+        let world_model = WorldModel::new(config, 5, None, 2, &mut rng, device);
+        let features = world_model.rssm.feature_size();
+        let actor = Actor::new(config, features + extra_inputs, 2, &mut rng, device);
+        let critic = Critic::new(config, features, &mut rng, device);
+        let slow = critic.clone();
+        (world_model, actor, critic, slow)
+    }
+
     #[test]
     fn behavior_losses_are_finite_and_train_actor_and_critic() {
         let device = Device::flex().autodiff();
@@ -447,12 +774,7 @@ mod tests {
             horizon: 5,
             ..ModelConfig::for_tests()
         };
-        let mut rng = TaskRng::seed_from_u64(3);
-        let world_model = WorldModel::new(&config, 5, None, 2, &mut rng, &device);
-        let features = world_model.rssm.feature_size();
-        let actor = Actor::new(&config, features, 2, &mut rng, &device);
-        let critic = Critic::new(&config, features, &mut rng, &device);
-        let slow = critic.clone();
+        let (world_model, actor, critic, slow) = behavior_nets(&config, 0, &device);
         let start = world_model.rssm.initial(6);
         let mut scale = ReturnScale::default();
         let nets = BehaviorNets {
@@ -461,14 +783,15 @@ mod tests {
             critic: &critic,
             slow_critic: &slow,
         };
-        let loss = behavior_loss(
+        let update = behavior_update(
             &config,
             nets,
             Imagination::From(start),
             Tensor::ones([6], &device),
             &mut scale,
+            1,
         );
-        let (actor_loss, critic_loss) = (loss.actor, loss.critic);
+        let (actor_loss, critic_loss) = (update.actor, update.critic);
         assert!(actor_loss.is_finite() && critic_loss.is_finite());
         // A zero-initialised critic has uniform logits: each of its two
         // log-likelihood terms is ln(255) per step, weighted by w_t in
@@ -478,13 +801,96 @@ mod tests {
             critic_loss >= per_step / 5.0 - 1e-4 && critic_loss <= per_step + 1e-4,
             "{critic_loss}"
         );
-        let mut grads = loss.total.backward();
-        let actor_grads = GradientsParams::from_module(&mut grads, &actor);
-        assert!(!actor_grads.is_empty());
-        let critic_grads = GradientsParams::from_module(&mut grads, &critic);
-        assert!(!critic_grads.is_empty());
-        // The world model is not trained by this loss.
-        assert!(GradientsParams::from_module(&mut grads, &world_model).is_empty());
-        assert!(loss.entropy.is_finite() && loss.return_scale >= 1.0);
+        assert!(!update.actor_grads.is_empty());
+        assert!(!update.critic_grads.is_empty());
+        assert!(update.entropy.is_finite() && update.return_scale >= 1.0);
+    }
+
+    #[test]
+    fn a_behavior_update_in_parts_equals_the_update_in_one() {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig {
+            horizon: 4,
+            ..ModelConfig::for_tests()
+        };
+        let (world_model, actor, critic, slow) = behavior_nets(&config, 2, &device);
+        let n = 3 * MIN_STARTS_PER_SHARD + 5;
+        // Distinct starts: a few prior steps from the initial state.
+        let mut start = world_model.rssm.initial(n);
+        for _ in 0..3 {
+            let action = Tensor::random([n, 2], Distribution::Uniform(-1.0, 1.0), &device);
+            start = world_model.rssm.img_step(&start, action);
+        }
+        let pending = vec![Tensor::random([n, 2], Distribution::Uniform(-1.0, 1.0), &device)];
+        let first_continue = Tensor::ones([n], &device);
+        let nets = BehaviorNets {
+            world_model: &world_model,
+            actor: &actor,
+            critic: &critic,
+            slow_critic: &slow,
+        };
+        let run = |shards: usize| {
+            device.seed(11);
+            let mut scale = ReturnScale::default();
+            let imagination = Imagination::Ahead {
+                start: start.clone(),
+                pending: pending.clone(),
+                extended_pad: Some(2),
+            };
+            behavior_update(&config, nets, imagination, first_continue.clone(), &mut scale, shards)
+        };
+        let (one, three) = (run(1), run(3));
+        let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1.0);
+        for (what, a, b) in [
+            ("actor loss", one.actor, three.actor),
+            ("critic loss", one.critic, three.critic),
+            ("entropy", one.entropy, three.entropy),
+            ("mean return", one.mean_return, three.mean_return),
+            ("return scale", one.return_scale, three.return_scale),
+            (
+                "actor gradient norm",
+                global_norm(&actor, &one.actor_grads),
+                global_norm(&actor, &three.actor_grads),
+            ),
+            (
+                "critic gradient norm",
+                global_norm(&critic, &one.critic_grads),
+                global_norm(&critic, &three.critic_grads),
+            ),
+        ] {
+            assert!(close(a, b), "{what}: {a} in one part, {b} in three");
+        }
+        // Parameter by parameter, not only in norm.
+        let flat = |grads: &GradientsParams| -> Vec<f32> {
+            let mut values = Vec::new();
+            actor.visit(&mut CollectGrads {
+                grads,
+                values: &mut values,
+            });
+            values
+        };
+        let (a, b) = (flat(&one.actor_grads), flat(&three.actor_grads));
+        assert_eq!(a.len(), b.len());
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+        let largest = a.iter().map(|x| x.abs()).fold(0.0f32, f32::max);
+        assert!(
+            worst <= 1e-4 * largest.max(1e-6),
+            "largest difference {worst} of {largest}"
+        );
+    }
+
+    /// Every gradient of a module, flattened in visiting order.
+    struct CollectGrads<'a> {
+        grads: &'a GradientsParams,
+        values: &'a mut Vec<f32>,
+    }
+
+    impl burn::module::ModuleVisitor for CollectGrads<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if let Some(grad) = self.grads.get::<D>(param.id) {
+                self.values
+                    .extend(grad.into_data().try_to_vec::<f32>().expect("f32 gradients"));
+            }
+        }
     }
 }

@@ -28,7 +28,7 @@ use crate::model::rssm::LatentState;
 use crate::model::world_model::{SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::Strategy;
-use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_loss};
+use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_shards, behavior_update};
 
 /// All the agent's networks: what a checkpoint's model file holds.
 #[derive(Module, Debug)]
@@ -191,6 +191,10 @@ pub struct Agent {
     pub return_scale: ReturnScale,
     /// Updates applied so far.
     pub updates: u64,
+    /// How many parts the behaviour update splits its starts into, each on
+    /// its own thread ([`behavior_shards`] of the device by default). Only
+    /// the order of floating-point sums depends on it.
+    pub behavior_shards: usize,
     device: Device,
     /// Picks the imagination starts when only some are used.
     rng: TaskRng,
@@ -223,6 +227,7 @@ impl Agent {
             train_delay,
             nets,
             updates: 0,
+            behavior_shards: behavior_shards(device),
             device: device.clone(),
             rng: TaskRng::seed_from_u64(stream_seed(seed, IMAGINATION_STREAM)),
         }
@@ -302,18 +307,23 @@ impl Agent {
             critic: &self.nets.critic,
             slow_critic: &self.nets.slow_critic,
         };
-        let behavior = behavior_loss(config, nets, imagination, first_continue, &mut self.return_scale);
+        let behavior = behavior_update(
+            config,
+            nets,
+            imagination,
+            first_continue,
+            &mut self.return_scale,
+            self.behavior_shards,
+        );
         metrics.actor_loss = check("actor loss", behavior.actor)?;
         metrics.critic_loss = check("critic loss", behavior.critic)?;
         metrics.actor_entropy = check("actor entropy", behavior.entropy)?;
         metrics.imagined_return = check("imagined return", behavior.mean_return)?;
         metrics.return_scale = check("return scale", behavior.return_scale)?;
-        let mut grads = behavior.total.backward();
-        let actor_grads = GradientsParams::from_module(&mut grads, &self.nets.actor);
-        let critic_grads = GradientsParams::from_module(&mut grads, &self.nets.critic);
-        let (actor_grads, norm) = clip_global_norm(&self.nets.actor, actor_grads, config.actor_critic_clip as f32);
+        let actor_clip = config.actor_critic_clip as f32;
+        let (actor_grads, norm) = clip_global_norm(&self.nets.actor, behavior.actor_grads, actor_clip);
         metrics.actor_grad_norm = check("actor gradient norm", norm)?;
-        let (critic_grads, norm) = clip_global_norm(&self.nets.critic, critic_grads, config.actor_critic_clip as f32);
+        let (critic_grads, norm) = clip_global_norm(&self.nets.critic, behavior.critic_grads, actor_clip);
         metrics.critic_grad_norm = check("critic gradient norm", norm)?;
 
         // Everything is finite: apply.

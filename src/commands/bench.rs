@@ -20,7 +20,14 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             delay,
             pixels,
             cnn_depth,
+            shards,
         } => {
+            anyhow::ensure!(shards.iter().all(|&s| s > 0), "--shards: each must be at least 1");
+            let shards: Vec<Option<usize>> = if shards.is_empty() {
+                vec![None]
+            } else {
+                shards.into_iter().map(Some).collect()
+            };
             let frame = match pixels {
                 Some(n) if n < 16 || !n.is_power_of_two() => {
                     anyhow::bail!("--pixels {n}: use a power of two of at least 16 (the encoder halves it to 4 x 4)")
@@ -42,8 +49,8 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             };
             writeln!(
                 out,
-                "{:<12} {:<8} {:>10} {:>7} {:>13} {:>11} {:>10} {:>12}",
-                "model", "device", "shape", "starts", "wm params", "s/update", "of it wm", "first (s)"
+                "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12}",
+                "model", "device", "shape", "starts", "shards", "wm params", "s/update", "of it wm", "first (s)"
             )?;
             for preset in &presets {
                 let preset: delaylab::model::Preset =
@@ -53,8 +60,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 let mut label = preset.name().to_string();
                 if let Some(w) = width {
                     anyhow::ensure!(w > 0, "--width must be at least 1");
-                    config.deter = w;
-                    config.units = w;
+                    config = config.with_width(w);
                     label = format!("{label}-{w}");
                 }
                 if let Some(s) = starts {
@@ -71,32 +77,36 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 );
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
-                    let cost = bench::update_cost(&bench::UpdateCase {
-                        config: &config,
-                        strategy,
-                        delay,
-                        device,
-                        batch,
-                        seq_len,
-                        updates,
-                        frame,
-                    })?;
-                    let starts = config
-                        .imagination_starts
-                        .map_or(batch * seq_len, |k| k.min(batch * seq_len));
-                    writeln!(
-                        out,
-                        "{:<12} {:<8} {:>10} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
-                        label,
-                        cost.device,
-                        format!("{batch}x{seq_len}+{}", horizon + if extended_like { delay } else { 0 }),
-                        starts,
-                        cost.world_model_params,
-                        cost.seconds,
-                        cost.world_model_seconds,
-                        cost.first_seconds
-                    )?;
-                    out.flush()?;
+                    for &shards in &shards {
+                        let cost = bench::update_cost(&bench::UpdateCase {
+                            config: &config,
+                            strategy,
+                            delay,
+                            device,
+                            batch,
+                            seq_len,
+                            updates,
+                            frame,
+                            shards,
+                        })?;
+                        let starts = config
+                            .imagination_starts
+                            .map_or(batch * seq_len, |k| k.min(batch * seq_len));
+                        writeln!(
+                            out,
+                            "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
+                            label,
+                            cost.device,
+                            format!("{batch}x{seq_len}+{}", horizon + if extended_like { delay } else { 0 }),
+                            starts,
+                            cost.shards,
+                            cost.world_model_params,
+                            cost.seconds,
+                            cost.world_model_seconds,
+                            cost.first_seconds
+                        )?;
+                        out.flush()?;
+                    }
                 }
             }
             Ok(())
@@ -150,8 +160,8 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 let mut config = preset.config();
                 let mut label = preset.name().to_string();
                 if let Some(w) = width {
-                    config.deter = w;
-                    config.units = w;
+                    anyhow::ensure!(w > 0, "--width must be at least 1");
+                    config = config.with_width(w);
                     label = format!("{label}-{w}");
                 }
                 for strategy in delaylab::strategy::Strategy::ALL {

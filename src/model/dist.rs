@@ -4,7 +4,7 @@
 //! returns, percentile normalisation).
 
 use burn::tensor::activation::{log_softmax, softmax};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 
 /// sign(x) ln(1 + |x|): squashes large magnitudes, near identity at 0.
 pub fn symlog<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -128,8 +128,26 @@ pub fn unimix_probs<const D: usize>(logits: Tensor<D>, mix: f64) -> Tensor<D> {
 /// dimension of [N, classes]) with straight-through gradients: the value is
 /// the one-hot sample, the gradient that of the probabilities.
 pub fn straight_through_sample(probs: Tensor<2>) -> Tensor<2> {
+    let n = probs.dims()[0];
+    let uniform = Tensor::random([n, 1], Distribution::Uniform(0.0, 1.0), &probs.device());
+    straight_through_sample_with(probs, uniform)
+}
+
+/// [`straight_through_sample`] with given uniform draws u [N, 1] in
+/// [0, 1): the class drawn is the first whose cumulative probability
+/// exceeds u (the inverse of the distribution function).
+pub fn straight_through_sample_with(probs: Tensor<2>, uniform: Tensor<2>) -> Tensor<2> {
     let [n, classes] = probs.dims();
-    let index = probs.clone().detach().categorical(1).reshape([n]);
+    let index = probs
+        .clone()
+        .detach()
+        .cumsum(1)
+        .lower_equal(uniform.expand([n, classes]))
+        .int()
+        .sum_dim(1)
+        // The last cumulative probability can round below u.
+        .clamp_max(classes as i64 - 1)
+        .reshape([n]);
     let one_hot = index.one_hot::<2>(classes).float();
     // (p - sg(p)) is exactly zero, so the value stays exactly one-hot;
     // (one_hot + p) - sg(p) would not, after rounding.
@@ -316,6 +334,24 @@ mod tests {
             &[0.99 + 0.0025, 0.0025, 0.0025, 0.0025, 0.25, 0.25, 0.25, 0.25],
             1e-6,
         );
+    }
+
+    #[test]
+    fn a_uniform_draw_picks_the_first_class_whose_cumulative_probability_exceeds_it() {
+        let draws = [0.0f32, 0.19, 0.2, 0.69, 0.7, 0.999_999];
+        let n = draws.len();
+        let probs = Tensor::<2>::from_data(TensorData::new([0.2f32, 0.5, 0.3].repeat(n), [n, 3]), &device());
+        let uniform = Tensor::<2>::from_data(TensorData::new(draws.to_vec(), [n, 1]), &device());
+        let one_hot = values(straight_through_sample_with(probs, uniform));
+        let classes: Vec<usize> = one_hot
+            .chunks(3)
+            .map(|row| row.iter().position(|&v| v == 1.0).expect("one-hot"))
+            .collect();
+        assert_eq!(classes, [0, 0, 1, 1, 2, 2]);
+        // Probabilities that sum to a little below 1 still give a class.
+        let short = Tensor::<2>::from_data(TensorData::new(vec![0.5f32, 0.4999], [1, 2]), &device());
+        let last = Tensor::<2>::from_data(TensorData::new(vec![0.99995f32], [1, 1]), &device());
+        assert_eq!(values(straight_through_sample_with(short, last)), [0.0, 1.0]);
     }
 
     #[test]

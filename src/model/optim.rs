@@ -60,6 +60,38 @@ pub fn clip_global_norm<M: Module>(module: &M, mut grads: GradientsParams, max_n
     (grads, norm)
 }
 
+/// Adds up gradients of one module computed in parts (the shards of a
+/// behaviour update), parameter by parameter.
+pub fn sum_gradients<M: Module>(module: &M, mut parts: Vec<GradientsParams>) -> GradientsParams {
+    if parts.len() <= 1 {
+        return parts.pop().unwrap_or_default();
+    }
+    let mut sum = Sum {
+        parts,
+        total: GradientsParams::new(),
+    };
+    module.visit(&mut sum);
+    sum.total
+}
+
+struct Sum {
+    parts: Vec<GradientsParams>,
+    total: GradientsParams,
+}
+
+impl ModuleVisitor for Sum {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let total = self
+            .parts
+            .iter_mut()
+            .filter_map(|part| part.remove::<D>(param.id))
+            .reduce(|a, b| a + b);
+        if let Some(total) = total {
+            self.total.register(param.id, total);
+        }
+    }
+}
+
 /// Moves every parameter of `slow` a fraction `mix` towards the same
 /// parameter of `fast`: slow <- (1 - mix) slow + mix fast (the slow
 /// critic: mix 0.02 each update). Both must have the same structure.
@@ -146,6 +178,27 @@ mod tests {
             .try_to_vec::<f32>()
             .unwrap();
         assert_eq!(g, vec![3.0, 4.0]);
+    }
+
+    #[test]
+    fn gradients_of_parts_add_up_parameter_by_parameter() {
+        let device = Device::flex().autodiff();
+        let layer = linear_with([0.0, 0.0], &device);
+        // Each part runs on its own fork, as the behaviour update's do.
+        let part = |x: [f32; 2]| {
+            let fork = layer.clone().fork(&device);
+            let x = Tensor::<2>::from_data(TensorData::new(x.to_vec(), [1, 2]), &device);
+            GradientsParams::from_grads(fork.forward(x).sum().backward(), &fork)
+        };
+        let total = sum_gradients(&layer, vec![part([3.0, 4.0]), part([1.0, -2.0]), part([0.5, 0.0])]);
+        let g: Vec<f32> = total
+            .get::<2>(layer.weight.id)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap();
+        assert_eq!(g, vec![4.5, 2.0]);
+        assert!(sum_gradients(&layer, Vec::new()).is_empty());
     }
 
     #[test]

@@ -124,6 +124,18 @@ impl Preset {
 }
 
 impl ModelConfig {
+    /// Every width set to `width`: the GRU state, the hidden layers and the
+    /// vector encoder and decoder (the reference's "128" model is the small
+    /// preset at width 128: 32 x 32 latents, a 5 x 128 encoder).
+    pub fn with_width(self, width: usize) -> Self {
+        ModelConfig {
+            deter: width,
+            units: width,
+            encoder_units: width,
+            ..self
+        }
+    }
+
     /// A model small enough for unit tests to build and train in
     /// milliseconds (the tiny preset's hyperparameters, smaller sizes).
     #[cfg(test)]

@@ -8,7 +8,7 @@ use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Tensor};
 
-use super::dist::{straight_through_sample, unimix_probs};
+use super::dist::{straight_through_sample, straight_through_sample_with, unimix_probs};
 use super::nets::{DenseLayer, layer_norm, linear};
 use crate::env::TaskRng;
 
@@ -31,6 +31,18 @@ impl LatentState {
 
     pub fn batch(&self) -> usize {
         self.deter.dims()[0]
+    }
+
+    /// Some rows of the batch.
+    pub fn rows(&self, rows: std::ops::Range<usize>) -> Self {
+        let [_, deter] = self.deter.dims();
+        let [_, stoch] = self.stoch.dims();
+        let [_, latents, classes] = self.probs.dims();
+        Self {
+            deter: self.deter.clone().slice([rows.clone(), 0..deter]),
+            stoch: self.stoch.clone().slice([rows.clone(), 0..stoch]),
+            probs: self.probs.clone().slice([rows, 0..latents, 0..classes]),
+        }
     }
 
     /// Stops gradients through the state.
@@ -166,6 +178,16 @@ impl Rssm {
         straight_through_sample(probs.reshape([b * self.stoch, self.classes])).reshape([b, self.stoch * self.classes])
     }
 
+    /// The sample of z for given uniform draws [B, stoch].
+    fn sample_with(&self, probs: Tensor<3>, uniform: Tensor<2>) -> Tensor<2> {
+        let b = probs.dims()[0];
+        straight_through_sample_with(
+            probs.reshape([b * self.stoch, self.classes]),
+            uniform.reshape([b * self.stoch, 1]),
+        )
+        .reshape([b, self.stoch * self.classes])
+    }
+
     /// The learned initial state: h_0 = tanh(w), z_0 = the mode of the
     /// prior at h_0.
     pub fn initial(&self, batch: usize) -> LatentState {
@@ -181,13 +203,28 @@ impl Rssm {
 
     /// The prior step: from m_{t-1} and a_{t-1} to the predicted m_t.
     pub fn img_step(&self, previous: &LatentState, action: Tensor<2>) -> LatentState {
+        let (deter, probs) = self.prior(previous, action);
+        let stoch = self.sample(probs.clone());
+        LatentState { deter, stoch, probs }
+    }
+
+    /// [`Rssm::img_step`] with given uniform draws [B, stoch] for z
+    /// (imagination draws them up front, so that its parts on other threads
+    /// take the same numbers in any order).
+    pub fn img_step_with(&self, previous: &LatentState, action: Tensor<2>, uniform: Tensor<2>) -> LatentState {
+        let (deter, probs) = self.prior(previous, action);
+        let stoch = self.sample_with(probs.clone(), uniform);
+        LatentState { deter, stoch, probs }
+    }
+
+    /// h_t and the prior's probabilities from m_{t-1} and a_{t-1}.
+    fn prior(&self, previous: &LatentState, action: Tensor<2>) -> (Tensor<2>, Tensor<3>) {
         let x = self
             .img_in
             .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));
         let deter = self.gru.forward(x, previous.deter.clone());
         let probs = self.probs(self.prior_logits.forward(self.img_out.forward(deter.clone())));
-        let stoch = self.sample(probs.clone());
-        LatentState { deter, stoch, probs }
+        (deter, probs)
     }
 
     /// The posterior step: the prior from (m_{t-1}, a_{t-1}), then z_t from
