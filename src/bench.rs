@@ -325,10 +325,12 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
             time: (0..steps as u64).collect(),
             ..Batch::default()
         };
-        // The world model's share: its loss, backward pass and clipping.
+        // The world model's share: its loss, backward pass and norm.
         let start = Instant::now();
-        let (loss, _) = agent.nets.world_model.loss(&agent.sequence_batch(&data));
-        let grads = burn::optim::GradientsParams::from_grads(loss.total.backward(), &agent.nets.world_model);
+        let (_, grads, _) = agent
+            .nets
+            .world_model
+            .loss_and_gradients(&agent.sequence_batch(&data), agent.behavior_shards);
         let _ = crate::model::optim::global_norm(&agent.nets.world_model, &grads);
         wm_times.push(start.elapsed().as_secs_f64());
 

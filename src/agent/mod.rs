@@ -11,7 +11,7 @@ pub mod policy;
 pub mod probe;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{AdamConfig, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use rand::SeedableRng;
 use rand::seq::index;
@@ -191,9 +191,10 @@ pub struct Agent {
     pub return_scale: ReturnScale,
     /// Updates applied so far.
     pub updates: u64,
-    /// How many parts the behaviour update splits its starts into, each on
-    /// its own thread ([`behavior_shards`] of the device by default). Only
-    /// the order of floating-point sums depends on it.
+    /// How many parts an update splits its work into, each on its own
+    /// thread: the world model's sequences and the behaviour's imagination
+    /// starts ([`behavior_shards`] of the device by default). Only the
+    /// order of floating-point sums depends on it.
     pub behavior_shards: usize,
     device: Device,
     /// Picks the imagination starts when only some are used.
@@ -282,7 +283,7 @@ impl Agent {
         let config = self.config.clone();
         let config = &config;
         let data = self.sequence_batch(batch);
-        let (loss, posts) = self.nets.world_model.loss(&data);
+        let (loss, grads, posts) = self.nets.world_model.loss_and_gradients(&data, self.behavior_shards);
         let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
         let mut metrics = UpdateMetrics {
             world_model_loss: check("world-model loss", scalar(&loss.total))?,
@@ -296,7 +297,6 @@ impl Agent {
             prior_entropy: scalar(&loss.prior_entropy),
             ..UpdateMetrics::default()
         };
-        let grads = GradientsParams::from_grads(loss.total.backward(), &self.nets.world_model);
         let (wm_grads, norm) = clip_global_norm(&self.nets.world_model, grads, config.model_clip as f32);
         metrics.world_model_grad_norm = check("world-model gradient norm", norm)?;
 

@@ -6,7 +6,7 @@
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::sigmoid;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Distribution, Tensor};
 
 use super::dist::{straight_through_sample, straight_through_sample_with, unimix_probs};
 use super::nets::{DenseLayer, layer_norm, linear};
@@ -42,6 +42,21 @@ impl LatentState {
             deter: self.deter.clone().slice([rows.clone(), 0..deter]),
             stoch: self.stoch.clone().slice([rows.clone(), 0..stoch]),
             probs: self.probs.clone().slice([rows, 0..latents, 0..classes]),
+        }
+    }
+
+    /// The states of several parts of a batch, one after the other.
+    pub fn cat(parts: Vec<LatentState>) -> Self {
+        let (mut deter, mut stoch, mut probs) = (Vec::new(), Vec::new(), Vec::new());
+        for part in parts {
+            deter.push(part.deter);
+            stoch.push(part.stoch);
+            probs.push(part.probs);
+        }
+        Self {
+            deter: Tensor::cat(deter, 0),
+            stoch: Tensor::cat(stoch, 0),
+            probs: Tensor::cat(probs, 0),
         }
     }
 
@@ -239,12 +254,29 @@ impl Rssm {
         is_first: &Tensor<2>,
     ) -> (LatentState, LatentState) {
         let b = previous.batch();
+        let device = embed.device();
+        let draw = || Tensor::random([b, self.stoch], Distribution::Uniform(0.0, 1.0), &device);
+        let draws = [draw(), draw()];
+        self.obs_step_with(previous, action, embed, is_first, draws)
+    }
+
+    /// [`Rssm::obs_step`] with given uniform draws [B, stoch] for the
+    /// prior's and the posterior's z.
+    pub fn obs_step_with(
+        &self,
+        previous: &LatentState,
+        action: Tensor<2>,
+        embed: Tensor<2>,
+        is_first: &Tensor<2>,
+        [prior_draws, post_draws]: [Tensor<2>; 2],
+    ) -> (LatentState, LatentState) {
+        let b = previous.batch();
         let previous = previous.clone().blend(&self.initial(b), is_first);
         let action = action * is_first.clone().neg().add_scalar(1.0);
-        let prior = self.img_step(&previous, action);
+        let prior = self.img_step_with(&previous, action, prior_draws);
         let x = self.obs_out.forward(Tensor::cat(vec![prior.deter.clone(), embed], 1));
         let probs = self.probs(self.post_logits.forward(x));
-        let stoch = self.sample(probs.clone());
+        let stoch = self.sample_with(probs.clone(), post_draws);
         (
             LatentState {
                 deter: prior.deter.clone(),

@@ -3,15 +3,20 @@
 //! squared error for pictures), a two-hot reward head and a Bernoulli
 //! continue head, trained with DreamerV3's balanced KL and free bits.
 
+use std::ops::Range;
+
 use burn::module::Module;
 use burn::nn::Linear;
+use burn::optim::GradientsParams;
 use burn::tensor::activation::log_sigmoid;
 use burn::tensor::{Device, Tensor};
+use rayon::prelude::*;
 
 use super::ModelConfig;
 use super::conv::{ConvDecoder, ConvEncoder};
 use super::dist::{TwoHot, balanced_kl, symexp, symlog};
 use super::nets::{Mlp, linear};
+use super::optim::sum_gradients;
 use super::rssm::{LatentState, Rssm, RssmSizes};
 use crate::env::{FrameShape, TaskRng};
 
@@ -29,6 +34,21 @@ pub struct SequenceBatch {
     pub is_first: Tensor<2>,
     /// 1 where o_t is terminal.
     pub is_terminal: Tensor<2>,
+}
+
+impl SequenceBatch {
+    /// Some of the sequences.
+    pub fn rows(&self, rows: Range<usize>) -> Self {
+        let [_, t, obs] = self.obs.dims();
+        let actions = self.action.dims()[2];
+        Self {
+            obs: self.obs.clone().slice([rows.clone(), 0..t, 0..obs]),
+            action: self.action.clone().slice([rows.clone(), 0..t, 0..actions]),
+            reward: self.reward.clone().slice([rows.clone(), 0..t]),
+            is_first: self.is_first.clone().slice([rows.clone(), 0..t]),
+            is_terminal: self.is_terminal.clone().slice([rows, 0..t]),
+        }
+    }
 }
 
 /// An MLP followed by a linear output layer.
@@ -76,6 +96,81 @@ pub struct WorldModelLoss {
     /// latents), for metrics only.
     pub posterior_entropy: Tensor<1>,
     pub prior_entropy: Tensor<1>,
+}
+
+impl WorldModelLoss {
+    /// Every term times `share` (a part's weight in a batch split in parts).
+    fn weighted(self, share: f32) -> Self {
+        self.map(|term| term.mul_scalar(share))
+    }
+
+    fn detach(self) -> Self {
+        self.map(Tensor::detach)
+    }
+
+    fn map(self, f: impl Fn(Tensor<1>) -> Tensor<1>) -> Self {
+        Self {
+            total: f(self.total),
+            decoder: f(self.decoder),
+            reward: f(self.reward),
+            cont: f(self.cont),
+            dynamics: f(self.dynamics),
+            representation: f(self.representation),
+            kl: f(self.kl),
+            posterior_entropy: f(self.posterior_entropy),
+            prior_entropy: f(self.prior_entropy),
+        }
+    }
+
+    /// The terms of the parts added up.
+    fn sum(parts: Vec<Self>) -> Self {
+        parts
+            .into_iter()
+            .reduce(|a, b| Self {
+                total: a.total + b.total,
+                decoder: a.decoder + b.decoder,
+                reward: a.reward + b.reward,
+                cont: a.cont + b.cont,
+                dynamics: a.dynamics + b.dynamics,
+                representation: a.representation + b.representation,
+                kl: a.kl + b.kl,
+                posterior_entropy: a.posterior_entropy + b.posterior_entropy,
+                prior_entropy: a.prior_entropy + b.prior_entropy,
+            })
+            .expect("at least one part")
+    }
+}
+
+/// Uniform draws for the latents [`WorldModel::observe`] samples, [T, B,
+/// 2 stoch]: per step the prior's, then the posterior's.
+struct ObserveNoise(Tensor<3>);
+
+impl ObserveNoise {
+    fn draw(model: &WorldModel, batch: &SequenceBatch) -> Self {
+        let [b, t, _] = batch.obs.dims();
+        let stoch = model.rssm.latent_shape().0;
+        Self(Tensor::random(
+            [t, b, 2 * stoch],
+            burn::tensor::Distribution::Uniform(0.0, 1.0),
+            &batch.obs.device(),
+        ))
+    }
+
+    fn step(&self, step: usize) -> [Tensor<2>; 2] {
+        let [_, b, width] = self.0.dims();
+        let at = self
+            .0
+            .clone()
+            .slice([step..step + 1, 0..b, 0..width])
+            .reshape([b, width]);
+        let stoch = width / 2;
+        [at.clone().slice([0..b, 0..stoch]), at.slice([0..b, stoch..width])]
+    }
+
+    fn rows(&self, rows: Range<usize>) -> Self {
+        let [t, _, width] = self.0.dims();
+        Self(self.0.clone().slice([0..t, rows, 0..width]))
+    }
 }
 
 /// Exactly one encoder-decoder pair is present: the MLPs for vector
@@ -232,6 +327,16 @@ impl WorldModel {
     /// Runs the posterior over the sequences: returns the posteriors and
     /// priors, time-major (one state per step, batch B each).
     pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Vec<LatentState>) {
+        self.observe_with(batch, start, &ObserveNoise::draw(self, batch))
+    }
+
+    /// [`WorldModel::observe`] with given draws for the latents.
+    fn observe_with(
+        &self,
+        batch: &SequenceBatch,
+        start: Option<LatentState>,
+        noise: &ObserveNoise,
+    ) -> (Vec<LatentState>, Vec<LatentState>) {
         let [b, t, _] = batch.obs.dims();
         let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
         let embed = embed.reshape([b, t, self.embed_size]);
@@ -252,7 +357,9 @@ impl WorldModel {
                 .slice([0..b, step..step + 1])
                 .reshape([b, self.embed_size]);
             let first = batch.is_first.clone().slice([0..b, step..step + 1]);
-            let (post, prior) = self.rssm.obs_step(&state, previous_action, e, &first);
+            let (post, prior) = self
+                .rssm
+                .obs_step_with(&state, previous_action, e, &first, noise.step(step));
             state = post.clone();
             posts.push(post);
             priors.push(prior);
@@ -265,9 +372,67 @@ impl WorldModel {
     /// 1 - is_terminal), and the balanced KL with free bits, each averaged
     /// over batch and time. Also returns the posteriors for imagination.
     pub fn loss(&self, batch: &SequenceBatch) -> (WorldModelLoss, Vec<LatentState>) {
+        self.loss_with(batch, &ObserveNoise::draw(self, batch))
+    }
+
+    /// The loss and its gradients, computed in up to `shards` parts of the
+    /// batch's sequences on rayon's threads, as the behaviour update's parts
+    /// are (`agent::behavior::behavior_update`): each part on its own fork
+    /// of the model (its own autodiff graph), its loss weighted by its share
+    /// of the sequences, the gradients added; the latents' draws are made
+    /// first, for the whole batch, so the result does not depend on the
+    /// split beyond the order of floating-point sums. Returns the loss
+    /// (detached: for metrics), the gradients and the posteriors.
+    pub fn loss_and_gradients(
+        &self,
+        batch: &SequenceBatch,
+        shards: usize,
+    ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
+        let b = batch.obs.dims()[0];
+        let noise = ObserveNoise::draw(self, batch);
+        let device = batch.obs.device();
+        let parts = shards.clamp(1, b);
+        let ranges: Vec<Range<usize>> = (0..parts).map(|i| i * b / parts..(i + 1) * b / parts).collect();
+        let results: Vec<(WorldModelLoss, GradientsParams, Vec<LatentState>)> = ranges
+            .par_iter()
+            .map(|rows| {
+                let model = self.clone().fork(&device);
+                let share = rows.len() as f32 / b as f32;
+                let (loss, posts) = model.loss_with(&batch.rows(rows.clone()), &noise.rows(rows.clone()));
+                let loss = loss.weighted(share);
+                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                let posts = posts.into_iter().map(LatentState::detach).collect();
+                (loss.detach(), grads, posts)
+            })
+            .collect();
+        let mut losses = Vec::with_capacity(parts);
+        let mut grads = Vec::with_capacity(parts);
+        let mut posts_by_part = Vec::with_capacity(parts);
+        for (loss, part_grads, posts) in results {
+            losses.push(loss);
+            grads.push(part_grads);
+            posts_by_part.push(posts);
+        }
+        let t = posts_by_part[0].len();
+        let mut parts_at = posts_by_part.into_iter().map(Vec::into_iter).collect::<Vec<_>>();
+        let posts = (0..t)
+            .map(|_| {
+                LatentState::cat(
+                    parts_at
+                        .iter_mut()
+                        .map(|part| part.next().expect("every part has a state per step"))
+                        .collect(),
+                )
+            })
+            .collect();
+        (WorldModelLoss::sum(losses), sum_gradients(self, grads), posts)
+    }
+
+    /// [`WorldModel::loss`] with given draws for the latents.
+    fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
         let [b, t, _] = batch.obs.dims();
         let n = b * t;
-        let (posts, priors) = self.observe(batch, None);
+        let (posts, priors) = self.observe_with(batch, None, noise);
         // [B, T, ...] in the same (batch-major) order as the batch.
         let stack2 = |parts: Vec<Tensor<2>>, width: usize| Tensor::stack::<3>(parts, 1).reshape([n, width]);
         let features = stack2(
@@ -348,6 +513,43 @@ mod tests {
             reward: Tensor::random([b, t], Distribution::Normal(0.0, 1.0), device),
             is_first: Tensor::from_data(TensorData::new(first, [b, t]), device),
             is_terminal: Tensor::zeros([b, t], device),
+        }
+    }
+
+    #[test]
+    fn the_loss_in_parts_of_the_sequences_equals_the_loss_in_one() {
+        let device = Device::flex().autodiff();
+        let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(4), &device);
+        let data = batch(5, 4, 5, 2, &device);
+        let run = |shards: usize| {
+            device.seed(9);
+            model.loss_and_gradients(&data, shards)
+        };
+        let ((one, one_grads, one_posts), (three, three_grads, three_posts)) = (run(1), run(3));
+        let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
+        let close = |a: f32, b: f32| (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0);
+        for (what, a, b) in [
+            ("total", &one.total, &three.total),
+            ("decoder", &one.decoder, &three.decoder),
+            ("reward", &one.reward, &three.reward),
+            ("dynamics", &one.dynamics, &three.dynamics),
+            ("kl", &one.kl, &three.kl),
+            ("posterior entropy", &one.posterior_entropy, &three.posterior_entropy),
+        ] {
+            assert!(close(scalar(a), scalar(b)), "{what}: {} vs {}", scalar(a), scalar(b));
+        }
+        let (a, b) = (
+            crate::model::optim::global_norm(&model, &one_grads),
+            crate::model::optim::global_norm(&model, &three_grads),
+        );
+        assert!(a > 0.0 && close(a, b), "gradient norm {a} vs {b}");
+        // The same posteriors, in the batch's order.
+        assert_eq!(one_posts.len(), 4);
+        for (p, q) in one_posts.iter().zip(&three_posts) {
+            assert_eq!(p.stoch.clone().into_data(), q.stoch.clone().into_data());
+            let (p, q) = (p.deter.clone(), q.deter.clone());
+            let worst = (p - q).abs().max().into_scalar::<f32>();
+            assert!(worst < 1e-5, "{worst}");
         }
     }
 
