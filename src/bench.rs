@@ -238,8 +238,8 @@ pub struct UpdateCost {
     pub world_model_seconds: f64,
     /// The first update, warm-up included (burn compiles nothing ahead).
     pub first_seconds: f64,
-    /// The parts the behaviour update ran in.
-    pub shards: usize,
+    /// The parts the update was split into.
+    pub parts: usize,
 }
 
 /// One case of [`update_cost`]: `strategy` trains at constant delay
@@ -255,8 +255,8 @@ pub struct UpdateCase<'a> {
     pub updates: usize,
     /// Pictures of this size instead of HalfCheetah's vector.
     pub frame: Option<crate::env::FrameShape>,
-    /// The behaviour update's parts (`None`: the device's default).
-    pub shards: Option<usize>,
+    /// The parts the update is split into (`None`: the device's default).
+    pub parts: Option<usize>,
 }
 
 /// Times `updates` full updates ([`Agent::update`]) on random data of
@@ -273,7 +273,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         seq_len,
         updates,
         frame,
-        shards,
+        parts,
     } = case;
     use crate::agent::Agent;
     use crate::replay::Batch;
@@ -294,8 +294,8 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         max_delay: delay,
     };
     let mut agent = Agent::new(config, shape, delay, 0, &dev);
-    if let Some(shards) = shards {
-        agent.behavior_shards = shards;
+    if let Some(parts) = parts {
+        agent.update_parts = parts;
     }
     let mut rng = TaskRng::seed_from_u64(0);
     let normal = Normal::new(0.0f32, 1.0).expect("valid");
@@ -330,7 +330,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         let (_, grads, _) = agent
             .nets
             .world_model
-            .loss_and_gradients(&agent.sequence_batch(&data), agent.behavior_shards);
+            .loss_and_gradients(&agent.sequence_batch(&data), agent.update_parts);
         let _ = crate::model::optim::global_norm(&agent.nets.world_model, &grads);
         wm_times.push(start.elapsed().as_secs_f64());
 
@@ -355,7 +355,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         seconds: median_after_warmup(&times),
         world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,
-        shards: agent.behavior_shards,
+        parts: agent.update_parts,
     })
 }
 

@@ -309,10 +309,11 @@ pub enum BenchCommand {
         /// The image encoder's first channel count (default: the preset's).
         #[arg(long, value_name = "N", requires = "pixels")]
         cnn_depth: Option<usize>,
-        /// Parts the behaviour update splits its starts into, one thread each
-        /// (a list compares them; default: the device's, one per CPU thread).
+        /// Parts an update splits its work into (the world model's sequences,
+        /// the imagination starts), one thread each; a list times each in
+        /// the same run (default: the device's, one per CPU thread).
         #[arg(long, value_delimiter = ',', value_name = "N,...")]
-        shards: Vec<usize>,
+        parts: Vec<usize>,
     },
     /// Frames per second of offscreen rendering (EGL; Mesa's software
     /// renderer on a machine without a GPU) for every DMC task.

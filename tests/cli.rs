@@ -482,6 +482,34 @@ fn bench_delay_prints_the_added_cost() {
 }
 
 #[test]
+fn bench_update_times_each_split_of_the_update() {
+    let out = stdout_of(&[
+        "bench",
+        "update",
+        "--presets",
+        "tiny",
+        "--devices",
+        "flex",
+        "--batch",
+        "4",
+        "--seq-len",
+        "4",
+        "--horizon",
+        "2",
+        "--updates",
+        "1",
+        "--parts",
+        "1,2",
+    ]);
+    let rows: Vec<Vec<&str>> = out.lines().skip(1).map(|l| l.split_whitespace().collect()).collect();
+    assert_eq!(rows.len(), 2, "{out}");
+    // model, device, shape, starts, parts, ...
+    assert_eq!((rows[0][4], rows[1][4]), ("1", "2"), "{out}");
+    let err = stderr_of_failure(&["bench", "update", "--presets", "tiny", "--parts", "0"]);
+    assert!(err.contains("--parts"), "{err}");
+}
+
+#[test]
 fn a_delayed_rollout_starts_from_the_given_state() {
     let state = temp_file(r#"{"qpos": [0.1, 0.2], "qvel": [0.0, 0.5]}"#);
     let lines = jsonl(&stdout_of(&[

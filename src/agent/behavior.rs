@@ -16,7 +16,7 @@ use burn::tensor::{Device, Distribution, Tensor};
 use crate::env::TaskRng;
 use crate::model::ModelConfig;
 use crate::model::dist::{ReturnScale, TwoHot, lambda_returns};
-use crate::model::optim::sum_gradients;
+use crate::model::optim::{split_rows, sum_gradients};
 use crate::model::rssm::LatentState;
 use crate::model::world_model::{Head, WorldModel};
 use rayon::prelude::*;
@@ -370,30 +370,14 @@ impl Imagination {
     }
 }
 
-/// How many parts a behaviour update on `device` splits its starts into,
-/// each imagined and differentiated on its own thread. On the CPU
-/// backends one per thread of rayon's pool: the element-wise kernels of
-/// burn's CPU backends run on the calling thread, so one imagination
-/// leaves all cores but one idle outside the matrix products. A GPU
-/// backend runs a single part.
-pub fn behavior_shards(device: &Device) -> usize {
-    let device = device.clone().inner();
-    #[allow(deprecated)] // the ndarray backend is deprecated upstream but offered
-    if device == Device::flex() || device == Device::ndarray() {
-        rayon::current_num_threads()
-    } else {
-        1
-    }
-}
-
 /// The fewest starts a part of a behaviour update gets: below this the
 /// matrix products are too thin for the split to pay.
-const MIN_STARTS_PER_SHARD: usize = 32;
+pub(crate) const MIN_STARTS_PER_PART: usize = 32;
 
 /// DreamerV3's actor and critic losses on an imagined trajectory, and their
 /// gradients. `first_continue` [N] is 1 - is_terminal of the start states.
 ///
-/// The starts are split into up to `shards` contiguous parts, imagined,
+/// The starts are split into up to `parts` contiguous parts, imagined,
 /// scored and differentiated in parallel, each with its own copy of the
 /// actor and the critic (its own autodiff graph); the parts meet once, for
 /// the return scale's percentiles over all returns, and their gradients are
@@ -407,7 +391,7 @@ pub fn behavior_update(
     imagination: Imagination,
     first_continue: Tensor<1>,
     scale: &mut ReturnScale,
-    shards: usize,
+    parts: usize,
 ) -> BehaviorUpdate {
     let n = imagination.batch();
     let device = first_continue.device();
@@ -429,8 +413,7 @@ pub fn behavior_update(
         critic_on_actor_path: nets.critic.clone().no_grad(),
         slow_critic: nets.slow_critic.clone().no_grad(),
     };
-    let parts = shards.clamp(1, (n / MIN_STARTS_PER_SHARD).max(1));
-    let ranges: Vec<Range<usize>> = (0..parts).map(|i| i * n / parts..(i + 1) * n / parts).collect();
+    let ranges = split_rows(n, parts.min(n / MIN_STARTS_PER_PART));
     let rollouts: Vec<Rollout> = ranges
         .par_iter()
         .map(|rows| {
@@ -814,7 +797,7 @@ mod tests {
             ..ModelConfig::for_tests()
         };
         let (world_model, actor, critic, slow) = behavior_nets(&config, 2, &device);
-        let n = 3 * MIN_STARTS_PER_SHARD + 5;
+        let n = 3 * MIN_STARTS_PER_PART + 5;
         // Distinct starts: a few prior steps from the initial state.
         let mut start = world_model.rssm.initial(n);
         for _ in 0..3 {
@@ -829,7 +812,7 @@ mod tests {
             critic: &critic,
             slow_critic: &slow,
         };
-        let run = |shards: usize| {
+        let run = |parts: usize| {
             device.seed(11);
             let mut scale = ReturnScale::default();
             let imagination = Imagination::Ahead {
@@ -837,7 +820,7 @@ mod tests {
                 pending: pending.clone(),
                 extended_pad: Some(2),
             };
-            behavior_update(&config, nets, imagination, first_continue.clone(), &mut scale, shards)
+            behavior_update(&config, nets, imagination, first_continue.clone(), &mut scale, parts)
         };
         let (one, three) = (run(1), run(3));
         let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1.0);

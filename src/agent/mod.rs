@@ -28,7 +28,7 @@ use crate::model::rssm::LatentState;
 use crate::model::world_model::{SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::Strategy;
-use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_shards, behavior_update};
+use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_update};
 
 /// All the agent's networks: what a checkpoint's model file holds.
 #[derive(Module, Debug)]
@@ -179,6 +179,21 @@ impl UpdateMetrics {
     }
 }
 
+/// How many parts an update on `device` splits its work into, each
+/// computed and differentiated on its own thread. On the CPU backends one
+/// per thread of rayon's pool: their element-wise kernels run on the
+/// calling thread only, so a single part leaves all cores but one idle
+/// outside the matrix products. A GPU backend runs one part.
+pub fn update_parts(device: &Device) -> usize {
+    let device = device.clone().inner();
+    #[allow(deprecated)] // the ndarray backend is deprecated upstream but offered
+    if device == Device::flex() || device == Device::ndarray() {
+        rayon::current_num_threads()
+    } else {
+        1
+    }
+}
+
 /// A DreamerV3 agent being trained.
 pub struct Agent {
     pub config: ModelConfig,
@@ -193,9 +208,9 @@ pub struct Agent {
     pub updates: u64,
     /// How many parts an update splits its work into, each on its own
     /// thread: the world model's sequences and the behaviour's imagination
-    /// starts ([`behavior_shards`] of the device by default). Only the
-    /// order of floating-point sums depends on it.
-    pub behavior_shards: usize,
+    /// starts ([`update_parts`] of the device by default). Only the order
+    /// of floating-point sums depends on it.
+    pub update_parts: usize,
     device: Device,
     /// Picks the imagination starts when only some are used.
     rng: TaskRng,
@@ -228,7 +243,7 @@ impl Agent {
             train_delay,
             nets,
             updates: 0,
-            behavior_shards: behavior_shards(device),
+            update_parts: update_parts(device),
             device: device.clone(),
             rng: TaskRng::seed_from_u64(stream_seed(seed, IMAGINATION_STREAM)),
         }
@@ -283,7 +298,7 @@ impl Agent {
         let config = self.config.clone();
         let config = &config;
         let data = self.sequence_batch(batch);
-        let (loss, grads, posts) = self.nets.world_model.loss_and_gradients(&data, self.behavior_shards);
+        let (loss, grads, posts) = self.nets.world_model.loss_and_gradients(&data, self.update_parts);
         let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
         let mut metrics = UpdateMetrics {
             world_model_loss: check("world-model loss", scalar(&loss.total))?,
@@ -313,7 +328,7 @@ impl Agent {
             imagination,
             first_continue,
             &mut self.return_scale,
-            self.behavior_shards,
+            self.update_parts,
         );
         metrics.actor_loss = check("actor loss", behavior.actor)?;
         metrics.critic_loss = check("critic loss", behavior.critic)?;

@@ -20,13 +20,13 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             delay,
             pixels,
             cnn_depth,
-            shards,
+            parts,
         } => {
-            anyhow::ensure!(shards.iter().all(|&s| s > 0), "--shards: each must be at least 1");
-            let shards: Vec<Option<usize>> = if shards.is_empty() {
+            anyhow::ensure!(parts.iter().all(|&p| p > 0), "--parts: each must be at least 1");
+            let parts: Vec<Option<usize>> = if parts.is_empty() {
                 vec![None]
             } else {
-                shards.into_iter().map(Some).collect()
+                parts.into_iter().map(Some).collect()
             };
             let frame = match pixels {
                 Some(n) if n < 16 || !n.is_power_of_two() => {
@@ -50,7 +50,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             writeln!(
                 out,
                 "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12}",
-                "model", "device", "shape", "starts", "shards", "wm params", "s/update", "of it wm", "first (s)"
+                "model", "device", "shape", "starts", "parts", "wm params", "s/update", "of it wm", "first (s)"
             )?;
             for preset in &presets {
                 let preset: delaylab::model::Preset =
@@ -77,7 +77,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 );
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
-                    for &shards in &shards {
+                    for &parts in &parts {
                         let cost = bench::update_cost(&bench::UpdateCase {
                             config: &config,
                             strategy,
@@ -87,7 +87,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                             seq_len,
                             updates,
                             frame,
-                            shards,
+                            parts,
                         })?;
                         let starts = config
                             .imagination_starts
@@ -99,7 +99,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                             cost.device,
                             format!("{batch}x{seq_len}+{}", horizon + if extended_like { delay } else { 0 }),
                             starts,
-                            cost.shards,
+                            cost.parts,
                             cost.world_model_params,
                             cost.seconds,
                             cost.world_model_seconds,

@@ -60,7 +60,15 @@ pub fn clip_global_norm<M: Module>(module: &M, mut grads: GradientsParams, max_n
     (grads, norm)
 }
 
-/// Adds up gradients of one module computed in parts (the shards of a
+/// `n` rows split into `parts` contiguous ranges of nearly equal length
+/// (at least one part, at most `n`), in order: how an update divides its
+/// batch among threads.
+pub fn split_rows(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
+    let parts = parts.clamp(1, n.max(1));
+    (0..parts).map(|i| i * n / parts..(i + 1) * n / parts).collect()
+}
+
+/// Adds up gradients of one module computed in parts (the parts of a
 /// behaviour update), parameter by parameter.
 pub fn sum_gradients<M: Module>(module: &M, mut parts: Vec<GradientsParams>) -> GradientsParams {
     if parts.len() <= 1 {
@@ -178,6 +186,14 @@ mod tests {
             .try_to_vec::<f32>()
             .unwrap();
         assert_eq!(g, vec![3.0, 4.0]);
+    }
+
+    #[test]
+    fn rows_split_into_contiguous_nearly_equal_parts() {
+        assert_eq!(split_rows(10, 3), vec![0..3, 3..6, 6..10]);
+        assert_eq!(split_rows(2, 5), vec![0..1, 1..2]);
+        assert_eq!(split_rows(7, 0), vec![0..7]);
+        assert_eq!(split_rows(0, 2), vec![0..0]);
     }
 
     #[test]

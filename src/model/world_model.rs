@@ -16,7 +16,7 @@ use super::ModelConfig;
 use super::conv::{ConvDecoder, ConvEncoder};
 use super::dist::{TwoHot, balanced_kl, symexp, symlog};
 use super::nets::{Mlp, linear};
-use super::optim::sum_gradients;
+use super::optim::{split_rows, sum_gradients};
 use super::rssm::{LatentState, Rssm, RssmSizes};
 use crate::env::{FrameShape, TaskRng};
 
@@ -375,7 +375,7 @@ impl WorldModel {
         self.loss_with(batch, &ObserveNoise::draw(self, batch))
     }
 
-    /// The loss and its gradients, computed in up to `shards` parts of the
+    /// The loss and its gradients, computed in up to `parts` parts of the
     /// batch's sequences on rayon's threads, as the behaviour update's parts
     /// are (`agent::behavior::behavior_update`): each part on its own fork
     /// of the model (its own autodiff graph), its loss weighted by its share
@@ -386,13 +386,13 @@ impl WorldModel {
     pub fn loss_and_gradients(
         &self,
         batch: &SequenceBatch,
-        shards: usize,
+        parts: usize,
     ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
         let b = batch.obs.dims()[0];
         let noise = ObserveNoise::draw(self, batch);
         let device = batch.obs.device();
-        let parts = shards.clamp(1, b);
-        let ranges: Vec<Range<usize>> = (0..parts).map(|i| i * b / parts..(i + 1) * b / parts).collect();
+        let ranges = split_rows(b, parts);
+        let parts = ranges.len();
         let results: Vec<(WorldModelLoss, GradientsParams, Vec<LatentState>)> = ranges
             .par_iter()
             .map(|rows| {
@@ -521,9 +521,9 @@ mod tests {
         let device = Device::flex().autodiff();
         let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(4), &device);
         let data = batch(5, 4, 5, 2, &device);
-        let run = |shards: usize| {
+        let run = |parts: usize| {
             device.seed(9);
-            model.loss_and_gradients(&data, shards)
+            model.loss_and_gradients(&data, parts)
         };
         let ((one, one_grads, one_posts), (three, three_grads, three_posts)) = (run(1), run(3));
         let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
