@@ -360,10 +360,10 @@ impl Batch {
     }
 
     /// What the agent reads at every step, as numbers, [batch][seq_len][input]:
-    /// the observation vectors, or the frames' bytes (0 to 255).
-    pub fn inputs(&self) -> (Vec<f32>, usize) {
+    /// the observation vectors (borrowed), or the frames' bytes (0 to 255).
+    pub fn inputs(&self) -> (std::borrow::Cow<'_, [f32]>, usize) {
         if self.frame_len == 0 {
-            (self.obs.clone(), self.obs_dim)
+            (std::borrow::Cow::Borrowed(&self.obs), self.obs_dim)
         } else {
             (self.frames.iter().map(|&v| f32::from(v)).collect(), self.frame_len)
         }

@@ -382,9 +382,9 @@ pub(crate) const MIN_STARTS_PER_PART: usize = 32;
 /// actor and the critic (its own autodiff graph); the parts meet once, for
 /// the return scale's percentiles over all returns, and their gradients are
 /// added, each loss weighted by its share of the starts, so the result is
-/// the single-part update up to the order of floating-point sums. The
-/// action noise is drawn for all starts first, so the imagined
-/// trajectories do not depend on the split.
+/// the single-part update up to the order of floating-point sums. Every
+/// random draw (actions, latents) is made for all starts first, so the
+/// imagined trajectories do not depend on the split.
 pub fn behavior_update(
     config: &ModelConfig,
     nets: BehaviorNets<'_>,
@@ -417,7 +417,7 @@ pub fn behavior_update(
     let rollouts: Vec<Rollout> = ranges
         .par_iter()
         .map(|rows| {
-            let shard = Shard {
+            let part = Part {
                 // `fork` gives the copy fresh autodiff leaves: each part's
                 // graph is its own, so the parts never wait on each other.
                 actor: nets.actor.clone().fork(&device),
@@ -427,16 +427,16 @@ pub fn behavior_update(
                 noise: noise.rows(rows.clone()),
                 share: rows.len() as f32 / n as f32,
             };
-            shard.roll_out(config, &shared)
+            part.roll_out(config, &shared)
         })
         .collect();
     let all_returns: Vec<f32> = rollouts.iter().flat_map(|r| r.returns_cpu.iter().copied()).collect();
     let divisor = scale.update(&all_returns);
-    let losses: Vec<ShardLoss> = rollouts
+    let losses: Vec<PartLoss> = rollouts
         .into_par_iter()
         .map(|rollout| rollout.differentiate(config, &shared, divisor))
         .collect();
-    let total = |value: fn(&ShardLoss) -> f32| losses.iter().map(value).sum::<f32>();
+    let total = |value: fn(&PartLoss) -> f32| losses.iter().map(value).sum::<f32>();
     let (actor, critic, entropy) = (total(|l| l.actor), total(|l| l.critic), total(|l| l.entropy));
     let (actor_parts, critic_parts): (Vec<_>, Vec<_>) =
         losses.into_iter().map(|l| (l.actor_grads, l.critic_grads)).unzip();
@@ -459,7 +459,7 @@ struct SharedNets {
 }
 
 /// One part of a behaviour update: its starts and its own trained copies.
-struct Shard {
+struct Part {
     actor: Actor,
     critic: Critic,
     imagination: Imagination,
@@ -472,7 +472,7 @@ struct Shard {
 /// A part's imagined trajectories with their returns, before the return
 /// scale is known.
 struct Rollout {
-    shard: Shard,
+    part: Part,
     imagined: Imagined,
     features: Vec<Tensor<2>>,
     values: Tensor<2>,
@@ -483,7 +483,7 @@ struct Rollout {
 }
 
 /// A part's losses (already weighted by its share) and gradients.
-struct ShardLoss {
+struct PartLoss {
     actor_grads: GradientsParams,
     critic_grads: GradientsParams,
     actor: f32,
@@ -491,7 +491,7 @@ struct ShardLoss {
     entropy: f32,
 }
 
-impl Shard {
+impl Part {
     /// Imagines from the part's starts and computes their lambda returns.
     fn roll_out(self, config: &ModelConfig, shared: &SharedNets) -> Rollout {
         let world_model = &shared.world_model;
@@ -548,7 +548,7 @@ impl Shard {
             .try_to_vec::<f32>()
             .unwrap_or_default();
         Rollout {
-            shard: self,
+            part: self,
             imagined,
             features,
             values,
@@ -565,9 +565,9 @@ impl Rollout {
     /// disjoint parameters, the actor's path sees the world model and the
     /// critic without parameter gradients, the critic's loss reads
     /// detached states).
-    fn differentiate(self, config: &ModelConfig, shared: &SharedNets, divisor: f32) -> ShardLoss {
+    fn differentiate(self, config: &ModelConfig, shared: &SharedNets, divisor: f32) -> PartLoss {
         let Rollout {
-            shard,
+            part,
             imagined,
             features,
             values,
@@ -587,26 +587,26 @@ impl Rollout {
         let actor_loss = (actor_weight * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
             .neg()
             .mean()
-            .mul_scalar(shard.share);
+            .mul_scalar(part.share);
 
         // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
         let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [L N, F]
-        let logits = shard.critic.logits(critic_features.clone());
-        let two_hot = shard.critic.two_hot();
+        let logits = part.critic.logits(critic_features.clone());
+        let two_hot = part.critic.two_hot();
         let target = returns.detach().reshape([horizon * n]);
         let slow_target = shared.slow_critic.value(critic_features).detach();
         let w = weight_h.reshape([horizon * n]);
         let critic_loss = (w
             * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg()))
         .mean()
-        .mul_scalar(shard.share);
+        .mul_scalar(part.share);
         let actor_value = actor_loss.clone().into_scalar::<f32>();
         let critic_value = critic_loss.clone().into_scalar::<f32>();
-        let entropy_value = entropy.detach().mean().into_scalar::<f32>() * shard.share;
+        let entropy_value = entropy.detach().mean().into_scalar::<f32>() * part.share;
         let mut grads = (actor_loss + critic_loss).backward();
-        ShardLoss {
-            actor_grads: GradientsParams::from_module(&mut grads, &shard.actor),
-            critic_grads: GradientsParams::from_module(&mut grads, &shard.critic),
+        PartLoss {
+            actor_grads: GradientsParams::from_module(&mut grads, &part.actor),
+            critic_grads: GradientsParams::from_module(&mut grads, &part.critic),
             actor: actor_value,
             critic: critic_value,
             entropy: entropy_value,
