@@ -372,7 +372,7 @@ impl Imagination {
 
 /// The fewest starts a part of a behaviour update gets: below this the
 /// matrix products are too thin for the split to pay.
-pub(crate) const MIN_STARTS_PER_PART: usize = 32;
+const MIN_STARTS_PER_PART: usize = 32;
 
 /// DreamerV3's actor and critic losses on an imagined trajectory, and their
 /// gradients. `first_continue` [N] is 1 - is_terminal of the start states.

@@ -160,6 +160,15 @@ mod tests {
         }
     }
 
+    fn weight_gradient(grads: &GradientsParams, layer: &Linear) -> Vec<f32> {
+        grads
+            .get::<2>(layer.weight.id)
+            .unwrap()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap()
+    }
+
     #[test]
     fn clipping_scales_all_gradients_by_the_global_norm() {
         let device = Device::flex().autodiff();
@@ -169,22 +178,12 @@ mod tests {
         let grads = GradientsParams::from_grads(layer.forward(x.clone()).sum().backward(), &layer);
         let (clipped, norm) = clip_global_norm(&layer, grads, 1.0);
         assert!((norm - 5.0).abs() < 1e-6);
-        let g: Vec<f32> = clipped
-            .get::<2>(layer.weight.id)
-            .unwrap()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
+        let g = weight_gradient(&clipped, &layer);
         assert!((g[0] - 0.6).abs() < 1e-6 && (g[1] - 0.8).abs() < 1e-6, "{g:?}");
         // Under the limit nothing changes.
         let grads = GradientsParams::from_grads(layer.forward(x).sum().backward(), &layer);
         let (kept, _) = clip_global_norm(&layer, grads, 10.0);
-        let g: Vec<f32> = kept
-            .get::<2>(layer.weight.id)
-            .unwrap()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
+        let g = weight_gradient(&kept, &layer);
         assert_eq!(g, vec![3.0, 4.0]);
     }
 
@@ -207,12 +206,7 @@ mod tests {
             GradientsParams::from_grads(fork.forward(x).sum().backward(), &fork)
         };
         let total = sum_gradients(&layer, vec![part([3.0, 4.0]), part([1.0, -2.0]), part([0.5, 0.0])]);
-        let g: Vec<f32> = total
-            .get::<2>(layer.weight.id)
-            .unwrap()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
+        let g = weight_gradient(&total, &layer);
         assert_eq!(g, vec![4.5, 2.0]);
         assert!(sum_gradients(&layer, Vec::new()).is_empty());
     }

@@ -413,17 +413,9 @@ impl WorldModel {
             grads.push(part_grads);
             posts_by_part.push(posts);
         }
-        let t = posts_by_part[0].len();
-        let mut parts_at = posts_by_part.into_iter().map(Vec::into_iter).collect::<Vec<_>>();
-        let posts = (0..t)
-            .map(|_| {
-                LatentState::cat(
-                    parts_at
-                        .iter_mut()
-                        .map(|part| part.next().expect("every part has a state per step"))
-                        .collect(),
-                )
-            })
+        // Per step, the parts' states one after the other: the batch's order.
+        let posts = (0..posts_by_part[0].len())
+            .map(|step| LatentState::cat(posts_by_part.iter().map(|part| part[step].clone()).collect()))
             .collect();
         (WorldModelLoss::sum(losses), sum_gradients(self, grads), posts)
     }
