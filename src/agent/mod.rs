@@ -348,9 +348,7 @@ impl Agent {
             .world_model
             .step(config.model_lr, nets.world_model.clone(), wm_grads);
         nets.actor = opt.actor.step(config.actor_critic_lr, nets.actor.clone(), actor_grads);
-        nets.critic = opt
-            .critic
-            .step(config.actor_critic_lr, nets.critic.clone(), critic_grads);
+        nets.critic = opt.critic.step(config.critic_lr(), nets.critic.clone(), critic_grads);
         nets.slow_critic = ema_update(nets.slow_critic.clone(), &nets.critic, config.slow_critic_mix as f32);
         self.updates = update;
         Ok(metrics)

@@ -44,6 +44,10 @@ pub struct ModelConfig {
     pub model_eps: f64,
     pub model_clip: f64,
     pub actor_critic_lr: f64,
+    /// The critic's learning rate where it differs from the actor's
+    /// (`actor_critic_lr`): a critic that lags the policy steers the actor
+    /// with stale values (docs/performance.md, the learning benchmark).
+    pub critic_lr: Option<f64>,
     pub actor_critic_eps: f64,
     pub actor_critic_clip: f64,
 }
@@ -117,6 +121,7 @@ impl Preset {
             model_eps: 1e-8,
             model_clip: 1000.0,
             actor_critic_lr: if cpu { 1e-4 } else { 3e-5 },
+            critic_lr: None,
             actor_critic_eps: 1e-5,
             actor_critic_clip: 100.0,
         }
@@ -124,6 +129,11 @@ impl Preset {
 }
 
 impl ModelConfig {
+    /// The critic's learning rate: `critic_lr`, else the actor's.
+    pub fn critic_lr(&self) -> f64 {
+        self.critic_lr.unwrap_or(self.actor_critic_lr)
+    }
+
     /// Every width set to `width`: the GRU state, the hidden layers and the
     /// vector encoder and decoder (the reference's "128" model is the small
     /// preset at width 128: 32 x 32 latents, a 5 x 128 encoder).

@@ -633,7 +633,8 @@ impl Checker<'_> {
         }
         // (name, value, slot, lowest, highest, whether the lowest is allowed)
         type Real<'a> = (&'static str, Option<f64>, &'a mut f64, f64, f64, bool);
-        let reals: [Real<'_>; 15] = [
+        let mut critic_lr = 0.0;
+        let reals: [Real<'_>; 16] = [
             ("unimix", m.unimix, &mut c.unimix, 0.0, 1.0, true),
             ("free_bits", m.free_bits, &mut c.free_bits, 0.0, 1e3, true),
             (
@@ -682,6 +683,7 @@ impl Checker<'_> {
                 1.0,
                 false,
             ),
+            ("critic_lr", m.critic_lr, &mut critic_lr, 0.0, 1.0, false),
             (
                 "actor_critic_eps",
                 m.actor_critic_eps,
@@ -712,6 +714,9 @@ impl Checker<'_> {
                     *slot = v;
                 }
             }
+        }
+        if m.critic_lr.is_some() {
+            c.critic_lr = Some(critic_lr);
         }
         let ok = wrong.is_empty();
         for (name, message) in wrong {

@@ -146,6 +146,7 @@ pub struct ModelSection {
     pub model_eps: Option<f64>,
     pub model_clip: Option<f64>,
     pub actor_critic_lr: Option<f64>,
+    pub critic_lr: Option<f64>,
     pub actor_critic_eps: Option<f64>,
     pub actor_critic_clip: Option<f64>,
 }
@@ -178,6 +179,7 @@ impl Default for ModelSection {
             model_eps: None,
             model_clip: None,
             actor_critic_lr: None,
+            critic_lr: None,
             actor_critic_eps: None,
             actor_critic_clip: None,
         }

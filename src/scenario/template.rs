@@ -48,6 +48,7 @@ Study(
         // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
         // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
         // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
+        // critic_lr: 0.0001 (default: actor_critic_lr),
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).
@@ -110,6 +111,7 @@ Train(
         // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
         // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
         // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
+        // critic_lr: 0.0001 (default: actor_critic_lr),
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).

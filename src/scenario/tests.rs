@@ -194,6 +194,13 @@ fn model_presets_and_overrides() {
     assert_problem_at(text, "\"smal\"", "did you mean `small`?");
     let text = "Train(task: \"toy/pendulum\", model: (layers: 0))";
     assert_problem_at(text, "0))", "model.layers is 0");
+    // The critic's learning rate follows the actor's unless it is given.
+    assert_eq!(resolved.critic_lr(), tiny.actor_critic_lr);
+    let s = ok(r#"Train(task: "toy/pendulum", model: (preset: "tiny", actor_critic_lr: 2e-4, critic_lr: 1e-3))"#);
+    let resolved = train_job(&s.runs[0]).model.resolve();
+    assert_eq!((resolved.actor_critic_lr, resolved.critic_lr()), (2e-4, 1e-3));
+    let text = "Train(task: \"toy/pendulum\", model: (critic_lr: 0.0))";
+    assert_problem_at(text, "0.0))", "model.critic_lr is 0");
 }
 
 #[test]
