@@ -393,17 +393,29 @@ pub fn behavior_update(
     scale: &mut ReturnScale,
     parts: usize,
 ) -> BehaviorUpdate {
-    let n = imagination.batch();
-    let device = first_continue.device();
-    let steps = config.horizon + imagination.delay();
     let noise = ImaginationNoise::draw(
         nets.world_model,
         config.horizon,
-        steps,
-        n,
+        config.horizon + imagination.delay(),
+        imagination.batch(),
         nets.actor.action_dim,
-        &device,
+        &first_continue.device(),
     );
+    behavior_update_with(config, nets, imagination, first_continue, scale, parts, noise)
+}
+
+/// [`behavior_update`] with given draws for the actions and latents.
+fn behavior_update_with(
+    config: &ModelConfig,
+    nets: BehaviorNets<'_>,
+    imagination: Imagination,
+    first_continue: Tensor<1>,
+    scale: &mut ReturnScale,
+    parts: usize,
+    noise: ImaginationNoise,
+) -> BehaviorUpdate {
+    let n = imagination.batch();
+    let device = first_continue.device();
     // The actor learns by backpropagation through the dynamics, the reward
     // head and the critic's values, but none of those is stepped by this
     // loss: without parameter gradients the backward pass skips their
@@ -812,15 +824,26 @@ mod tests {
             critic: &critic,
             slow_critic: &slow,
         };
+        // One set of draws for both: burn's random stream is shared by the
+        // tests running beside this one.
+        let steps = config.horizon + pending.len();
+        let noise = ImaginationNoise::draw(&world_model, config.horizon, steps, n, actor.action_dim, &device);
         let run = |parts: usize| {
-            device.seed(11);
             let mut scale = ReturnScale::default();
             let imagination = Imagination::Ahead {
                 start: start.clone(),
                 pending: pending.clone(),
                 extended_pad: Some(2),
             };
-            behavior_update(&config, nets, imagination, first_continue.clone(), &mut scale, parts)
+            behavior_update_with(
+                &config,
+                nets,
+                imagination,
+                first_continue.clone(),
+                &mut scale,
+                parts,
+                noise.clone(),
+            )
         };
         let (one, three) = (run(1), run(3));
         let close = |a: f32, b: f32| (a - b).abs() <= 1e-4 * a.abs().max(b.abs()).max(1.0);

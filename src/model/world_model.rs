@@ -388,8 +388,17 @@ impl WorldModel {
         batch: &SequenceBatch,
         parts: usize,
     ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
+        self.loss_and_gradients_with(batch, parts, &ObserveNoise::draw(self, batch))
+    }
+
+    /// [`WorldModel::loss_and_gradients`] with given draws for the latents.
+    fn loss_and_gradients_with(
+        &self,
+        batch: &SequenceBatch,
+        parts: usize,
+        noise: &ObserveNoise,
+    ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
         let b = batch.obs.dims()[0];
-        let noise = ObserveNoise::draw(self, batch);
         let device = batch.obs.device();
         let ranges = split_rows(b, parts);
         let parts = ranges.len();
@@ -513,10 +522,10 @@ mod tests {
         let device = Device::flex().autodiff();
         let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(4), &device);
         let data = batch(5, 4, 5, 2, &device);
-        let run = |parts: usize| {
-            device.seed(9);
-            model.loss_and_gradients(&data, parts)
-        };
+        // One set of draws for both: burn's random stream is shared by the
+        // tests running beside this one.
+        let noise = ObserveNoise::draw(&model, &data);
+        let run = |parts: usize| model.loss_and_gradients_with(&data, parts, &noise);
         let ((one, one_grads, one_posts), (three, three_grads, three_posts)) = (run(1), run(3));
         let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
         let close = |a: f32, b: f32| (a - b).abs() <= 1e-5 * a.abs().max(b.abs()).max(1.0);
