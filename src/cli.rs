@@ -82,7 +82,9 @@ pub struct StudyArgs {
     /// job arrays.
     #[arg(long, value_name = "I/N")]
     pub shard: Option<String>,
-    /// Runs trained at the same time (threads).
+    /// Runs trained at the same time. With more than one, each run trains
+    /// in its own process (so each is reproducible on its own) with an
+    /// equal share of the cores, unless RAYON_NUM_THREADS says otherwise.
     #[arg(long, default_value_t = 1)]
     pub jobs: usize,
     /// flex (default), ndarray, cuda or wgpu.
@@ -94,6 +96,11 @@ pub struct StudyArgs {
     /// List what would run, and what is finished, without training.
     #[arg(long)]
     pub dry_run: bool,
+    /// Internal: train the one run of --run-index as a child of a parallel
+    /// study, reporting progress as lines on standard output and stopping
+    /// when standard input closes.
+    #[arg(long, hide = true, requires = "run_index")]
+    pub child: bool,
 }
 
 #[derive(Debug, Args)]

@@ -12,6 +12,8 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::StudyArgs;
 
+mod subprocess;
+
 /// What a run's directory says about it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum RunState {
@@ -78,6 +80,9 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
         .filter(|(_, s)| **s != RunState::Finished)
         .map(|(r, _)| *r)
         .collect();
+    if args.child {
+        return subprocess::run_child(todo.first().copied(), &scenario, &args.scenario, &options, out);
+    }
     writeln!(
         out,
         "{}: {} of {total} runs selected, {} finished, {} to train",
@@ -97,14 +102,30 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
         }
         return Ok(());
     }
+    let threads = (args.jobs > 1).then(|| threads_per_run(args.jobs));
+    if let Some(threads) = threads {
+        let threads = match threads {
+            None => "RAYON_NUM_THREADS threads".to_string(),
+            Some(1) => "1 thread".to_string(),
+            Some(n) => format!("{n} threads"),
+        };
+        writeln!(
+            out,
+            "{} runs at a time, each in a process of its own with {threads}",
+            args.jobs
+        )?;
+    }
     out.flush()?;
 
     let stop = Arc::new(AtomicBool::new(false));
+    let children = subprocess::Children::default();
     let flag = stop.clone();
+    let to_close = children.clone();
     ctrlc::set_handler(move || {
         if flag.swap(true, Ordering::SeqCst) {
             std::process::exit(130);
         }
+        to_close.stop_all();
         eprintln!("\nstopping: every running run saves a checkpoint first (Ctrl-C again quits at once)");
     })
     .context("cannot install the Ctrl-C handler")?;
@@ -128,7 +149,14 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
                     let Some(run) = queue.lock().expect("not poisoned").next() else {
                         return;
                     };
-                    let result = train_run(run, &scenario, &args.scenario, &options, &bars, &stop);
+                    let bar = run_bar(&bars, run.index);
+                    let result = match threads {
+                        None => train_here(run, &scenario, &args.scenario, &options, &bar, &stop),
+                        Some(threads) => {
+                            subprocess::train_in_child(run, &args, threads, &children, &stop, &mut ChildBar(&bar))
+                        }
+                    };
+                    bar.finish_and_clear();
                     match result {
                         Ok((Outcome::Finished, line)) => {
                             finished.lock().expect("not poisoned").push(line);
@@ -158,42 +186,87 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn train_run(
-    run: &Run,
-    scenario: &scenario::Scenario,
-    path: &std::path::Path,
-    options: &TrainOptions,
-    bars: &MultiProgress,
-    stop: &AtomicBool,
-) -> anyhow::Result<(Outcome, String)> {
-    let mut trainer = match run_state(run) {
-        RunState::New => Trainer::new(run, Some(path), &scenario.name, options.clone())?,
-        _ => Trainer::resume(&run.dir, options.clone())?,
-    };
-    let meta = trainer.meta();
-    let bar = bars.add(ProgressBar::new(meta.train.env_steps));
+/// The rayon threads each of `jobs` child processes gets: an equal share of
+/// the cores, or None where the user set RAYON_NUM_THREADS (the children
+/// inherit it).
+fn threads_per_run(jobs: usize) -> Option<usize> {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return None;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    Some((cores / jobs).max(1))
+}
+
+fn run_bar(bars: &MultiProgress, index: usize) -> ProgressBar {
+    let bar = bars.add(ProgressBar::new(0));
     bar.set_style(
         ProgressStyle::with_template("  run {prefix:>4} [{bar:30}] {human_pos}/{human_len} ETA {eta} {msg}")
             .expect("a valid template")
             .progress_chars("=> "),
     );
-    bar.set_prefix(run.index.to_string());
+    bar.set_prefix(index.to_string());
+    bar
+}
+
+/// Creates or resumes the run's trainer, as its directory says.
+fn trainer_for(
+    run: &Run,
+    scenario: &scenario::Scenario,
+    path: &std::path::Path,
+    options: &TrainOptions,
+) -> anyhow::Result<Trainer> {
+    Ok(match run_state(run) {
+        RunState::New => Trainer::new(run, Some(path), &scenario.name, options.clone())?,
+        _ => Trainer::resume(&run.dir, options.clone())?,
+    })
+}
+
+/// The line a finished run leaves in the study's output.
+fn summary_line(run: &Run, summary: &delaylab::train::TrainSummary) -> String {
+    let eval = summary
+        .last_eval
+        .as_ref()
+        .map_or_else(String::new, |e| format!(", evaluation return {:.1}", e.mean_return));
+    format!(
+        "run {}: {} env steps{eval} ({})",
+        run.index,
+        summary.env_steps,
+        run.dir.display()
+    )
+}
+
+/// Trains a run on a thread of this process.
+fn train_here(
+    run: &Run,
+    scenario: &scenario::Scenario,
+    path: &std::path::Path,
+    options: &TrainOptions,
+    bar: &ProgressBar,
+    stop: &AtomicBool,
+) -> anyhow::Result<(Outcome, String)> {
+    let mut trainer = trainer_for(run, scenario, path, options)?;
+    let meta = trainer.meta();
+    bar.set_length(meta.train.env_steps);
     bar.set_position(meta.env_steps);
     let mut observer = RunBar { bar: bar.clone() };
     let summary = trainer.run(&mut observer, stop)?;
-    bar.finish_and_clear();
-    let eval = summary
-        .last_eval
-        .map_or_else(String::new, |e| format!(", evaluation return {:.1}", e.mean_return));
-    Ok((
-        summary.outcome,
-        format!(
-            "run {}: {} env steps{eval} ({})",
-            run.index,
-            summary.env_steps,
-            run.dir.display()
-        ),
-    ))
+    Ok((summary.outcome, summary_line(run, &summary)))
+}
+
+/// A run's progress bar, fed by the lines of its child process.
+struct ChildBar<'a>(&'a ProgressBar);
+
+impl subprocess::ChildObserver for ChildBar<'_> {
+    fn progress(&mut self, env_steps: u64, total: u64) {
+        self.0.set_length(total);
+        self.0.set_position(env_steps);
+    }
+    fn evaluated(&mut self, mean_return: f64) {
+        self.0.set_message(format!("eval {mean_return:.1}"));
+    }
+    fn note(&mut self, text: &str) {
+        self.0.println(format!("note: {text}"));
+    }
 }
 
 struct RunBar {
