@@ -10,10 +10,17 @@ fn delaylab() -> Command {
 }
 
 fn stdout_of(args: &[&str]) -> String {
-    let output = delaylab().args(args).output().unwrap();
+    stdout_of_command(delaylab().args(args))
+}
+
+/// Runs `command` (delaylab with its arguments, environment, input) and
+/// expects success; returns stdout.
+fn stdout_of_command(command: &mut Command) -> String {
+    let output = command.output().unwrap();
     assert!(
         output.status.success(),
-        "delaylab {args:?} failed: {}",
+        "{command:?} failed: {}{}",
+        String::from_utf8_lossy(&output.stdout),
         String::from_utf8_lossy(&output.stderr)
     );
     String::from_utf8(output.stdout).unwrap()
@@ -748,16 +755,10 @@ fn a_run_trained_beside_another_is_the_run_trained_alone() {
     // have their own, or they interleave their draws.
     let tmp = tempfile::tempdir().unwrap();
     let together = two_run_study(tmp.path(), "together", 200);
-    let output = delaylab()
-        .args(["study", together.to_str().unwrap(), "--jobs", "2", "--no-replay"])
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{out}{}",
-        String::from_utf8_lossy(&output.stderr)
+    let out = stdout_of_command(
+        delaylab()
+            .args(["study", together.to_str().unwrap(), "--jobs", "2", "--no-replay"])
+            .env("RAYON_NUM_THREADS", "1"),
     );
     assert!(
         out.contains("2 runs at a time, each in a process of its own with RAYON_NUM_THREADS threads"),
@@ -766,12 +767,11 @@ fn a_run_trained_beside_another_is_the_run_trained_alone() {
     assert_eq!(out.matches("200 env steps").count(), 2, "{out}");
 
     let alone = two_run_study(tmp.path(), "alone", 200);
-    let output = delaylab()
-        .args(["study", alone.to_str().unwrap(), "--run-index", "1", "--no-replay"])
-        .env("RAYON_NUM_THREADS", "1")
-        .output()
-        .unwrap();
-    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    stdout_of_command(
+        delaylab()
+            .args(["study", alone.to_str().unwrap(), "--run-index", "1", "--no-replay"])
+            .env("RAYON_NUM_THREADS", "1"),
+    );
 
     let beside = metrics_without_timing(&only_run_dir(&tmp.path().join("together"), "0001-"));
     let single = metrics_without_timing(&only_run_dir(&tmp.path().join("alone"), "0001-"));
@@ -786,16 +786,10 @@ fn a_study_child_stops_with_a_checkpoint_when_its_input_closes() {
     let study = two_run_study(tmp.path(), "long", 1_000_000);
     let study = study.to_str().unwrap();
     // An empty standard input closes at once, as the parent's does on Ctrl-C.
-    let output = delaylab()
-        .args(["study", study, "--run-index", "0", "--child", "--no-replay"])
-        .write_stdin("")
-        .output()
-        .unwrap();
-    let out = String::from_utf8_lossy(&output.stdout);
-    assert!(
-        output.status.success(),
-        "{out}{}",
-        String::from_utf8_lossy(&output.stderr)
+    let out = stdout_of_command(
+        delaylab()
+            .args(["study", study, "--run-index", "0", "--child", "--no-replay"])
+            .write_stdin(""),
     );
     assert_eq!(out.lines().last(), Some("stopped"), "{out}");
     assert!(

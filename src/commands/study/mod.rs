@@ -102,19 +102,22 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let threads = (args.jobs > 1).then(|| threads_per_run(args.jobs));
-    if let Some(threads) = threads {
-        let threads = match threads {
+    let placement = if args.jobs > 1 {
+        let threads = threads_per_run(args.jobs);
+        let described = match threads {
             None => "RAYON_NUM_THREADS threads".to_string(),
             Some(1) => "1 thread".to_string(),
             Some(n) => format!("{n} threads"),
         };
         writeln!(
             out,
-            "{} runs at a time, each in a process of its own with {threads}",
+            "{} runs at a time, each in a process of its own with {described}",
             args.jobs
         )?;
-    }
+        Placement::Children { threads }
+    } else {
+        Placement::HereOnly
+    };
     out.flush()?;
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -150,9 +153,9 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
                         return;
                     };
                     let bar = run_bar(&bars, run.index);
-                    let result = match threads {
-                        None => train_here(run, &scenario, &args.scenario, &options, &bar, &stop),
-                        Some(threads) => {
+                    let result = match placement {
+                        Placement::HereOnly => train_here(run, &scenario, &args.scenario, &options, &bar, &stop),
+                        Placement::Children { threads } => {
                             subprocess::train_in_child(run, &args, threads, &children, &stop, &mut ChildBar(&bar))
                         }
                     };
@@ -184,6 +187,16 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
         anyhow::bail!("{} runs failed:\n{}", failures.len(), failures.join("\n"));
     }
     Ok(())
+}
+
+/// Where a study's runs train.
+#[derive(Clone, Copy)]
+enum Placement {
+    /// One at a time on this process: nothing shares its random stream.
+    HereOnly,
+    /// Each in a child process with `threads` rayon threads (None: as
+    /// RAYON_NUM_THREADS says).
+    Children { threads: Option<usize> },
 }
 
 /// The rayon threads each of `jobs` child processes gets: an equal share of
