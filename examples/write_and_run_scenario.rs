@@ -13,10 +13,10 @@
 
 use std::sync::atomic::AtomicBool;
 
+use delaylab::agent::policy::ActMode;
 use delaylab::delay::DelaySpec;
 use delaylab::eval::{EvalRequest, evaluate_checkpoint};
 use delaylab::model::device::DeviceKind;
-use delaylab::scenario::EvalMode;
 use delaylab::train::{TrainEvent, TrainObserver, TrainOptions, Trainer};
 
 /// Prints evaluations as they come.
@@ -84,7 +84,7 @@ Train(
             strategy: None,
             observability: None,
             episodes: 5,
-            mode: EvalMode::Mean,
+            mode: ActMode::Mean,
             seed: 0,
             device: DeviceKind::Flex,
         };

@@ -395,7 +395,7 @@ pub fn act_latency(
         };
         let views = vec![view; batch];
         let start = Instant::now();
-        std::hint::black_box(policy.act(&views, crate::scenario::EvalMode::Sample));
+        std::hint::black_box(policy.act(&views, crate::agent::policy::ActMode::Sample));
         if t >= 5 {
             times.push(start.elapsed().as_secs_f64());
         }

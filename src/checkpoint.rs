@@ -18,7 +18,7 @@ use burn::store::ModuleRecord;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Agent, AgentNets};
+use crate::agent::{Agent, AgentNets, Shape};
 use crate::delay::{DelaySpec, Observability};
 use crate::model::ModelConfig;
 use crate::model::dist::ReturnScale;
@@ -74,6 +74,25 @@ pub struct CheckpointMeta {
     pub has_replay: bool,
     /// Training time so far, over all sessions of the run.
     pub wall_seconds: f64,
+}
+
+impl CheckpointMeta {
+    /// What the networks are built for.
+    pub fn shape(&self) -> Shape {
+        Shape {
+            obs_dim: self.obs_dim,
+            frame: self.frame,
+            action_dim: self.action_dim,
+            strategy: self.strategy,
+            max_delay: self.train.max_delay,
+        }
+    }
+
+    /// The delay a strategy that imagines ahead imagines ahead by: the
+    /// training delay's largest value.
+    pub fn imagination_delay(&self) -> usize {
+        self.train_delay.max_delay()
+    }
 }
 
 /// One evaluation's summary.
@@ -219,11 +238,11 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
 pub fn load_agent(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Agent, CheckpointError> {
     let dir = resolve(dir)?;
     let nets = load_nets(&dir, meta, device)?;
-    let shape = crate::train::shape(meta);
+    let shape = meta.shape();
     let mut agent = Agent::from_parts(
         meta.model.clone(),
         shape,
-        crate::train::train_delay(meta),
+        meta.imagination_delay(),
         nets,
         meta.seed,
         device,
@@ -251,7 +270,7 @@ pub fn load_nets(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<A
     let dir = resolve(dir)?;
     let path = dir.join(MODEL_FILE);
     let record = ModuleRecord::load(&path).map_err(|e| record_error(&path, e))?;
-    AgentNets::new(&meta.model, crate::train::shape(meta), meta.seed, device)
+    AgentNets::new(&meta.model, meta.shape(), meta.seed, device)
         .try_load_record(record)
         .map_err(|e| {
             record_error(

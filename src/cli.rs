@@ -145,11 +145,11 @@ pub enum ActModeArg {
     Mean,
 }
 
-impl From<ActModeArg> for delaylab::scenario::EvalMode {
+impl From<ActModeArg> for delaylab::agent::policy::ActMode {
     fn from(mode: ActModeArg) -> Self {
         match mode {
-            ActModeArg::Sample => delaylab::scenario::EvalMode::Sample,
-            ActModeArg::Mean => delaylab::scenario::EvalMode::Mean,
+            ActModeArg::Sample => delaylab::agent::policy::ActMode::Sample,
+            ActModeArg::Mean => delaylab::agent::policy::ActMode::Mean,
         }
     }
 }

@@ -5,7 +5,7 @@
 use std::fmt;
 use std::path::PathBuf;
 
-use crate::scenario::EvalMode;
+use crate::agent::policy::ActMode;
 use crate::strategy::Strategy;
 
 /// Every command with a one-line description, for `help` and completion.
@@ -54,7 +54,7 @@ pub enum Command {
     Load(PathBuf),
     Delay(usize),
     Strategy(Strategy),
-    Mode(EvalMode),
+    Mode(ActMode),
     Reset(Option<u64>),
     Step(usize),
     Run(usize),
@@ -175,8 +175,8 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
         "mode" => {
             arity(1, 1)?;
             Command::Mode(match args[0] {
-                "sample" => EvalMode::Sample,
-                "mean" => EvalMode::Mean,
+                "sample" => ActMode::Sample,
+                "mean" => ActMode::Mean,
                 other => return Err(error(format!("mode: `{other}`: expected sample or mean"))),
             })
         }
@@ -275,7 +275,7 @@ mod tests {
         );
         assert_eq!(parse("step").unwrap(), Some(Command::Step(1)));
         assert_eq!(parse("step 20").unwrap(), Some(Command::Step(20)));
-        assert_eq!(parse("mode mean").unwrap(), Some(Command::Mode(EvalMode::Mean)));
+        assert_eq!(parse("mode mean").unwrap(), Some(Command::Mode(ActMode::Mean)));
         assert_eq!(parse("reset 3").unwrap(), Some(Command::Reset(Some(3))));
         assert_eq!(parse("load runs/x").unwrap(), Some(Command::Load("runs/x".into())));
         assert_eq!(

@@ -1,237 +1,10 @@
-//! Episodes played by a batch of environments at once: one policy call per
-//! step for all of them, the environments stepped in parallel on threads.
-//! Training collects its experience through [`step_all`]; evaluation plays
-//! whole episodes with [`run_episodes`].
+//! Evaluating a checkpoint: any delay, any strategy its networks allow,
+//! episodes in parallel ([`evaluate_checkpoint`]).
 
-use rand::RngExt;
-use rayon::prelude::*;
-
-use crate::agent::behavior::{to_agent_action, to_env_action};
-use crate::agent::policy::{ActMode, Policy, View};
-use crate::delay::{DelayError, DelayedEnv, DelayedStep};
-use crate::env::{ActionSpace, Env, EnvSpec, TaskRng};
+use crate::agent::policy::{ActMode, Policy};
+use crate::delay::DelayError;
+use crate::episode::{Chooser, mean_std, run_episodes};
 use crate::strategy::Strategy;
-
-/// The environments an agent acts in.
-pub type AgentEnv = DelayedEnv<Box<dyn Env>>;
-
-/// Who chooses the actions.
-pub enum Chooser<'a> {
-    Policy {
-        policy: &'a mut Policy,
-        mode: ActMode,
-    },
-    /// Uniformly random actions (the random-policy baseline).
-    Random {
-        rng: &'a mut TaskRng,
-    },
-}
-
-/// The bounds of a continuous action space; `None` for a discrete one,
-/// which the agent does not handle yet.
-pub fn action_bounds(spec: &EnvSpec) -> Option<(&[f64], &[f64])> {
-    match &spec.action {
-        ActionSpace::Continuous { low, high } => Some((low, high)),
-        ActionSpace::Discrete { .. } => None,
-    }
-}
-
-/// Buffers for one batch of environments: what each shows the agent, and
-/// the actions taken (in the agent's [-1, 1] space).
-pub struct Inputs {
-    pub views: Vec<View>,
-    pub actions: Vec<f32>,
-}
-
-impl Inputs {
-    /// Buffers for `envs` environments whose agent reads `input_dim`
-    /// numbers ([`crate::agent::Shape::input_dim`]).
-    pub fn new(envs: usize, input_dim: usize, action_dim: usize) -> Self {
-        Self {
-            views: vec![
-                View {
-                    obs: vec![0.0; input_dim],
-                    previous: vec![0.0; action_dim],
-                    ..View::default()
-                };
-                envs
-            ],
-            actions: vec![0.0; envs * action_dim],
-        }
-    }
-}
-
-/// What `env` shows the agent now, written into `view`.
-pub fn view_of(env: &AgentEnv, low: &[f64], high: &[f64], view: &mut View) {
-    env.write_input(&mut view.obs);
-    view.obs_time = env.obs_time();
-    view.episode_start = env.time() == 0;
-    let history = env.history();
-    let adim = low.len();
-    view.previous.resize(adim, 0.0);
-    if view.obs_time == 0 {
-        view.previous.fill(0.0);
-    } else {
-        to_agent_action(history.previous, low, high, &mut view.previous);
-    }
-    view.pending.resize(history.pending.len(), 0.0);
-    for (out, action) in view
-        .pending
-        .chunks_mut(adim.max(1))
-        .zip(history.pending.chunks(adim.max(1)))
-    {
-        to_agent_action(action, low, high, out);
-    }
-}
-
-/// Chooses one action per environment and takes it, stepping the
-/// environments in parallel. `active[i]` false leaves environment i alone
-/// (the policy sees an empty episode start and its result is `None`).
-/// Actions are in the agent's [-1, 1] space in `inputs.actions` afterwards.
-pub fn step_all(
-    envs: &mut [AgentEnv],
-    active: &[bool],
-    chooser: &mut Chooser<'_>,
-    inputs: &mut Inputs,
-) -> Result<Vec<Option<DelayedStep>>, DelayError> {
-    let Some(first) = envs.first() else {
-        return Ok(Vec::new());
-    };
-    let spec = first.spec().clone();
-    let (low, high) = action_bounds(&spec).expect("the trainer refuses discrete action spaces");
-    let action_dim = spec.action_dim();
-    for (i, env) in envs.iter().enumerate() {
-        let view = &mut inputs.views[i];
-        if active[i] {
-            view_of(env, low, high, view);
-        } else {
-            view.obs.fill(0.0);
-            view.previous.fill(0.0);
-            view.pending.clear();
-            view.obs_time = 0;
-            view.episode_start = true;
-        }
-    }
-    match chooser {
-        Chooser::Policy { policy, mode } => {
-            inputs.actions = policy.act(&inputs.views, *mode);
-        }
-        Chooser::Random { rng } => {
-            for a in &mut inputs.actions {
-                *a = rng.random_range(-1.0..=1.0);
-            }
-        }
-    }
-    envs.par_iter_mut()
-        .zip(inputs.actions.par_chunks(action_dim))
-        .zip(active.par_iter())
-        .map(|((env, action), &active)| {
-            if active {
-                env.step(&to_env_action(action, low, high)).map(Some)
-            } else {
-                Ok(None)
-            }
-        })
-        .collect()
-}
-
-/// What one episode returned.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Episode {
-    /// The undelayed return: the sum of the rewards the agent was paid.
-    pub total_reward: f64,
-    pub length: usize,
-}
-
-/// Plays one episode in each environment, reset with `seeds[i]`, all at
-/// once, and returns them in order.
-pub fn run_episodes(
-    envs: &mut [AgentEnv],
-    seeds: &[u64],
-    mut chooser: Chooser<'_>,
-) -> Result<Vec<Episode>, DelayError> {
-    assert_eq!(envs.len(), seeds.len(), "one seed per environment");
-    let Some(first) = envs.first() else {
-        return Ok(Vec::new());
-    };
-    let (input_dim, action_dim) = (first.spec().input_dim(), first.spec().action_dim());
-    let mut inputs = Inputs::new(envs.len(), input_dim, action_dim);
-    for (env, &seed) in envs.iter_mut().zip(seeds) {
-        env.reset(Some(seed));
-    }
-    let mut episodes = vec![
-        Episode {
-            total_reward: 0.0,
-            length: 0
-        };
-        envs.len()
-    ];
-    let mut active = vec![true; envs.len()];
-    while active.iter().any(|&a| a) {
-        let steps = step_all(envs, &active, &mut chooser, &mut inputs)?;
-        for (i, step) in steps.into_iter().enumerate() {
-            if let Some(step) = step {
-                episodes[i].total_reward += step.reward;
-                episodes[i].length += 1;
-                if envs[i].is_over() {
-                    active[i] = false;
-                }
-            }
-        }
-    }
-    Ok(episodes)
-}
-
-/// Mean and (population) standard deviation.
-pub fn mean_std(values: &[f64]) -> (f64, f64) {
-    if values.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let n = values.len() as f64;
-    let mean = values.iter().sum::<f64>() / n;
-    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
-    (mean, var.sqrt())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::delay::{DelaySpec, Observability, agent_env};
-    use rand::SeedableRng;
-
-    fn pendulums(n: usize) -> Vec<AgentEnv> {
-        (0..n)
-            .map(|_| {
-                agent_env(
-                    "toy/pendulum",
-                    Default::default(),
-                    1,
-                    &Observability::Full,
-                    None,
-                    &DelaySpec::Constant(0),
-                    0,
-                )
-                .unwrap()
-            })
-            .collect()
-    }
-
-    #[test]
-    fn random_episodes_are_whole_and_repeat_with_their_seeds() {
-        let mut envs = pendulums(3);
-        let mut rng = TaskRng::seed_from_u64(1);
-        let a = run_episodes(&mut envs, &[1, 2, 3], Chooser::Random { rng: &mut rng }).unwrap();
-        assert!(a.iter().all(|e| e.length == 200 && e.total_reward < 0.0), "{a:?}");
-        let mut rng = TaskRng::seed_from_u64(1);
-        let b = run_episodes(&mut envs, &[1, 2, 3], Chooser::Random { rng: &mut rng }).unwrap();
-        assert_eq!(a, b);
-    }
-
-    #[test]
-    fn mean_and_std_by_hand() {
-        assert_eq!(mean_std(&[1.0, 3.0]), (2.0, 1.0));
-    }
-}
 
 /// Why a checkpoint could not be evaluated.
 #[derive(Debug, thiserror::Error)]
@@ -246,27 +19,6 @@ pub enum EvalError {
     Device(#[from] crate::model::device::DeviceError),
     #[error("{0}")]
     Unavailable(String),
-}
-
-/// Whether a checkpoint's networks can act with `strategy`, and why not.
-/// Extended needs an actor that reads pending actions; the other three
-/// share the ordinary actor's shape (a Latent or Agnostic actor can act
-/// as Memoryless, though it was not trained to).
-pub fn strategy_available(trained: Strategy, wanted: Strategy) -> Result<(), String> {
-    let extended = |s: Strategy| s == Strategy::Extended;
-    if extended(trained) == extended(wanted) {
-        Ok(())
-    } else if extended(wanted) {
-        Err(format!(
-            "the checkpoint was trained with {}: it has no Extended actor (which reads the pending actions)",
-            trained.name()
-        ))
-    } else {
-        Err(format!(
-            "the checkpoint was trained with Extended: its actor reads the pending actions, so it cannot act as {}",
-            wanted.name()
-        ))
-    }
 }
 
 /// What to evaluate a checkpoint with.
@@ -312,7 +64,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
     use crate::scenario::{delay_label, observability_label};
     let meta = checkpoint::read_meta(dir)?;
     let strategy = request.strategy.unwrap_or(meta.strategy);
-    strategy_available(meta.strategy, strategy).map_err(EvalError::Unavailable)?;
+    meta.strategy.can_act_as(strategy).map_err(EvalError::Unavailable)?;
     let observability = request
         .observability
         .clone()
@@ -342,7 +94,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         checkpoint::check(dir, &meta, &expected)?;
     }
     device.seed(crate::env::stream_seed(request.seed, 0x0000_e7a1));
-    let shape = crate::train::shape(&meta);
+    let shape = meta.shape();
     let mut policy = Policy::new(&nets, shape, strategy, &device, request.episodes);
     let seeds: Vec<u64> = (0..request.episodes as u64)
         .map(|j| crate::env::stream_seed(request.seed, j))
@@ -357,13 +109,9 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
     )?;
     let returns: Vec<f64> = episodes.iter().map(|e| e.total_reward).collect();
     let (mean_return, std_return) = mean_std(&returns);
-    // Agnostic is evaluated under delay by design; Extended handles delays
-    // up to its maximum; Latent and Memoryless trained for one delay.
-    let outside_training = match meta.strategy {
-        Strategy::Agnostic => false,
-        Strategy::Extended => request.delay.max_delay() > meta.train.max_delay,
-        Strategy::Latent | Strategy::Memoryless => request.delay != meta.train_delay,
-    };
+    let outside_training = meta
+        .strategy
+        .outside_training(&meta.train_delay, meta.train.max_delay, &request.delay);
     Ok(EvalResult {
         checkpoint: dir.to_path_buf(),
         task: meta.task.clone(),

@@ -10,6 +10,7 @@ pub mod checkpoint;
 pub mod command;
 pub mod delay;
 pub mod env;
+pub mod episode;
 pub mod eval;
 pub mod input;
 pub mod model;

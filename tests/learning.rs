@@ -7,7 +7,7 @@ use std::sync::atomic::AtomicBool;
 
 use delaylab::delay::{DelaySpec, Observability, agent_env};
 use delaylab::env::TaskRng;
-use delaylab::eval::{Chooser, mean_std, run_episodes};
+use delaylab::episode::{Chooser, mean_std, run_episodes};
 use delaylab::scenario;
 use delaylab::train::{Quiet, TrainOptions, Trainer};
 use rand::SeedableRng;

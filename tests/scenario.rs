@@ -2,18 +2,17 @@
 //! expected message and place, arbitrary text (never a panic), and the
 //! `delaylab scenario` commands.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
+use common::{delaylab, repo};
+
 use delaylab::delay::{DelaySpec, Observability};
 use delaylab::scenario::{self, Job, Obs, Scenario, ScenarioKind, TrainJob};
 use delaylab::strategy::Strategy;
 use proptest::prelude::*;
 use serde_json::Value;
-
-fn repo(path: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
-}
 
 fn load(path: &str) -> Scenario {
     scenario::load(&repo(path)).unwrap_or_else(|e| panic!("{path}: {e}"))
@@ -409,10 +408,6 @@ proptest! {
         }
         parse_any(&text);
     }
-}
-
-fn delaylab() -> Command {
-    Command::cargo_bin("delaylab").unwrap()
 }
 
 #[test]

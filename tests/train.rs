@@ -1,8 +1,12 @@
 //! The training loop end to end on the pendulum with a very small model:
 //! run directories, metrics, checkpoints, stopping, resuming, refusals.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
+
+use common::{ScenarioText, repo};
 
 use delaylab::checkpoint::{self, Expected};
 use delaylab::scenario;
@@ -13,11 +17,14 @@ pub const SMALL_MODEL: &str = "(preset: \"tiny\", deter: 32, units: 32, layers: 
                                encoder_units: 16, encoder_layers: 1, horizon: 5, imagination_starts: 32)";
 
 fn scenario_in(dir: &Path, train: &str, eval: &str) -> scenario::Scenario {
-    let text = format!(
-        "Train(name: \"t\", task: \"toy/pendulum\", strategy: Agnostic, seed: 3, model: {SMALL_MODEL}, \
-         train: ({train}), eval: ({eval}), out_dir: {:?})",
-        dir.display().to_string()
-    );
+    let text = ScenarioText::train("t")
+        .set("strategy", "Agnostic")
+        .set("seed", "3")
+        .set("model", SMALL_MODEL)
+        .set("train", &format!("({train})"))
+        .set("eval", &format!("({eval})"))
+        .out_dir(dir)
+        .text();
     scenario::parse(&text, &dir.join("t.ron")).unwrap_or_else(|e| panic!("{e}"))
 }
 
@@ -166,10 +173,10 @@ fn unsupported_runs_are_refused_with_the_reason() {
 
 #[test]
 fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
+    use delaylab::agent::policy::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
     use delaylab::model::device::DeviceKind;
-    use delaylab::scenario::EvalMode;
     use delaylab::strategy::Strategy;
 
     let tmp = tempfile::tempdir().unwrap();
@@ -201,7 +208,7 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
                 strategy: None,
                 observability: None,
                 episodes: 2,
-                mode: EvalMode::Sample,
+                mode: ActMode::Sample,
                 seed: 9,
                 device: DeviceKind::Flex,
             };
@@ -225,11 +232,11 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
 /// evaluates under delay. Skips, saying why, where nothing renders.
 #[test]
 fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
+    use delaylab::agent::policy::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::env::FrameShape;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
     use delaylab::model::device::DeviceKind;
-    use delaylab::scenario::EvalMode;
     use delaylab::strategy::Strategy;
 
     if let Err(why) = delaylab::env::pixels::availability() {
@@ -261,7 +268,7 @@ fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
             strategy: None,
             observability: None,
             episodes: 1,
-            mode: EvalMode::Mean,
+            mode: ActMode::Mean,
             seed: 9,
             device: DeviceKind::Flex,
         };
@@ -275,10 +282,10 @@ fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
 
 #[test]
 fn the_shipped_checkpoints_load_and_act() {
+    use delaylab::agent::policy::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
     use delaylab::model::device::DeviceKind;
-    use delaylab::scenario::EvalMode;
 
     // Each is better than random actions (cartpole about 300, the
     // pendulum about -1200).
@@ -286,17 +293,17 @@ fn the_shipped_checkpoints_load_and_act() {
         ("cartpole-balance", "dmc/cartpole-balance", 350.0),
         ("pendulum", "toy/pendulum", -700.0),
     ] {
-        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("checkpoints/{name}/checkpoint"));
+        let dir = repo(&format!("checkpoints/{name}/checkpoint"));
         let meta = checkpoint::read_meta(&dir).unwrap();
         assert_eq!(meta.task, task);
-        let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join(meta.scenario.as_ref().unwrap());
+        let scenario = repo("").join(meta.scenario.as_ref().unwrap());
         assert!(scenario.is_file(), "made by {}", scenario.display());
         let request = EvalRequest {
             delay: DelaySpec::Constant(2),
             strategy: None,
             observability: None,
             episodes: 2,
-            mode: EvalMode::Mean,
+            mode: ActMode::Mean,
             seed: 0,
             device: DeviceKind::Flex,
         };

@@ -7,7 +7,11 @@
 //! their numbers repeat on the same kind of machine. A change of CPU may
 //! move a rounded digit; `cargo insta review` shows what moved.
 
+mod common;
+
 use std::path::{Path, PathBuf};
+
+use common::repo;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
 
@@ -23,10 +27,6 @@ use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 /// so that each episode's samples come from its own seed.
 static SERIAL: Mutex<()> = Mutex::new(());
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
 /// A `checkpoints` folder holding only the shipped cartpole checkpoint
 /// (linked), so that the screens do not change when checkpoints/ gains
 /// others.
@@ -36,7 +36,7 @@ fn checkpoint_root() -> PathBuf {
         let dir = tempfile::tempdir().unwrap();
         std::fs::create_dir(dir.path().join("checkpoints")).unwrap();
         std::os::unix::fs::symlink(
-            repo().join("checkpoints/cartpole-balance"),
+            repo("checkpoints/cartpole-balance"),
             dir.path().join("checkpoints/cartpole-balance"),
         )
         .unwrap();
@@ -59,7 +59,7 @@ fn app_with(scenarios: &Path) -> App {
 }
 
 fn app() -> App {
-    app_with(&repo().join("scenarios"))
+    app_with(&repo("scenarios"))
 }
 
 fn press(app: &mut App, keys: &str) {
@@ -81,7 +81,7 @@ fn render(app: &App, width: u16, height: u16) -> String {
     terminal
         .backend()
         .to_string()
-        .replace(&repo().display().to_string(), "<repo>")
+        .replace(&repo("").display().to_string(), "<repo>")
 }
 
 fn load_cartpole(app: &mut App) {

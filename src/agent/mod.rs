@@ -7,28 +7,30 @@
 //! it was (the last good state) and names what went wrong.
 
 pub mod behavior;
+pub mod imagine;
+pub mod nets;
 pub mod policy;
 pub mod probe;
+mod starts;
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, ModuleOptimizer};
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
-use rand::seq::index;
 use serde::Serialize;
 
 use crate::env::{FrameShape, TaskRng, stream_seed};
-
-/// The sub-stream of the run's seed that picks imagination starts.
-const IMAGINATION_STREAM: u64 = 7;
 use crate::model::ModelConfig;
 use crate::model::dist::ReturnScale;
 use crate::model::optim::{clip_global_norm, ema_update};
-use crate::model::rssm::LatentState;
 use crate::model::world_model::{SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::Strategy;
-use behavior::{Actor, BehaviorNets, Critic, Imagination, behavior_update};
+use behavior::{BehaviorNets, behavior_update};
+use nets::{Actor, ActorInput, Critic};
+
+/// The sub-stream of the run's seed that picks imagination starts.
+const IMAGINATION_STREAM: u64 = 7;
 
 /// All the agent's networks: what a checkpoint's model file holds.
 #[derive(Module, Debug)]
@@ -59,12 +61,16 @@ impl Shape {
         self.obs_dim + self.frame.map_or(0, |f| f.len())
     }
 
-    /// The pending actions the actor reads: max_delay x action_dim for
-    /// Extended, none for the others.
+    /// The pending actions the actor reads: max_delay x action_dim for a
+    /// strategy whose actor reads them, none for the others.
     pub fn actor_action_inputs(&self) -> usize {
-        match self.strategy {
-            Strategy::Extended => self.max_delay * self.action_dim,
-            _ => 0,
+        self.strategy.actor_action_inputs(self.max_delay, self.action_dim)
+    }
+
+    /// What the actor's network reads besides the latent.
+    pub fn actor_input(&self) -> ActorInput {
+        ActorInput {
+            pending_width: self.actor_action_inputs(),
         }
     }
 }
@@ -353,97 +359,6 @@ impl Agent {
         self.updates = update;
         Ok(metrics)
     }
-
-    /// Where imagination starts, by strategy, and 1 - is_terminal of each
-    /// start. The starts are the posteriors of the batch (time-major,
-    /// detached), all or `imagination_starts` of them at random:
-    /// - Agnostic: from the posteriors.
-    /// - Latent: from each posterior rolled forward through the prior with
-    ///   the actions executed while its observation was under way (as many
-    ///   as its own delay), as Latent acts.
-    /// - Extended and Memoryless: from the posteriors with the first
-    ///   `train_delay` executed actions as the pending ones.
-    fn imagination(&mut self, posts: &[LatentState], data: &SequenceBatch, batch: &Batch) -> (Imagination, Tensor<1>) {
-        let cat = |part: fn(&LatentState) -> Tensor<2>| Tensor::cat(posts.iter().map(part).collect(), 0);
-        let cat3 = Tensor::cat(posts.iter().map(|p| p.probs.clone()).collect(), 0);
-        let mut start = LatentState {
-            deter: cat(|p| p.deter.clone()),
-            stoch: cat(|p| p.stoch.clone()),
-            probs: cat3,
-        }
-        .detach();
-        let [b, t] = data.is_terminal.dims();
-        let n = b * t;
-        // Time-major, as the states: row s * B + i is step s of sequence i.
-        let time_major = |values: &[f32], width: usize| -> Tensor<2> {
-            let mut out = Vec::with_capacity(values.len());
-            for step in 0..t {
-                for seq in 0..b {
-                    let at = (seq * t + step) * width;
-                    out.extend_from_slice(&values[at..at + width]);
-                }
-            }
-            Tensor::from_data(TensorData::new(out, [n, width]), &self.device)
-        };
-        let mut continues = data
-            .is_terminal
-            .clone()
-            .swap_dims(0, 1)
-            .reshape([n])
-            .neg()
-            .add_scalar(1.0)
-            .detach();
-        let action_dim = self.shape.action_dim;
-        let next_width = batch.max_delay * action_dim;
-        let needs_actions = self.shape.strategy != Strategy::Agnostic && batch.max_delay > 0;
-        let mut pending = needs_actions.then(|| time_major(&batch.action_next, next_width));
-        let mut delays = (self.shape.strategy == Strategy::Latent).then(|| {
-            let delays: Vec<f32> = batch.delay.iter().map(|&d| d as f32).collect();
-            time_major(&delays, 1)
-        });
-        if let Some(k) = self.config.imagination_starts.filter(|&k| k < n) {
-            let picked: Vec<i64> = index::sample(&mut self.rng, n, k)
-                .into_iter()
-                .map(|i| i as i64)
-                .collect();
-            let rows = Tensor::<1, Int>::from_data(TensorData::new(picked, [k]), &self.device);
-            start = LatentState {
-                deter: start.deter.select(0, rows.clone()),
-                stoch: start.stoch.select(0, rows.clone()),
-                probs: start.probs.select(0, rows.clone()),
-            };
-            continues = continues.select(0, rows.clone());
-            pending = pending.map(|p| p.select(0, rows.clone()));
-            delays = delays.map(|d| d.select(0, rows));
-        }
-        let split = |pending: Tensor<2>, d: usize| -> Vec<Tensor<2>> {
-            let rows = pending.dims()[0];
-            (0..d)
-                .map(|i| pending.clone().slice([0..rows, i * action_dim..(i + 1) * action_dim]))
-                .collect()
-        };
-        let imagination = match (self.shape.strategy, pending, delays) {
-            (Strategy::Latent, Some(pending), Some(delays)) => {
-                let world_model = self.nets.world_model.clone().no_grad();
-                let longest = batch.delay.iter().copied().max().unwrap_or(0) as usize;
-                let mut state = start;
-                for (i, action) in split(pending, longest).into_iter().enumerate() {
-                    let next = world_model.rssm.img_step(&state, action);
-                    // Rows whose own delay is longer than i take the step.
-                    let mask = delays.clone().greater_elem(i as f32).float();
-                    state = state.blend(&next, &mask);
-                }
-                Imagination::From(state.detach())
-            }
-            (Strategy::Extended | Strategy::Memoryless, Some(pending), _) => Imagination::Ahead {
-                start,
-                pending: split(pending, self.train_delay.min(batch.max_delay)),
-                extended_pad: (self.shape.strategy == Strategy::Extended).then_some(next_width),
-            },
-            _ => Imagination::From(start),
-        };
-        (imagination, continues)
-    }
 }
 
 #[cfg(test)]
@@ -452,7 +367,7 @@ mod tests {
     use crate::delay::Transition;
     use crate::replay::{Replay, ReplayConfig};
 
-    fn shape(strategy: Strategy, max_delay: usize) -> Shape {
+    pub(super) fn shape(strategy: Strategy, max_delay: usize) -> Shape {
         Shape {
             obs_dim: 3,
             frame: None,
@@ -464,7 +379,7 @@ mod tests {
 
     /// One episode of `steps` steps with the actions executed after each
     /// step as its `action_next` (delay `max_delay` for every step).
-    fn replay_with_episode(obs_dim: usize, action_dim: usize, steps: usize, max_delay: usize) -> Replay {
+    pub(super) fn replay_with_episode(obs_dim: usize, action_dim: usize, steps: usize, max_delay: usize) -> Replay {
         let mut replay = Replay::new(
             ReplayConfig {
                 capacity: 1000,
@@ -537,50 +452,6 @@ mod tests {
                 .zip(old.iter().zip(&new))
             {
                 assert_ne!(old, new, "{strategy:?}: the {name} did not change");
-            }
-        }
-    }
-
-    #[test]
-    fn latent_starts_are_the_posteriors_rolled_through_the_executed_actions() {
-        let device = Device::flex().autodiff();
-        let config = ModelConfig::for_tests();
-        let mut agent = Agent::new(config, shape(Strategy::Latent, 1), 1, 1, &device);
-        let mut replay = replay_with_episode(3, 2, 20, 1);
-        let batch = replay.sample(2, 5).unwrap();
-        let data = agent.sequence_batch(&batch);
-        let (_, posts) = agent.nets.world_model.loss(&data);
-        let (imagination, _) = agent.imagination(&posts, &data, &batch);
-        let Imagination::From(start) = imagination else {
-            panic!("Latent imagines from rolled states")
-        };
-        // Row s * B + i is step s of sequence i; one prior step with a_k.
-        let (b, t) = (2, 5);
-        for (step, post) in posts.iter().enumerate().take(t) {
-            for seq in 0..b {
-                let row = step * b + seq;
-                let one = |x: &Tensor<2>| x.clone().slice([seq..seq + 1, 0..x.dims()[1]]);
-                let previous = LatentState {
-                    deter: one(&post.deter),
-                    stoch: one(&post.stoch),
-                    probs: post
-                        .probs
-                        .clone()
-                        .slice([seq..seq + 1, 0..post.probs.dims()[1], 0..post.probs.dims()[2]]),
-                };
-                let action = Tensor::<2>::from_data(
-                    TensorData::new(batch.action_next_at(seq, step).to_vec(), [1, 2]),
-                    &device,
-                );
-                let want = agent.nets.world_model.rssm.img_step(&previous, action).deter;
-                let got = start.deter.clone().slice([row..row + 1, 0..want.dims()[1]]);
-                let (want, got): (Vec<f32>, Vec<f32>) = (
-                    want.into_data().try_to_vec().unwrap(),
-                    got.into_data().try_to_vec().unwrap(),
-                );
-                for (w, g) in want.iter().zip(&got) {
-                    assert!((w - g).abs() < 1e-5, "step {step} sequence {seq}: {w} vs {g}");
-                }
             }
         }
     }

@@ -6,27 +6,33 @@
 //! prior through the actions executed in between (when several arrived at
 //! once, as random delays allow), then the posterior step with o_k and
 //! a_{k-1}. The action then depends on the strategy, given the pending
-//! actions a_k .. a_{t-1}:
-//! - Latent and Agnostic roll the prior through all pending actions and
-//!   ask the ordinary actor (any delay works the same way).
-//! - Memoryless asks its actor on the delivered latent alone.
-//! - Extended asks its actor on the delivered latent and the pending
-//!   actions, zero-padded to the largest delay it was built for. At a
-//!   longer delay it first rolls the prior through the oldest excess
-//!   pending actions (as Latent does) and reads the newest `max_delay`.
+//! actions a_k .. a_{t-1}: it says how many of them to roll through the
+//! prior and how many the actor reads ([`Strategy::pending_use`]; Latent and
+//! Agnostic roll through all, Memoryless uses none, Extended reads up to the
+//! largest delay it was built for and rolls through the excess), and the
+//! actor's input is put together by [`super::nets::ActorInput`].
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::behavior::Actor;
+use serde::{Deserialize, Serialize};
+
+use super::nets::Actor;
 use super::{AgentNets, Shape};
 use crate::model::rssm::LatentState;
 use crate::model::world_model::WorldModel;
-use crate::scenario::EvalMode;
-use crate::strategy::Strategy;
+use crate::strategy::{PendingUse, Strategy};
 
-/// How the policy picks an action from its distribution.
-pub type ActMode = EvalMode;
+/// How the policy picks an action from its distribution (in evaluation;
+/// training always samples).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ActMode {
+    /// Sample from the policy, as the paper's code does.
+    #[default]
+    Sample,
+    /// Take the policy's mean (its mode for discrete actions).
+    Mean,
+}
 
 /// What one environment shows the agent at a step, in the agent's action
 /// space ([-1, 1]).
@@ -106,10 +112,9 @@ impl Policy {
 
     /// Rolls `state` through the prior: step r takes `actions(i, r)` for
     /// environment i while r < `steps[i]`.
-    fn roll(&self, mut state: LatentState, steps: &[usize], action: impl Fn(usize, usize) -> Vec<f32>) -> LatentState {
+    fn roll(&self, state: LatentState, steps: &[usize], action: impl Fn(usize, usize) -> Vec<f32>) -> LatentState {
         let adim = self.shape.action_dim;
-        let longest = steps.iter().copied().max().unwrap_or(0);
-        for r in 0..longest {
+        self.world_model.rssm.roll_prior(state, steps, |r| {
             let mut actions = Vec::with_capacity(self.envs() * adim);
             for (i, &n) in steps.iter().enumerate() {
                 if r < n {
@@ -118,10 +123,8 @@ impl Policy {
                     actions.extend(std::iter::repeat_n(0.0, adim));
                 }
             }
-            let next = self.world_model.rssm.img_step(&state, self.rows(actions, adim));
-            state = state.blend(&next, &self.mask(steps.iter().map(|&n| r < n)));
-        }
-        state
+            self.rows(actions, adim)
+        })
     }
 
     /// One step for every environment; returns the actions
@@ -165,30 +168,23 @@ impl Policy {
 
         // The strategy's action.
         let pending_len: Vec<usize> = views.iter().map(|v| v.pending.len() / adim.max(1)).collect();
-        let features = match self.strategy {
-            Strategy::Latent | Strategy::Agnostic => self
-                .roll(state.clone(), &pending_len, |i, r| slice(&views[i].pending, r))
-                .features(),
-            Strategy::Memoryless => state.features(),
-            Strategy::Extended => {
-                let max = self.shape.max_delay;
-                let excess: Vec<usize> = pending_len.iter().map(|&p| p.saturating_sub(max)).collect();
-                let rolled = self.roll(state.clone(), &excess, |i, r| slice(&views[i].pending, r));
-                let mut inputs = Vec::with_capacity(n * max * adim);
-                for (i, v) in views.iter().enumerate() {
-                    let read = &v.pending[excess[i] * adim..];
-                    inputs.extend_from_slice(read);
-                    inputs.extend(std::iter::repeat_n(0.0, max * adim - read.len()));
-                }
-                let actions = self.rows(inputs, max * adim);
-                Tensor::cat(vec![rolled.features(), actions], 1)
-            }
-        };
+        let uses: Vec<PendingUse> = pending_len
+            .iter()
+            .map(|&p| self.strategy.pending_use(p, self.shape.max_delay))
+            .collect();
+        let roll: Vec<usize> = uses.iter().map(|u| u.roll).collect();
+        let rolled = self.roll(state.clone(), &roll, |i, r| slice(&views[i].pending, r));
+        let read: Vec<&[f32]> = views
+            .iter()
+            .zip(&uses)
+            .map(|(v, u)| &v.pending[u.roll * adim..(u.roll + u.read) * adim])
+            .collect();
+        let features = self.shape.actor_input().build_rows(rolled.features(), &read);
         self.state = Some(state);
         let dist = self.actor.forward(features);
         let chosen = match mode {
-            EvalMode::Sample => dist.sample(),
-            EvalMode::Mean => dist.mean,
+            ActMode::Sample => dist.sample(),
+            ActMode::Mean => dist.mean,
         };
         chosen
             .clamp(-1.0, 1.0)
@@ -234,12 +230,12 @@ mod tests {
                 let mut policy = Policy::new(&nets, shape(strategy), strategy, &device, 3);
                 for t in 0..8 {
                     let views = vec![view(t, d); 3];
-                    for mode in [EvalMode::Sample, EvalMode::Mean] {
+                    for mode in [ActMode::Sample, ActMode::Mean] {
                         let mut p = Policy::new(&nets, shape(strategy), strategy, &device, 3);
                         let a = p.act(&views, mode);
                         assert!(a.iter().all(|x| (-1.0..=1.0).contains(x)), "{strategy:?} d={d}: {a:?}");
                     }
-                    let a = policy.act(&views, EvalMode::Sample);
+                    let a = policy.act(&views, ActMode::Sample);
                     assert_eq!(a.len(), 6);
                 }
             }
@@ -251,14 +247,14 @@ mod tests {
         let device = Device::flex().autodiff();
         let nets = AgentNets::new(&ModelConfig::for_tests(), shape(Strategy::Latent), 0, &device);
         let mut policy = Policy::new(&nets, shape(Strategy::Latent), Strategy::Latent, &device, 1);
-        policy.act(&[view(0, 2)], EvalMode::Mean);
+        policy.act(&[view(0, 2)], ActMode::Mean);
         let after_reset = policy.state().unwrap().deter.clone().into_data();
         // o_0 again (not new): the posterior stays.
-        policy.act(&[view(1, 2)], EvalMode::Mean);
+        policy.act(&[view(1, 2)], ActMode::Mean);
         assert_eq!(policy.state().unwrap().deter.clone().into_data(), after_reset);
         assert_eq!(policy.folded, vec![Some(0)]);
         // o_1 arrives at t = 3.
-        policy.act(&[view(3, 2)], EvalMode::Mean);
+        policy.act(&[view(3, 2)], ActMode::Mean);
         assert_eq!(policy.folded, vec![Some(1)]);
         assert_ne!(policy.state().unwrap().deter.clone().into_data(), after_reset);
     }

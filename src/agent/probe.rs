@@ -7,19 +7,21 @@
 //! An imagination from o_s runs L steps: through the actions executed
 //! since (the pending ones, when s is the newest delivered observation),
 //! then on with the actor, which picks actions the way the acting strategy
-//! does (Latent and Agnostic from the imagined state itself, Memoryless
-//! from the state d steps earlier, Extended from that state and the d
+//! does ([`Strategy::pending_use`]): at imagined step j the delivered
+//! observation is d steps back, and the states and actions in between are
+//! the imagined ones (Latent and Agnostic read the imagined state itself,
+//! Memoryless the state d steps earlier, Extended that state and the d
 //! actions in between). Latents take the mode of each categorical rather
 //! than a sample, so that one imagination is one point prediction.
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::behavior::Actor;
+use super::nets::Actor;
 use super::{AgentNets, Shape};
 use crate::model::rssm::LatentState;
 use crate::model::world_model::WorldModel;
-use crate::strategy::Strategy;
+use crate::strategy::{PendingUse, Strategy};
 
 /// One imagination set against what happened.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -128,18 +130,17 @@ impl LatentProbe {
         self.observations.len().saturating_sub(1)
     }
 
+    /// The actor's action at the newest of `states` (imagined, with the
+    /// `actions` between them), for an agent whose observations are
+    /// `delay` steps late: the prior rolled through pending actions is the
+    /// imagined trajectory itself.
     fn actor_action(&self, states: &[LatentState], actions: &[Vec<f32>], delay: usize) -> Vec<f32> {
         let j = states.len() - 1;
-        let input = match self.strategy {
-            Strategy::Latent | Strategy::Agnostic => states[j].features(),
-            Strategy::Memoryless => states[j.saturating_sub(delay)].features(),
-            Strategy::Extended => {
-                let reads = delay.min(self.shape.max_delay).min(j);
-                let mut pending: Vec<f32> = actions[j - reads..j].iter().flatten().copied().collect();
-                pending.resize(self.shape.max_delay * self.shape.action_dim, 0.0);
-                Tensor::cat(vec![states[j - reads].features(), self.row(&pending)], 1)
-            }
-        };
+        let pending = delay.min(j);
+        let PendingUse { roll, read } = self.strategy.pending_use(pending, self.shape.max_delay);
+        let at = j - pending + roll;
+        let read: Vec<f32> = actions[at..at + read].iter().flatten().copied().collect();
+        let input = self.shape.actor_input().build_rows(states[at].features(), &[&read]);
         self.actor
             .forward(input)
             .mean

@@ -71,10 +71,6 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     config.cnn_depth = depth;
                     label = format!("{label}-c{depth}");
                 }
-                let extended_like = matches!(
-                    strategy,
-                    delaylab::strategy::Strategy::Extended | delaylab::strategy::Strategy::Memoryless
-                );
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
                     for &parts in &parts {
@@ -97,7 +93,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                             "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
                             label,
                             cost.device,
-                            format!("{batch}x{seq_len}+{}", horizon + if extended_like { delay } else { 0 }),
+                            format!("{batch}x{seq_len}+{}", strategy.imagined_steps(horizon, delay)),
                             starts,
                             cost.parts,
                             cost.world_model_params,

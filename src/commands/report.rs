@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use delaylab::delay::{DelaySpec, Observability, agent_env};
 use delaylab::env::TaskRng;
-use delaylab::eval::{Chooser, mean_std, run_episodes};
+use delaylab::episode::{Chooser, mean_std, run_episodes};
 use delaylab::report;
 use rand::SeedableRng;
 

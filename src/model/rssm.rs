@@ -6,7 +6,7 @@
 use crate::model::activation::{sigmoid, tanh};
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, Linear};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
 use super::dist::{straight_through_sample, straight_through_sample_with, unimix_probs};
 use super::nets::{DenseLayer, layer_norm, linear};
@@ -223,6 +223,32 @@ impl Rssm {
         LatentState { deter, stoch, probs }
     }
 
+    /// Rolls the prior forward from `start` through each row's own number
+    /// of actions: at step r, rows with r < `lengths[row]` take
+    /// `img_step(state, action(r))` ([B, action_dim]; what it holds for the
+    /// other rows does not matter), the others keep their state. This is
+    /// how Latent reaches the present from a delivered observation, in
+    /// training and in acting, and how a policy catches up with
+    /// observations that arrived together.
+    pub fn roll_prior(
+        &self,
+        start: LatentState,
+        lengths: &[usize],
+        mut action: impl FnMut(usize) -> Tensor<2>,
+    ) -> LatentState {
+        let b = lengths.len();
+        let device = start.deter.device();
+        let longest = lengths.iter().copied().max().unwrap_or(0);
+        let mut state = start;
+        for r in 0..longest {
+            let next = self.img_step(&state, action(r));
+            let takes: Vec<f32> = lengths.iter().map(|&n| f32::from(u8::from(r < n))).collect();
+            let mask = Tensor::from_data(TensorData::new(takes, [b, 1]), &device);
+            state = state.blend(&next, &mask);
+        }
+        state
+    }
+
     /// [`Rssm::img_step`] with given uniform draws [B, stoch] for z
     /// (imagination draws them up front, so that its parts on other threads
     /// take the same numbers in any order).
@@ -285,5 +311,43 @@ impl Rssm {
             },
             prior,
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn each_row_rolls_through_its_own_number_of_actions() {
+        let device = Device::flex();
+        let sizes = RssmSizes {
+            deter: 8,
+            units: 8,
+            stoch: 2,
+            classes: 3,
+            action_dim: 2,
+            embed: 4,
+            unimix: 0.01,
+        };
+        let rssm = Rssm::new(sizes, &mut TaskRng::seed_from_u64(2), &device);
+        let start = rssm.img_step(&rssm.initial(3), Tensor::ones([3, 2], &device));
+        let action = |r: usize| Tensor::<2>::ones([3, 2], &device).mul_scalar(0.5 - r as f64);
+        let rolled = rssm.roll_prior(start.clone(), &[0, 1, 3], action);
+        let row = |s: &LatentState, i: usize| {
+            let one = s.rows(i..i + 1);
+            (one.deter.into_data(), one.stoch.into_data(), one.probs.into_data())
+        };
+        // No actions: the state as it was.
+        assert_eq!(row(&rolled, 0), row(&start, 0));
+        // One action: the prior's deterministic state after one step.
+        let once = rssm.img_step(&start, action(0));
+        assert_eq!(row(&rolled, 1).0, row(&once, 1).0);
+        // Three: moved on from there.
+        assert_ne!(row(&rolled, 2).0, row(&once, 2).0);
+        // Rolling nothing anywhere draws nothing and changes nothing.
+        let still = rssm.roll_prior(start.clone(), &[0, 0, 0], action);
+        assert_eq!(row(&still, 2), row(&start, 2));
     }
 }

@@ -773,7 +773,7 @@ impl Checker<'_> {
         let Some(max) = t.max_delay else {
             return;
         };
-        if !strategies.contains(&Strategy::Extended) {
+        if !strategies.iter().any(|s| s.actor_reads_pending()) {
             return;
         }
         if let Some((delay, largest)) = delays.iter().find(|(_, m)| *m > max) {
@@ -834,11 +834,7 @@ fn train_job(
     TrainJob {
         task: task.to_string(),
         strategy,
-        train_delay: if strategy == Strategy::Agnostic {
-            DelaySpec::Constant(0)
-        } else {
-            delay.clone()
-        },
+        train_delay: strategy.train_delay(delay),
         obs,
         model,
         train,

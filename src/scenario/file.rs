@@ -6,6 +6,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
+use crate::agent::policy::ActMode;
 use crate::delay::{DelaySpec, Observability};
 use crate::strategy::Strategy;
 
@@ -220,16 +221,6 @@ impl Default for TrainSection {
     }
 }
 
-/// How actions are chosen when evaluating.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub enum EvalMode {
-    /// Sample from the policy, as the paper's code does.
-    #[default]
-    Sample,
-    /// Take the policy's mean (its mode for discrete actions).
-    Mean,
-}
-
 /// Evaluation during training.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -237,7 +228,7 @@ pub struct EvalSection {
     pub episodes: usize,
     /// Agent steps between evaluations; 0: only at the end.
     pub every: u64,
-    pub mode: EvalMode,
+    pub mode: ActMode,
 }
 
 impl Default for EvalSection {
@@ -245,7 +236,7 @@ impl Default for EvalSection {
         Self {
             episodes: 10,
             every: 10_000,
-            mode: EvalMode::Sample,
+            mode: ActMode::Sample,
         }
     }
 }
@@ -255,7 +246,7 @@ impl Default for EvalSection {
 #[serde(default, deny_unknown_fields)]
 pub struct EvalOnlySection {
     pub episodes: usize,
-    pub mode: EvalMode,
+    pub mode: ActMode,
 }
 
 impl Default for EvalOnlySection {

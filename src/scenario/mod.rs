@@ -31,13 +31,13 @@ use std::path::{Path, PathBuf};
 use serde::Serialize;
 
 pub use file::{
-    EvalFile, EvalMode, EvalOnlySection, EvalSection, ModelSection, Obs, ScenarioFile, StudyFile, TrainFile,
-    TrainSection,
+    EvalFile, EvalOnlySection, EvalSection, ModelSection, Obs, ScenarioFile, StudyFile, TrainFile, TrainSection,
 };
 pub use messages::{closest, edit_distance};
 pub use table::{delay_label, format_runs, observability_label};
 pub use template::template;
 
+use crate::agent::policy::ActMode;
 use crate::delay::{DelaySpec, Observability};
 use crate::input::InputError;
 use crate::strategy::Strategy;
@@ -214,7 +214,7 @@ pub struct EvalConfig {
     /// Agent steps between evaluations while training; 0: only at the end
     /// (and always 0 for Eval files).
     pub every: u64,
-    pub mode: EvalMode,
+    pub mode: ActMode,
 }
 
 impl Run {

@@ -220,8 +220,8 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
         run.eval.episodes,
         every(run.eval.every),
         match run.eval.mode {
-            EvalMode::Sample => "sampled",
-            EvalMode::Mean => "mean",
+            ActMode::Sample => "sampled",
+            ActMode::Mean => "mean",
         }
     );
     let _ = writeln!(
@@ -234,7 +234,7 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
     );
     let extended: Vec<usize> = jobs
         .iter()
-        .filter(|(_, t)| t.strategy == Strategy::Extended)
+        .filter(|(_, t)| t.strategy.actor_reads_pending())
         .map(|(_, t)| t.train.max_delay)
         .collect();
     if let (Some(lo), Some(hi)) = (extended.iter().min(), extended.iter().max()) {
@@ -251,7 +251,7 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
         run.dir.parent().map(|p| p.display().to_string()).unwrap_or_default(),
         std::path::MAIN_SEPARATOR
     );
-    if jobs.iter().any(|(_, t)| t.strategy == Strategy::Agnostic) {
+    if jobs.iter().any(|(_, t)| t.strategy.trains_undelayed()) {
         let _ = writeln!(
             out,
             "\nAgnostic runs train without delay (\"trains at\" 0); their grid delay is the delay they are evaluated at."
@@ -294,8 +294,8 @@ fn format_eval_runs(scenario: &Scenario, out: &mut String) {
             "\nSettings of every run:\n  eval   {} episodes, {} actions\n  out    {}{}",
             run.eval.episodes,
             match run.eval.mode {
-                EvalMode::Sample => "sampled",
-                EvalMode::Mean => "mean",
+                ActMode::Sample => "sampled",
+                ActMode::Mean => "mean",
             },
             run.dir.parent().map(|p| p.display().to_string()).unwrap_or_default(),
             std::path::MAIN_SEPARATOR

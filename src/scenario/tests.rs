@@ -65,7 +65,7 @@ fn a_minimal_study_takes_the_defaults() {
         EvalConfig {
             episodes: 10,
             every: 10_000,
-            mode: EvalMode::Sample
+            mode: ActMode::Sample
         }
     );
     assert_eq!(
@@ -163,7 +163,7 @@ fn evaluations_expand_over_checkpoints() {
         s.runs.iter().map(Run::strategy).collect::<Vec<_>>(),
         [Some(Strategy::Latent), Some(Strategy::Agnostic)]
     );
-    assert_eq!(s.runs[0].eval.mode, EvalMode::Mean);
+    assert_eq!(s.runs[0].eval.mode, ActMode::Mean);
     assert_problem_at(
         r#"Eval(checkpoints: ["c"], strategies: [], delays: [Constant(1)])"#,
         "[]",

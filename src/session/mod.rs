@@ -19,9 +19,9 @@ use crate::checkpoint::{self, CheckpointMeta};
 use crate::command::{COMMANDS, Command, ImagineMode};
 use crate::delay::{DelaySampler, DelaySpec, agent_env};
 use crate::env::Segment;
-use crate::eval::{AgentEnv, Chooser, EvalRequest, Inputs, evaluate_checkpoint, step_all, strategy_available};
+use crate::episode::{AgentEnv, Chooser, Inputs, step_all};
+use crate::eval::{EvalRequest, evaluate_checkpoint};
 use crate::model::device::DeviceKind;
-use crate::scenario::EvalMode;
 use crate::strategy::Strategy;
 use crate::train::{CHECKPOINT_DIR, TrainEvent, TrainObserver, TrainOptions, Trainer};
 
@@ -145,7 +145,7 @@ impl Live {
             device: device.device()?,
             strategy: None,
             delay: 0,
-            mode: EvalMode::Sample,
+            mode: ActMode::Sample,
             seed: 0,
             episode_return: 0.0,
             last_reward: 0.0,
@@ -210,11 +210,11 @@ impl Live {
         // The same seed plays the same episode, sampled actions included.
         self.device.seed(crate::env::stream_seed(seed, 0x11fe));
         let strategy = self.strategy.unwrap_or(meta.strategy);
-        let shape = crate::train::shape(meta);
+        let shape = meta.shape();
         let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
         let mut probe = LatentProbe::new(&loaded.nets, shape, strategy, &self.device);
         probe.reset(&agent_observation(&env));
-        let inputs = Inputs::new(1, crate::train::shape(meta).input_dim(), meta.action_dim);
+        let inputs = Inputs::new(1, meta.shape().input_dim(), meta.action_dim);
         self.policy = Some(policy);
         self.probe = Some(probe);
         self.inputs = Some(inputs);
@@ -275,7 +275,7 @@ impl Live {
     /// networks allow it.
     pub fn set_strategy(&mut self, strategy: Strategy) -> Result<(), SessionError> {
         let loaded = self.require()?;
-        strategy_available(loaded.meta.strategy, strategy).map_err(SessionError::Usage)?;
+        loaded.meta.strategy.can_act_as(strategy).map_err(SessionError::Usage)?;
         self.strategy = Some(strategy);
         // The new policy's model state starts with the episode: begin the
         // same episode again.
@@ -638,7 +638,7 @@ impl Workspace {
             Command::Step(n) => describe_snapshot(&self.live.step(n)?),
             Command::Run(n) => {
                 let returns = self.live.run(n)?;
-                let (mean, std) = crate::eval::mean_std(&returns);
+                let (mean, std) = crate::episode::mean_std(&returns);
                 format!(
                     "{n} episodes: {} (mean {mean:.1} +- {std:.1})",
                     returns.iter().map(|r| format!("{r:.1}")).collect::<Vec<_>>().join(", ")

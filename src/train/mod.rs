@@ -28,16 +28,17 @@ use std::time::Instant;
 
 use rand::SeedableRng;
 
-use crate::agent::behavior::to_agent_action;
+use crate::agent::nets::to_agent_action;
+use crate::agent::policy::ActMode;
 use crate::agent::policy::Policy;
-use crate::agent::{Agent, NonFinite, Shape, UpdateMetrics};
+use crate::agent::{Agent, NonFinite, UpdateMetrics};
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, EvalRecord};
 use crate::delay::{DelayError, DelaySpec, StackError, Transition, agent_env};
 use crate::env::{TaskParams, TaskRng, stream_seed};
-use crate::eval::{AgentEnv, Chooser, Inputs, action_bounds, mean_std, run_episodes, step_all};
+use crate::episode::{AgentEnv, Chooser, Inputs, action_bounds, mean_std, run_episodes, step_all};
 use crate::model::device::{DeviceError, DeviceKind};
 use crate::replay::{Replay, ReplayConfig, ReplayError};
-use crate::scenario::{EvalMode, Job, Run};
+use crate::scenario::{Job, Run};
 use metrics::{MetricsLog, Row};
 
 /// The checkpoint's folder inside a run directory.
@@ -296,7 +297,13 @@ impl Trainer {
         };
         let device = options.device.training_device()?;
         device.seed(stream_seed(run.seed, BURN_STREAM));
-        let agent = Agent::new(meta.model.clone(), shape(&meta), train_delay(&meta), meta.seed, &device);
+        let agent = Agent::new(
+            meta.model.clone(),
+            meta.shape(),
+            meta.imagination_delay(),
+            meta.seed,
+            &device,
+        );
         let replay = Replay::new(replay_config(&meta), stream_seed(meta.seed, REPLAY_STREAM))?;
         std::fs::create_dir_all(&run.dir).map_err(|source| TrainError::Io {
             path: run.dir.clone(),
@@ -384,7 +391,7 @@ impl Trainer {
         let eval_envs = (0..meta.eval.episodes)
             .map(|_| make(&meta.eval_delay))
             .collect::<Result<Vec<_>, _>>()?;
-        let inputs = Inputs::new(envs.len(), shape(&meta).input_dim(), meta.action_dim);
+        let inputs = Inputs::new(envs.len(), meta.shape().input_dim(), meta.action_dim);
         let prefill_rng = TaskRng::seed_from_u64(stream_seed(stream_seed(meta.seed, PREFILL_STREAM), meta.env_steps));
         let wall_before = meta.wall_seconds;
         let last_log = (meta.env_steps, meta.updates, wall_before);
@@ -527,7 +534,7 @@ impl Trainer {
             )?
         } else {
             let n = self.envs.len();
-            let (shape, strategy) = (shape(&self.meta), self.meta.strategy);
+            let (shape, strategy) = (self.meta.shape(), self.meta.strategy);
             let policy = self
                 .policy
                 .get_or_insert_with(|| Policy::new(&self.agent.nets, shape, strategy, self.agent.device(), n));
@@ -536,7 +543,7 @@ impl Trainer {
                 &active,
                 &mut Chooser::Policy {
                     policy,
-                    mode: EvalMode::Sample,
+                    mode: ActMode::Sample,
                 },
                 &mut self.inputs,
             )?
@@ -585,7 +592,7 @@ impl Trainer {
             .collect();
         let mut policy = Policy::new(
             &self.agent.nets,
-            shape(&self.meta),
+            self.meta.shape(),
             self.meta.strategy,
             self.agent.device(),
             episodes,
@@ -689,23 +696,6 @@ pub fn store_transitions(
         }
     });
     failure.map_or(Ok(()), Err)
-}
-
-/// What the run's networks are built for.
-pub fn shape(meta: &CheckpointMeta) -> Shape {
-    Shape {
-        obs_dim: meta.obs_dim,
-        frame: meta.frame,
-        action_dim: meta.action_dim,
-        strategy: meta.strategy,
-        max_delay: meta.train.max_delay,
-    }
-}
-
-/// The delay Extended and Memoryless imagine ahead by: the training delay's
-/// largest value.
-pub fn train_delay(meta: &CheckpointMeta) -> usize {
-    meta.train_delay.max_delay()
 }
 
 /// The replay's sizes for a run.

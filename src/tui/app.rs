@@ -8,10 +8,10 @@ use std::time::{Duration, Instant};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
 use super::catalog::{CheckpointEntry, find_checkpoints, find_scenarios};
+use crate::agent::policy::ActMode;
 use crate::checkpoint::CheckpointMeta;
 use crate::command::{self, Command, ImagineMode};
-use crate::eval::strategy_available;
-use crate::scenario::{EvalMode, ScenarioKind};
+use crate::scenario::ScenarioKind;
 use crate::session::worker::{Report, Worker};
 use crate::session::{JobState, JobView, Outcome, Snapshot};
 use crate::strategy::Strategy;
@@ -284,7 +284,7 @@ impl App {
     /// (and why not).
     pub fn availability(&self, strategy: Strategy) -> Result<(), String> {
         match &self.loaded {
-            Some((_, meta)) => strategy_available(meta.strategy, strategy),
+            Some((_, meta)) => meta.strategy.can_act_as(strategy),
             None => Err("no checkpoint loaded".into()),
         }
     }
@@ -446,8 +446,8 @@ impl App {
             }
             KeyCode::Char('v') => {
                 let mode = match self.snapshot.mode {
-                    EvalMode::Sample => EvalMode::Mean,
-                    EvalMode::Mean => EvalMode::Sample,
+                    ActMode::Sample => ActMode::Mean,
+                    ActMode::Mean => ActMode::Sample,
                 };
                 self.send(Command::Mode(mode));
             }

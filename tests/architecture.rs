@@ -1,0 +1,295 @@
+//! The shape of the source tree, as docs/design.md describes it: the
+//! library's top-level modules import only modules below them (so there is
+//! no import circle), no source file grows past 600 lines, and outside the
+//! strategy unit no code names a strategy's variant to decide behaviour.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::fs;
+use std::path::{Path, PathBuf};
+
+/// The library's top-level modules, lowest first: each may import only
+/// modules before it. docs/design.md has the same list with what each holds.
+const LAYERS: &[&str] = &[
+    "env",
+    "input",
+    "delay",
+    "model",
+    "strategy",
+    "replay",
+    "agent",
+    "scenario",
+    "checkpoint",
+    "episode",
+    "train",
+    "eval",
+    "report",
+    "bench",
+    "command",
+    "session",
+    "repl",
+    "tui",
+];
+
+/// The binary's own modules (`src/main.rs`), above the library.
+const BINARY: &[&str] = &["main", "cli", "commands"];
+
+/// Files over the limit that are still to be split along their seams, each
+/// with the length it may not exceed. The list only shrinks.
+const STILL_TO_SPLIT: &[(&str, usize)] = &[
+    ("src/replay.rs", 1691),
+    ("src/session/mod.rs", 921),
+    ("src/scenario/check.rs", 881),
+    ("src/tui/view.rs", 818),
+    ("src/train/mod.rs", 779),
+    ("src/env/dmc/mod.rs", 624),
+    ("src/model/world_model.rs", 615),
+];
+
+const MAX_LINES: usize = 600;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Files of src/ that are test modules (`#[cfg(test)] mod tests;`).
+fn is_test_module(path: &str) -> bool {
+    path.ends_with("/tests.rs")
+}
+
+fn rust_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    let mut entries: Vec<_> = fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()).collect();
+    entries.sort();
+    for path in entries {
+        if path.is_dir() {
+            rust_files(&path, out);
+        } else if path.extension().is_some_and(|e| e == "rs") {
+            out.push(path);
+        }
+    }
+}
+
+fn relative(path: &Path) -> String {
+    path.strip_prefix(root()).unwrap().to_string_lossy().replace('\\', "/")
+}
+
+/// The text without comments and without `#[cfg(test)] mod ... { }`
+/// blocks (tests may reach anywhere).
+fn code_of(text: &str) -> String {
+    let without_comments: String = text
+        .lines()
+        .map(|line| match line.find("//") {
+            Some(at) => &line[..at],
+            None => line,
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let mut code = without_comments;
+    while let Some(at) = find_test_module(&code) {
+        let (brace, semicolon) = (code[at..].find('{'), code[at..].find(';'));
+        if let Some(semicolon) = semicolon.filter(|&s| brace.is_none_or(|b| s < b)) {
+            // `mod tests;`: the module is a file of its own.
+            code.replace_range(at..=at + semicolon, "");
+            continue;
+        }
+        let open = at + brace.unwrap();
+        let mut depth = 0usize;
+        let mut end = open;
+        for (i, c) in code[open..].char_indices() {
+            match c {
+                '{' => depth += 1,
+                '}' => {
+                    depth -= 1;
+                    if depth == 0 {
+                        end = open + i;
+                        break;
+                    }
+                }
+                _ => {}
+            }
+        }
+        code.replace_range(at..=end, "");
+    }
+    code
+}
+
+fn find_test_module(code: &str) -> Option<usize> {
+    let mut from = 0;
+    while let Some(found) = code[from..].find("#[cfg(test)]") {
+        let at = from + found;
+        let rest = code[at + "#[cfg(test)]".len()..].trim_start();
+        if rest.starts_with("mod ") {
+            return Some(at);
+        }
+        from = at + 1;
+    }
+    None
+}
+
+/// The top-level module a file of src/ belongs to.
+fn module_of(path: &str) -> String {
+    let inside = path.strip_prefix("src/").unwrap();
+    let first = inside.split('/').next().unwrap();
+    first.trim_end_matches(".rs").to_string()
+}
+
+/// The top-level modules that `code` names after `crate::`, in paths and in
+/// `use crate::{a::.., b::..}` groups.
+fn imports(code: &str) -> BTreeSet<String> {
+    let mut out = BTreeSet::new();
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+            .collect()
+    };
+    for (at, _) in code.match_indices("crate::") {
+        let rest = &code[at + "crate::".len()..];
+        if let Some(group) = rest.strip_prefix('{') {
+            let group = &group[..group.find('}').unwrap_or(group.len())];
+            for item in group.split(',') {
+                let item = item.trim();
+                if item.contains("::") {
+                    out.insert(ident(item));
+                }
+            }
+        } else {
+            let name = ident(rest);
+            if rest[name.len()..].starts_with("::") {
+                out.insert(name);
+            }
+        }
+    }
+    out
+}
+
+fn library_imports() -> BTreeMap<String, BTreeMap<String, BTreeSet<String>>> {
+    let mut files = Vec::new();
+    rust_files(&root().join("src"), &mut files);
+    let mut graph: BTreeMap<String, BTreeMap<String, BTreeSet<String>>> = BTreeMap::new();
+    for file in files {
+        let path = relative(&file);
+        let module = module_of(&path);
+        if module == "lib" || BINARY.contains(&module.as_str()) || is_test_module(&path) {
+            continue;
+        }
+        let code = code_of(&fs::read_to_string(&file).unwrap());
+        for target in imports(&code) {
+            if target != module {
+                graph
+                    .entry(module.clone())
+                    .or_default()
+                    .entry(target)
+                    .or_default()
+                    .insert(path.clone());
+            }
+        }
+    }
+    graph
+}
+
+#[test]
+fn every_library_module_is_in_a_layer() {
+    let lib = fs::read_to_string(root().join("src/lib.rs")).unwrap();
+    let declared: BTreeSet<&str> = lib
+        .lines()
+        .filter_map(|l| l.trim().strip_prefix("pub mod "))
+        .map(|l| l.trim_end_matches(';'))
+        .collect();
+    let layered: BTreeSet<&str> = LAYERS.iter().copied().collect();
+    assert_eq!(
+        declared, layered,
+        "src/lib.rs's modules and LAYERS (and docs/design.md) must agree"
+    );
+}
+
+#[test]
+fn modules_import_only_the_layers_below_them() {
+    let rank = |m: &str| LAYERS.iter().position(|l| *l == m);
+    let mut wrong = Vec::new();
+    for (module, targets) in library_imports() {
+        let Some(own) = rank(&module) else {
+            wrong.push(format!("{module} is in no layer"));
+            continue;
+        };
+        for (target, files) in targets {
+            match rank(&target) {
+                Some(r) if r < own => {}
+                _ => wrong.push(format!(
+                    "{module} imports {target} (in {})",
+                    Vec::from_iter(files).join(", ")
+                )),
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "imports that point up or sideways:\n{}",
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn no_source_file_is_over_600_lines() {
+    let mut files = Vec::new();
+    rust_files(&root().join("src"), &mut files);
+    rust_files(&root().join("tests"), &mut files);
+    let mut wrong = Vec::new();
+    for file in files {
+        let path = relative(&file);
+        let lines = fs::read_to_string(&file).unwrap().lines().count();
+        let limit = STILL_TO_SPLIT
+            .iter()
+            .find(|(p, _)| *p == path)
+            .map_or(MAX_LINES, |&(_, n)| n);
+        if lines > limit {
+            wrong.push(format!("{path}: {lines} lines (at most {limit})"));
+        }
+    }
+    for (path, _) in STILL_TO_SPLIT {
+        let lines = fs::read_to_string(root().join(path)).map_or(0, |t| t.lines().count());
+        if lines <= MAX_LINES {
+            wrong.push(format!("{path} is {lines} lines now: take it off STILL_TO_SPLIT"));
+        }
+    }
+    assert!(wrong.is_empty(), "{}", wrong.join("\n"));
+}
+
+/// Places outside src/strategy.rs that may name a variant, and why: none
+/// of them decides behaviour.
+const NAMES_A_VARIANT: &[(&str, &str)] = &[
+    ("src/tui/app.rs", "the keys E, M, L, A name a strategy each"),
+    ("src/scenario/file.rs", "a scenario's default strategy"),
+];
+
+#[test]
+fn only_the_strategy_unit_names_the_strategies() {
+    let mut files = Vec::new();
+    rust_files(&root().join("src"), &mut files);
+    let variants = ["Extended", "Memoryless", "Latent", "Agnostic"].map(|v| format!("Strategy::{v}"));
+    let mut wrong = Vec::new();
+    for file in files {
+        let path = relative(&file);
+        if path == "src/strategy.rs" || is_test_module(&path) || NAMES_A_VARIANT.iter().any(|(p, _)| *p == path) {
+            continue;
+        }
+        let code = code_of(&fs::read_to_string(&file).unwrap());
+        for v in &variants {
+            if code.contains(v.as_str()) {
+                wrong.push(format!("{path} names {v}"));
+            }
+        }
+    }
+    assert!(
+        wrong.is_empty(),
+        "ask the strategy (src/strategy.rs) instead:\n{}",
+        wrong.join("\n")
+    );
+}
+
+#[test]
+fn the_parser_sees_imports_and_skips_tests_and_comments() {
+    let code = code_of(
+        "use crate::env::Env;\nuse crate::{delay::X, model::{a, b}};\n// crate::tui::x\nfn f() { crate::agent::g() }\n#[cfg(test)]\nmod tests { use crate::session::S; fn h() { {} } }\nfn after() { crate::replay::r() }\n",
+    );
+    let found: Vec<String> = imports(&code).into_iter().collect();
+    assert_eq!(found, ["agent", "delay", "env", "model", "replay"]);
+}

@@ -1,0 +1,11 @@
+//! The `delaylab` binary on valid and invalid input, one module per
+//! subcommand.
+
+#[path = "../common/mod.rs"]
+mod common;
+
+mod bench;
+mod env;
+mod repl;
+mod study;
+mod train;

@@ -1,0 +1,84 @@
+//! `delaylab repl`, and the main command without a terminal.
+
+use crate::common::*;
+use crate::train::tiny_train_scenario;
+
+fn repl_script(script: &str) -> std::process::Output {
+    delaylab().arg("repl").write_stdin(script.to_string()).output().unwrap()
+}
+
+#[test]
+fn repl_scripts_steer_a_live_session_and_stop_at_the_first_failure() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tiny_train_scenario(tmp.path(), "Latent", 2);
+    stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let script = format!(
+        "# a comment\nload {}\nstep 3\ndelay 5\nstep 10\nstrategy memoryless\nmode mean\nrun 1\nshow\neval 2\nwait\nsessions\nquit\n",
+        run_dir.display()
+    );
+    let output = repl_script(&script);
+    let stdout = String::from_utf8(output.stdout).unwrap();
+    assert!(
+        output.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(stdout.contains("strategy latent, trained at delay 2"), "{stdout}");
+    assert!(stdout.contains("t 3 (sees o_1)"), "{stdout}");
+    // The delay changed on the fly: at t = 13 the agent sees o_8.
+    assert!(stdout.contains("t 13 (sees o_8)"), "{stdout}");
+    assert!(stdout.contains("strategy memoryless (a new episode)"), "{stdout}");
+    assert!(stdout.contains("1 episodes:"), "{stdout}");
+    assert!(stdout.contains("session 1: done: return"), "{stdout}");
+
+    // A failing command ends the script with its line and a failure status.
+    let output = repl_script("help\ndelay 3\nstep\n");
+    assert!(!output.status.success());
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(stderr.contains("line 3: no checkpoint loaded"), "{stderr}");
+    let output = repl_script("stpe 3\n");
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(stderr.contains("line 1: unknown command `stpe`"), "{stderr}");
+}
+
+#[test]
+fn without_a_terminal_the_main_command_prints_a_text_rollout() {
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let checkpoint = format!("{repo}/checkpoints/cartpole-balance");
+    let stdout = stdout_of(&["--checkpoint", &checkpoint]);
+    assert!(stdout.contains("no terminal for the interactive screen"), "{stdout}");
+    assert!(stdout.contains("checkpoint: dmc/cartpole-balance"), "{stdout}");
+    assert!(stdout.contains("imagined from o_"), "{stdout}");
+    assert!(stdout.contains("1 episodes: "), "{stdout}");
+
+    let stderr = stderr_of_failure(&["--checkpoint", "no/such/dir"]);
+    assert!(stderr.contains("--checkpoint"), "{stderr}");
+    let stderr = stderr_of_failure(&["--checkpoint", &checkpoint, "env", "list"]);
+    assert!(stderr.contains("is for the TUI"), "{stderr}");
+}
+
+#[test]
+fn the_repl_imagines_and_evaluates_scenarios_by_name() {
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let script = format!(
+        "load {repo}/checkpoints/cartpole-balance\ndelay 2\nstep 4\nimagine follow\nimagine off\neval {repo}/scenarios/quickstart.ron\n"
+    );
+    let output = repl_script(&script);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    // The table: one line per step ahead, the first two with the truth.
+    assert!(
+        stdout.contains("imagined from o_2 at t 4 (2 executed actions"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("imagination off"), "{stdout}");
+    // A training scenario is not evaluated: the script stops there.
+    assert!(!output.status.success());
+    assert!(stderr.contains("is a train scenario: `train` it"), "{stderr}");
+}

@@ -1,0 +1,166 @@
+//! `delaylab study`: grids of runs, skipping, resuming, child processes.
+
+use crate::common::*;
+
+#[test]
+fn a_study_runs_skips_what_is_finished_and_reports() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = ScenarioText::study("s")
+        .set("strategies", "[Latent, Memoryless]")
+        .set("delays", "[Constant(0), Constant(2)]")
+        .set("seeds", "[1]")
+        .set("train", &study_train(200))
+        .set("eval", "(episodes: 2, every: 100)")
+        .out_dir(&tmp.path().join("runs"))
+        .write(tmp.path(), "study.ron");
+    let study = path.to_str().unwrap();
+    let out = stdout_of(&["study", study, "--shard", "1/2", "--dry-run"]);
+    assert!(out.contains("2 of 4 runs selected, 0 finished, 2 to train"), "{out}");
+    let out = stdout_of(&["study", study, "--jobs", "2"]);
+    assert!(out.contains("4 of 4 runs selected, 0 finished, 4 to train"), "{out}");
+    assert!(out.contains("2 runs at a time, each in a process of its own"), "{out}");
+    assert_eq!(out.matches("200 env steps").count(), 4, "{out}");
+    let out = stdout_of(&["study", study]);
+    assert!(out.contains("4 finished, 0 to train"), "{out}");
+    let err = stderr_of_failure(&["study", study, "--shard", "2/2"]);
+    assert!(err.contains("expected I/N"), "{err}");
+
+    let report_dir = tmp.path().join("report");
+    let out = stdout_of(&[
+        "report",
+        tmp.path().join("runs").to_str().unwrap(),
+        "--out",
+        report_dir.to_str().unwrap(),
+        "--random-episodes",
+        "2",
+    ]);
+    assert!(out.contains("| toy/pendulum | 2 | latent | full |"), "{out}");
+    assert!(out.contains("4 runs"), "{out}");
+    for file in [
+        "report.md",
+        "runs.csv",
+        "curves-toy-pendulum.svg",
+        "delay-toy-pendulum.svg",
+    ] {
+        let text = std::fs::read_to_string(report_dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(!text.is_empty());
+    }
+    for file in ["curves-toy-pendulum.png", "delay-toy-pendulum.png"] {
+        let bytes = std::fs::read(report_dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(bytes.starts_with(b"\x89PNG"), "{file}");
+    }
+    let markdown = std::fs::read_to_string(report_dir.join("report.md")).unwrap();
+    assert!(
+        markdown.contains("![curves-toy-pendulum.png](curves-toy-pendulum.png)"),
+        "{markdown}"
+    );
+    let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
+    assert!(err.contains("not a directory"), "{err}");
+}
+
+/// A two-run study of tiny Latent agents on the pendulum, in `dir`.
+fn two_run_study(dir: &std::path::Path, name: &str, env_steps: u64) -> std::path::PathBuf {
+    ScenarioText::study(name)
+        .set("strategies", "[Latent]")
+        .set("delays", "[Constant(2)]")
+        .set("seeds", "[1, 2]")
+        .set("train", &study_train(env_steps))
+        .set("eval", "(episodes: 2, every: 100)")
+        .out_dir(&dir.join(name))
+        .write(dir, &format!("{name}.ron"))
+}
+
+/// One environment, `env_steps` steps.
+fn study_train(env_steps: u64) -> String {
+    format!(
+        "(env_steps: {env_steps}, prefill: 100, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0)"
+    )
+}
+
+/// A run's metrics.csv without the columns that measure time.
+fn metrics_without_timing(run_dir: &std::path::Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let timing = ["wall_seconds", "env_steps_per_second", "updates_per_second"];
+    let keep: Vec<usize> = (0..header.len()).filter(|&i| !timing.contains(&header[i])).collect();
+    lines
+        .map(|line| {
+            let cells: Vec<&str> = line.split(',').collect();
+            keep.iter().map(|&i| cells[i].to_string()).collect()
+        })
+        .collect()
+}
+
+/// The one run directory under `dir` (at any depth) whose name starts with
+/// `index_prefix`.
+fn only_run_dir(dir: &std::path::Path, index_prefix: &str) -> std::path::PathBuf {
+    let mut found = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(dir) = todo.pop() {
+        for path in std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()) {
+            if path.is_dir() {
+                if path.file_name().unwrap().to_string_lossy().starts_with(index_prefix) {
+                    found.push(path);
+                } else {
+                    todo.push(path);
+                }
+            }
+        }
+    }
+    assert_eq!(found.len(), 1, "{found:?}");
+    found.pop().unwrap()
+}
+
+#[test]
+fn a_run_trained_beside_another_is_the_run_trained_alone() {
+    // burn's random stream is per process: runs trained at once must each
+    // have their own, or they interleave their draws.
+    let tmp = tempfile::tempdir().unwrap();
+    let together = two_run_study(tmp.path(), "together", 200);
+    let out = stdout_of_command(
+        delaylab()
+            .args(["study", together.to_str().unwrap(), "--jobs", "2", "--no-replay"])
+            .env("RAYON_NUM_THREADS", "1"),
+    );
+    assert!(
+        out.contains("2 runs at a time, each in a process of its own with RAYON_NUM_THREADS threads"),
+        "{out}"
+    );
+    assert_eq!(out.matches("200 env steps").count(), 2, "{out}");
+
+    let alone = two_run_study(tmp.path(), "alone", 200);
+    stdout_of_command(
+        delaylab()
+            .args(["study", alone.to_str().unwrap(), "--run-index", "1", "--no-replay"])
+            .env("RAYON_NUM_THREADS", "1"),
+    );
+
+    let beside = metrics_without_timing(&only_run_dir(&tmp.path().join("together"), "0001-"));
+    let single = metrics_without_timing(&only_run_dir(&tmp.path().join("alone"), "0001-"));
+    // The last row holds the losses of 100 updates: every draw shows in it.
+    assert_eq!(beside.last().map(|row| row[1].as_str()), Some("100"), "{beside:?}");
+    assert_eq!(beside, single);
+}
+
+#[test]
+fn a_study_child_stops_with_a_checkpoint_when_its_input_closes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let study = two_run_study(tmp.path(), "long", 1_000_000);
+    let study = study.to_str().unwrap();
+    // An empty standard input closes at once, as the parent's does on Ctrl-C.
+    let out = stdout_of_command(
+        delaylab()
+            .args(["study", study, "--run-index", "0", "--child", "--no-replay"])
+            .write_stdin(""),
+    );
+    assert_eq!(out.lines().last(), Some("stopped"), "{out}");
+    assert!(
+        out.lines().all(|l| l.starts_with("progress ") || l == "stopped"),
+        "{out}"
+    );
+    let listing = stdout_of(&["study", study, "--dry-run"]);
+    assert!(listing.contains("resume at step"), "{listing}");
+    let err = stderr_of_failure(&["study", study, "--child"]);
+    assert!(err.contains("--run-index"), "{err}");
+}

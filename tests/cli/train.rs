@@ -1,0 +1,81 @@
+//! `delaylab train` and `delaylab eval`: a tiny run, then its checkpoint at
+//! other delays and strategies.
+
+use crate::common::*;
+
+/// A training scenario small enough to run in seconds, writing into `dir`.
+pub(crate) fn tiny_train_scenario(dir: &std::path::Path, strategy: &str, delay: usize) -> std::path::PathBuf {
+    ScenarioText::train("tiny")
+        .set("strategy", strategy)
+        .set("delay", &format!("Constant({delay})"))
+        .set("seed", "2")
+        .set("train", TINY_TRAIN)
+        .out_dir(&dir.join("runs"))
+        .write(dir, "tiny.ron")
+}
+
+/// Two environments, a few hundred steps.
+const TINY_TRAIN: &str =
+    "(env_steps: 300, prefill: 100, envs: 2, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0)";
+
+#[test]
+fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tiny_train_scenario(tmp.path(), "Extended", 2);
+    let path = scenario.to_str().unwrap();
+    let out = stdout_of(&["train", path, "--quiet"]);
+    assert!(out.contains("finished: 300 env steps"), "{out}");
+    assert!(out.contains("evaluation return"), "{out}");
+    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    let run = run_dir.to_str().unwrap();
+    // Starting it again is refused with the way out.
+    let err = stderr_of_failure(&["train", path, "--quiet"]);
+    assert!(
+        err.contains("already holds a checkpoint") && err.contains("--resume"),
+        "{err}"
+    );
+    // Resuming a finished run finishes at once.
+    let out = stdout_of(&["train", "--resume", run, "--quiet"]);
+    assert!(out.contains("finished: 300 env steps"), "{out}");
+
+    // Evaluate at a longer delay than trained: the table marks it.
+    let out = stdout_of(&[
+        "eval",
+        "--checkpoint",
+        run,
+        "--delay",
+        "4",
+        "--episodes",
+        "2",
+        "--mode",
+        "mean",
+    ]);
+    assert!(out.contains("toy/pendulum") && out.contains("extended"), "{out}");
+    assert!(out.contains("outside training"), "{out}");
+    assert!(run_dir.join("eval.csv").is_file() && run_dir.join("eval.json").is_file());
+    // Its actor reads pending actions, so it cannot act as Latent.
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--strategy", "latent"]);
+    assert!(err.contains("cannot act as latent"), "{err}");
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--strategy", "sideways"]);
+    assert!(err.contains("--strategy") && err.contains("sideways"), "{err}");
+}
+
+#[test]
+fn train_refuses_bad_input_with_a_clear_message() {
+    let tmp = tempfile::tempdir().unwrap();
+    let err = stderr_of_failure(&["train", "--resume", tmp.path().to_str().unwrap()]);
+    assert!(err.contains("no checkpoint here"), "{err}");
+    let scenario = tiny_train_scenario(tmp.path(), "Latent", 1);
+    let path = scenario.to_str().unwrap();
+    let err = stderr_of_failure(&["train", path, "--run-index", "3"]);
+    assert!(err.contains("--run-index 3: the scenario has 1 runs"), "{err}");
+    let err = stderr_of_failure(&["train", path, "--device", "tpu"]);
+    assert!(err.contains("--device"), "{err}");
+    let err = stderr_of_failure(&["eval", path]);
+    assert!(err.contains("train it with `delaylab train`"), "{err}");
+}

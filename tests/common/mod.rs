@@ -1,0 +1,132 @@
+//! What the integration tests share: the binary runner, the repository's
+//! paths, and a builder for the small scenarios the tests write (each test
+//! crate takes it with `mod common;` and uses what it needs).
+#![allow(dead_code)]
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use assert_cmd::Command;
+use serde_json::Value;
+
+/// The `delaylab` binary of this build.
+pub fn delaylab() -> Command {
+    Command::cargo_bin("delaylab").unwrap()
+}
+
+/// A path inside the repository.
+pub fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
+}
+
+/// Runs delaylab with `args` and expects success; returns stdout.
+pub fn stdout_of(args: &[&str]) -> String {
+    stdout_of_command(delaylab().args(args))
+}
+
+/// Runs `command` (delaylab with its arguments, environment, input) and
+/// expects success; returns stdout.
+pub fn stdout_of_command(command: &mut Command) -> String {
+    let output = command.output().unwrap();
+    assert!(
+        output.status.success(),
+        "{command:?} failed: {}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap()
+}
+
+/// Runs and expects failure without a panic; returns stderr.
+pub fn stderr_of_failure(args: &[&str]) -> String {
+    let output = delaylab().args(args).output().unwrap();
+    assert!(!output.status.success(), "delaylab {args:?} should have failed");
+    let stderr = String::from_utf8(output.stderr).unwrap();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
+/// A temporary file holding `content`.
+pub fn temp_file(content: &str) -> tempfile::NamedTempFile {
+    let mut f = tempfile::NamedTempFile::new().unwrap();
+    f.write_all(content.as_bytes()).unwrap();
+    f
+}
+
+/// JSON Lines, one value per line.
+pub fn jsonl(text: &str) -> Vec<Value> {
+    text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
+}
+
+/// A model small enough to train a few hundred steps in seconds.
+pub const TINY_MODEL: &str = "(preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, \
+                              encoder_units: 16, encoder_layers: 1, horizon: 4, imagination_starts: 16)";
+
+/// The text of a small scenario file, field by field: a `Train` or a
+/// `Study` of the tiny model on the pendulum, two evaluation episodes at
+/// the end, by default; each field can be set (its value as RON text).
+#[derive(Clone, Debug)]
+pub struct ScenarioText {
+    kind: &'static str,
+    fields: Vec<(String, String)>,
+}
+
+impl ScenarioText {
+    /// `Train(name: NAME, task: "toy/pendulum", model: TINY_MODEL, eval: (episodes: 2, every: 0))`.
+    pub fn train(name: &str) -> Self {
+        Self::new("Train", name).set("task", "\"toy/pendulum\"")
+    }
+
+    /// `Study(name: NAME, tasks: ["toy/pendulum"], model: TINY_MODEL, eval: (episodes: 2, every: 0))`.
+    pub fn study(name: &str) -> Self {
+        Self::new("Study", name).set("tasks", "[\"toy/pendulum\"]")
+    }
+
+    fn new(kind: &'static str, name: &str) -> Self {
+        Self {
+            kind,
+            fields: Vec::new(),
+        }
+        .set("name", &format!("{name:?}"))
+        .set("model", TINY_MODEL)
+        .set("eval", "(episodes: 2, every: 0)")
+    }
+
+    /// Sets `field` to `value` (RON text), replacing what it was.
+    pub fn set(mut self, field: &str, value: &str) -> Self {
+        match self.fields.iter_mut().find(|(f, _)| f == field) {
+            Some((_, v)) => *v = value.to_string(),
+            None => self.fields.push((field.to_string(), value.to_string())),
+        }
+        self
+    }
+
+    /// Sets `out_dir` to `dir`.
+    pub fn out_dir(self, dir: &Path) -> Self {
+        self.set("out_dir", &format!("{:?}", dir.display().to_string()))
+    }
+
+    /// The file's text.
+    pub fn text(&self) -> String {
+        let fields: Vec<String> = self.fields.iter().map(|(f, v)| format!("{f}: {v}")).collect();
+        format!("{}({})\n", self.kind, fields.join(", "))
+    }
+
+    /// Writes the file as `dir/FILE` and returns its path.
+    pub fn write(&self, dir: &Path, file: &str) -> PathBuf {
+        let path = dir.join(file);
+        std::fs::write(&path, self.text()).unwrap();
+        path
+    }
+}
+
+#[test]
+fn scenario_text_sets_and_replaces_fields() {
+    let text = ScenarioText::train("t")
+        .set("seed", "2")
+        .set("seed", "3")
+        .set("eval", "(episodes: 1, every: 0)")
+        .text();
+    assert!(text.starts_with("Train(name: \"t\", task: \"toy/pendulum\", model: (preset: \"tiny\""));
+    assert!(text.ends_with("eval: (episodes: 1, every: 0), seed: 3)\n"), "{text}");
+}
