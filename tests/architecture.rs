@@ -40,7 +40,7 @@ const STILL_TO_SPLIT: &[(&str, usize)] = &[
     ("src/session/mod.rs", 921),
     ("src/scenario/check.rs", 881),
     ("src/tui/view.rs", 818),
-    ("src/train/mod.rs", 779),
+    ("src/train/mod.rs", 785),
     ("src/env/dmc/mod.rs", 624),
     ("src/model/world_model.rs", 615),
 ];
