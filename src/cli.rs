@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use delaylab::delay::MaskMode;
+use delaylab::env::MaskMode;
 
 #[derive(Debug, Parser)]
 #[command(

@@ -36,11 +36,7 @@ const BINARY: &[&str] = &["main", "cli", "commands"];
 /// Files over the limit that are still to be split along their seams, each
 /// with the length it may not exceed. The list only shrinks.
 const STILL_TO_SPLIT: &[(&str, usize)] = &[
-    ("src/replay.rs", 1691),
-    ("src/session/mod.rs", 921),
     ("src/scenario/check.rs", 881),
-    ("src/tui/view.rs", 818),
-    ("src/train/mod.rs", 785),
     ("src/env/dmc/mod.rs", 624),
     ("src/model/world_model.rs", 615),
 ];
@@ -292,4 +288,26 @@ fn the_parser_sees_imports_and_skips_tests_and_comments() {
     );
     let found: Vec<String> = imports(&code).into_iter().collect();
     assert_eq!(found, ["agent", "delay", "env", "model", "replay"]);
+}
+
+/// `word` stands in `text` as a whole identifier.
+fn contains_word(text: &str, word: &str) -> bool {
+    let ident = |c: char| c.is_ascii_alphanumeric() || c == '_';
+    text.match_indices(word).any(|(at, _)| {
+        let before = text[..at].chars().next_back().is_none_or(|c| !ident(c));
+        let after = text[at + word.len()..].chars().next().is_none_or(|c| !ident(c));
+        before && after
+    })
+}
+
+#[test]
+fn the_man_page_names_every_model_field() {
+    let man = fs::read_to_string(root().join("man/delaylab-scenario.5")).unwrap();
+    let missing: Vec<&str> = delaylab::model::MODEL_FIELDS
+        .iter()
+        .map(|f| f.name)
+        .filter(|name| !contains_word(&man, name))
+        .collect();
+    assert!(missing.is_empty(), "man/delaylab-scenario.5 does not name {missing:?}");
+    assert!(contains_word("a lambda, b", "lambda") && !contains_word("return_ema_decay", "decay"));
 }

@@ -2,7 +2,7 @@
 //! is its own time, over random delay models, delay changes and actions.
 
 use delaylab::delay::{DelaySampler, DelaySpec, DelayedEnv};
-use delaylab::env::{ActionSpace, Env, EnvError, EnvSpec, FieldKind, MjSim, ObsField, PhysicsState, Step};
+use delaylab::env::{ActionSpace, Env, EnvError, EnvSpec, FieldKind, ObsField, Step};
 use proptest::prelude::*;
 
 /// Observation [k]; the reward of step k is 10 k + the action; the
@@ -64,23 +64,6 @@ impl Env for Clock {
     }
     fn elapsed_steps(&self) -> usize {
         self.k
-    }
-    fn physics_state(&self) -> Option<PhysicsState> {
-        None
-    }
-    fn set_physics_state(&mut self, _: &PhysicsState) -> Result<(), EnvError> {
-        Err(EnvError::NoPhysicsState {
-            task: "test/clock".into(),
-        })
-    }
-    fn sim(&self) -> Option<&MjSim> {
-        None
-    }
-    fn sim_mut(&mut self) -> Option<&mut MjSim> {
-        None
-    }
-    fn sketch(&self) -> Vec<delaylab::env::Segment> {
-        Vec::new()
     }
 }
 

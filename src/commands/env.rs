@@ -2,7 +2,8 @@ use std::io::Write;
 use std::time::Instant;
 
 use anyhow::Context;
-use delaylab::delay::{DelaySampler, DelaySpec, DelayedEnv, VelocityMask};
+use delaylab::delay::{DelaySampler, DelaySpec, DelayedEnv};
+use delaylab::env::VelocityMask;
 use delaylab::env::{self, ActionRepeat, ActionSpace, Env, EnvSpec, FrameShape, PixelObs, TaskParams, TaskRng, pixels};
 use delaylab::input;
 use rand::SeedableRng;

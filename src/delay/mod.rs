@@ -1,15 +1,15 @@
 //! Observation delay: delay distributions, the delayed-environment wrapper,
-//! and the observability masks (velocity masking).
+//! and the stack of wrappers an agent acts through ([`agent_env`]).
 
 mod delayed;
-mod mask;
 mod sampler;
 pub mod spec;
 
 pub use delayed::{ActionHistory, DelayError, DelayedEnv, DelayedStep, Transition};
-pub use mask::{MaskError, VelocityMask};
 pub use sampler::DelaySampler;
-pub use spec::{DelaySpec, DelaySpecError, MAX_DELAY, MaskMode, Observability};
+pub use spec::{DelaySpec, DelaySpecError, MAX_DELAY, Observability};
+
+use crate::env::{MaskError, VelocityMask};
 
 /// Why an agent's environment could not be made.
 #[derive(Debug, thiserror::Error)]

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+use crate::env::MaskMode;
 use crate::input::InputError;
 
 /// The largest delay delaylab accepts, in agent steps.
@@ -176,13 +177,4 @@ pub enum Observability {
         #[serde(default)]
         seed: u64,
     },
-}
-
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
-pub enum MaskMode {
-    /// Remove the components: the observation gets shorter.
-    #[default]
-    Drop,
-    /// Set the components to zero: the observation keeps its length.
-    Zero,
 }

@@ -10,16 +10,19 @@
 
 pub mod dmc;
 pub mod gym;
+pub mod mask;
 pub mod pixels;
 pub mod registry;
+mod repeat;
 pub mod sim;
 pub mod toy;
-mod wrappers;
+pub mod wrappers;
 
+pub use mask::{MaskError, MaskMode, VelocityMask};
 pub use pixels::{FrameShape, PixelObs};
 pub use registry::{TaskParams, make, make_with, task_names};
+pub use repeat::ActionRepeat;
 pub use sim::{MjSim, PhysicsState, Segment};
-pub use wrappers::ActionRepeat;
 
 use rand::SeedableRng;
 use serde::Serialize;
@@ -247,19 +250,32 @@ pub trait Env: Send {
     }
     /// Control steps since the last reset.
     fn elapsed_steps(&self) -> usize;
-    /// qpos and qvel, for MuJoCo tasks.
-    fn physics_state(&self) -> Option<PhysicsState>;
+    /// qpos and qvel, for MuJoCo tasks (`None` by default: no physics).
+    fn physics_state(&self) -> Option<PhysicsState> {
+        None
+    }
     /// Overwrites qpos and qvel, recomputes the derived quantities (forward
     /// kinematics) and the observation. The solver's warm start and the
     /// controls are cleared so that the state alone determines what follows.
-    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError>;
+    /// By default refused: the environment has no physics state.
+    fn set_physics_state(&mut self, _state: &PhysicsState) -> Result<(), EnvError> {
+        Err(EnvError::NoPhysicsState {
+            task: self.spec().name.clone(),
+        })
+    }
     /// The MuJoCo simulation behind the task, for analysis and drawing.
-    fn sim(&self) -> Option<&MjSim>;
+    fn sim(&self) -> Option<&MjSim> {
+        None
+    }
     /// The same, writable: the renderer updates its scene from the data.
-    fn sim_mut(&mut self) -> Option<&mut MjSim>;
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        None
+    }
     /// The body seen from the side, for drawing (empty where a task has no
-    /// body to show).
-    fn sketch(&self) -> Vec<Segment>;
+    /// body to show, the default).
+    fn sketch(&self) -> Vec<Segment> {
+        Vec::new()
+    }
 }
 
 /// One task's physics, reward and observation; [`TaskEnv`] does the rest.
@@ -395,39 +411,14 @@ impl<T: Task> Env for TaskEnv<T> {
     }
 }
 
-impl Env for Box<dyn Env> {
-    fn spec(&self) -> &EnvSpec {
-        (**self).spec()
+/// A boxed environment is the environment it holds.
+impl wrappers::Wrapper for Box<dyn Env> {
+    type Inner = dyn Env;
+    fn inner(&self) -> &(dyn Env + 'static) {
+        &**self
     }
-    fn reset(&mut self, seed: Option<u64>) {
-        (**self).reset(seed)
-    }
-    fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
-        (**self).step(action)
-    }
-    fn observation(&self) -> &[f64] {
-        (**self).observation()
-    }
-    fn frame(&self) -> &[u8] {
-        (**self).frame()
-    }
-    fn elapsed_steps(&self) -> usize {
-        (**self).elapsed_steps()
-    }
-    fn physics_state(&self) -> Option<PhysicsState> {
-        (**self).physics_state()
-    }
-    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
-        (**self).set_physics_state(state)
-    }
-    fn sim(&self) -> Option<&MjSim> {
-        (**self).sim()
-    }
-    fn sim_mut(&mut self) -> Option<&mut MjSim> {
-        (**self).sim_mut()
-    }
-    fn sketch(&self) -> Vec<Segment> {
-        (**self).sketch()
+    fn inner_mut(&mut self) -> &mut (dyn Env + 'static) {
+        &mut **self
     }
 }
 

@@ -13,7 +13,7 @@ use mujoco_rs::prelude::*;
 use mujoco_rs::renderer::{MjRenderer, RendererError};
 use serde::{Deserialize, Serialize};
 
-use super::{Env, EnvError, EnvSpec, MjSim, PhysicsState, Segment, Step};
+use super::{Env, EnvError, EnvSpec, MjSim, PhysicsState, Step};
 
 /// Colour channels of a frame (RGB).
 pub const CHANNELS: usize = 3;
@@ -219,13 +219,17 @@ impl<E: Env> PixelObs<E> {
             .ok_or_else(|| RenderError::NoSimulation { task: name.clone() })?;
         render(name, sim, self.camera, self.shape, &mut self.frame)
     }
-
-    pub fn inner(&self) -> &E {
-        &self.inner
-    }
 }
 
-impl<E: Env> Env for PixelObs<E> {
+impl<E: Env> super::wrappers::Wrapper for PixelObs<E> {
+    type Inner = E;
+    fn inner(&self) -> &E {
+        &self.inner
+    }
+    fn inner_mut(&mut self) -> &mut E {
+        &mut self.inner
+    }
+
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
@@ -244,6 +248,7 @@ impl<E: Env> Env for PixelObs<E> {
         Ok(step)
     }
 
+    /// Empty: the observation is the picture.
     fn observation(&self) -> &[f64] {
         &[]
     }
@@ -252,30 +257,10 @@ impl<E: Env> Env for PixelObs<E> {
         &self.frame
     }
 
-    fn elapsed_steps(&self) -> usize {
-        self.inner.elapsed_steps()
-    }
-
-    fn physics_state(&self) -> Option<PhysicsState> {
-        self.inner.physics_state()
-    }
-
     fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
         self.inner.set_physics_state(state)?;
         self.draw()?;
         Ok(())
-    }
-
-    fn sim(&self) -> Option<&MjSim> {
-        self.inner.sim()
-    }
-
-    fn sim_mut(&mut self) -> Option<&mut MjSim> {
-        self.inner.sim_mut()
-    }
-
-    fn sketch(&self) -> Vec<Segment> {
-        self.inner.sketch()
     }
 }
 

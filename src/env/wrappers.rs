@@ -1,98 +1,89 @@
-//! Environment wrappers that are environments themselves.
+//! An environment around another that states only what it changes
+//! ([`Wrapper`]; every wrapper is an [`Env`]). The wrappers: `repeat.rs`
+//! (action repeat), `mask.rs` (velocity masking) and `pixels.rs` (camera
+//! pictures). A wrapper's file implements the trait by its path
+//! (`super::wrappers::Wrapper`) rather than importing it, so that calls of
+//! the `Env` methods there are not ambiguous.
 
-use super::{Env, EnvError, EnvSpec, MjSim, PhysicsState, Step};
+use super::{Env, EnvError, EnvSpec, MjSim, PhysicsState, Segment, Step};
 
-/// Repeats each action `repeat` control steps and sums the rewards, stopping
-/// early at the end of an episode (as Dreamer's wrapper; DMC training uses
-/// 2). Its spec reports the agent's view: dt and the episode limit in agent
-/// steps.
-pub struct ActionRepeat<E: Env> {
-    inner: E,
-    repeat: usize,
-    spec: EnvSpec,
-    elapsed: usize,
-}
+/// An environment around an inner one that changes part of what it does.
+/// It names its inner environment and overrides what it changes; every
+/// other method goes to the inner environment. Each `Wrapper` is an
+/// [`Env`] (the methods are the same, with the same meaning).
+pub trait Wrapper: Send {
+    type Inner: Env + ?Sized;
+    fn inner(&self) -> &Self::Inner;
+    fn inner_mut(&mut self) -> &mut Self::Inner;
 
-impl<E: Env> ActionRepeat<E> {
-    pub fn new(inner: E, repeat: usize) -> Result<Self, EnvError> {
-        if repeat == 0 {
-            return Err(EnvError::ActionRepeat(repeat));
-        }
-        let mut spec = inner.spec().clone();
-        spec.dt *= repeat as f64;
-        spec.episode_limit = spec.episode_limit.div_ceil(repeat);
-        Ok(Self {
-            inner,
-            repeat,
-            spec,
-            elapsed: 0,
-        })
-    }
-
-    pub fn into_inner(self) -> E {
-        self.inner
-    }
-}
-
-impl<E: Env> Env for ActionRepeat<E> {
     fn spec(&self) -> &EnvSpec {
-        &self.spec
+        self.inner().spec()
     }
-
     fn reset(&mut self, seed: Option<u64>) {
-        self.inner.reset(seed);
-        self.elapsed = 0;
+        self.inner_mut().reset(seed);
     }
-
     fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
-        let mut total = Step {
-            reward: 0.0,
-            terminated: false,
-            truncated: false,
-        };
-        for _ in 0..self.repeat {
-            let step = self.inner.step(action)?;
-            total.reward += step.reward;
-            total.terminated = step.terminated;
-            total.truncated = step.truncated;
-            if step.is_last() {
-                break;
-            }
-        }
-        self.elapsed += 1;
-        Ok(total)
+        self.inner_mut().step(action)
     }
-
     fn observation(&self) -> &[f64] {
-        self.inner.observation()
+        self.inner().observation()
     }
-
-    fn elapsed_steps(&self) -> usize {
-        self.elapsed
-    }
-
-    fn physics_state(&self) -> Option<PhysicsState> {
-        self.inner.physics_state()
-    }
-
-    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
-        self.inner.set_physics_state(state)
-    }
-
-    fn sim(&self) -> Option<&MjSim> {
-        self.inner.sim()
-    }
-
-    fn sim_mut(&mut self) -> Option<&mut MjSim> {
-        self.inner.sim_mut()
-    }
-
     fn frame(&self) -> &[u8] {
-        self.inner.frame()
+        self.inner().frame()
     }
+    fn elapsed_steps(&self) -> usize {
+        self.inner().elapsed_steps()
+    }
+    fn physics_state(&self) -> Option<PhysicsState> {
+        self.inner().physics_state()
+    }
+    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
+        self.inner_mut().set_physics_state(state)
+    }
+    fn sim(&self) -> Option<&MjSim> {
+        self.inner().sim()
+    }
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        self.inner_mut().sim_mut()
+    }
+    fn sketch(&self) -> Vec<Segment> {
+        self.inner().sketch()
+    }
+}
 
-    fn sketch(&self) -> Vec<crate::env::Segment> {
-        self.inner.sketch()
+impl<W: Wrapper> Env for W {
+    fn spec(&self) -> &EnvSpec {
+        Wrapper::spec(self)
+    }
+    fn reset(&mut self, seed: Option<u64>) {
+        Wrapper::reset(self, seed);
+    }
+    fn step(&mut self, action: &[f64]) -> Result<Step, EnvError> {
+        Wrapper::step(self, action)
+    }
+    fn observation(&self) -> &[f64] {
+        Wrapper::observation(self)
+    }
+    fn frame(&self) -> &[u8] {
+        Wrapper::frame(self)
+    }
+    fn elapsed_steps(&self) -> usize {
+        Wrapper::elapsed_steps(self)
+    }
+    fn physics_state(&self) -> Option<PhysicsState> {
+        Wrapper::physics_state(self)
+    }
+    fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
+        Wrapper::set_physics_state(self, state)
+    }
+    fn sim(&self) -> Option<&MjSim> {
+        Wrapper::sim(self)
+    }
+    fn sim_mut(&mut self) -> Option<&mut MjSim> {
+        Wrapper::sim_mut(self)
+    }
+    fn sketch(&self) -> Vec<Segment> {
+        Wrapper::sketch(self)
     }
 }
 
@@ -101,35 +92,44 @@ mod tests {
     use super::*;
     use crate::env::make;
 
-    #[test]
-    fn rewards_are_summed_over_the_repeats() {
-        let mut plain = make("toy/pendulum").unwrap();
-        let mut repeated = ActionRepeat::new(make("toy/pendulum").unwrap(), 3).unwrap();
-        plain.reset(Some(7));
-        repeated.reset(Some(7));
-        let mut expected = 0.0;
-        for _ in 0..3 {
-            expected += plain.step(&[0.5]).unwrap().reward;
+    /// A wrapper that changes nothing.
+    struct Same(Box<dyn Env>);
+
+    impl Wrapper for Same {
+        type Inner = dyn Env;
+        fn inner(&self) -> &(dyn Env + 'static) {
+            &*self.0
         }
-        let got = repeated.step(&[0.5]).unwrap();
-        assert_eq!(got.reward, expected);
-        assert_eq!(repeated.observation(), plain.observation());
-        assert_eq!(repeated.spec().episode_limit, 67);
-        assert!((repeated.spec().dt - 0.15).abs() < 1e-12);
+        fn inner_mut(&mut self) -> &mut (dyn Env + 'static) {
+            &mut *self.0
+        }
     }
 
     #[test]
-    fn the_repeat_stops_at_the_episode_end() {
-        let mut env = ActionRepeat::new(make("toy/pendulum").unwrap(), 3).unwrap();
-        env.reset(Some(1));
-        let mut steps = 0;
-        loop {
-            steps += 1;
-            if env.step(&[0.0]).unwrap().truncated {
-                break;
-            }
+    fn a_wrapper_that_changes_nothing_is_its_inner_environment() {
+        let mut plain = make("dmc/cartpole-balance").unwrap();
+        let mut same = Same(make("dmc/cartpole-balance").unwrap());
+        Env::reset(&mut plain, Some(3));
+        Env::reset(&mut same, Some(3));
+        for k in 0..5 {
+            let (a, b) = (
+                Env::step(&mut plain, &[0.3]).unwrap(),
+                Env::step(&mut same, &[0.3]).unwrap(),
+            );
+            assert_eq!(
+                (a.reward, a.terminated, a.truncated),
+                (b.reward, b.terminated, b.truncated),
+                "step {k}"
+            );
         }
-        assert_eq!(steps, 67);
-        assert!(ActionRepeat::new(make("toy/pendulum").unwrap(), 0).is_err());
+        assert_eq!(Env::observation(&plain), Env::observation(&same));
+        assert_eq!(Env::elapsed_steps(&same), 5);
+        assert_eq!(Env::spec(&same).name, "dmc/cartpole-balance");
+        let state = Env::physics_state(&same).expect("a MuJoCo task");
+        assert_eq!(state.qpos, Env::physics_state(&plain).unwrap().qpos);
+        Env::set_physics_state(&mut same, &state).unwrap();
+        assert!(Env::sim(&same).is_some() && Env::sim_mut(&mut same).is_some());
+        assert!(!Env::sketch(&same).is_empty());
+        assert!(Env::frame(&same).is_empty());
     }
 }

@@ -1,56 +1,9 @@
-//! World-model and behaviour sizes and hyperparameters, with named presets.
-//! Every field can be overridden (scenario files will).
+//! Named presets of the agent's sizes and hyperparameters (each field is
+//! declared in `config.rs`); a scenario file overrides any field.
 
 use serde::{Deserialize, Serialize};
 
-/// Sizes and hyperparameters of the agent (DreamerV3, 2023).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ModelConfig {
-    /// GRU state size.
-    pub deter: usize,
-    /// Width of the hidden layers of the RSSM, heads, actor and critic.
-    pub units: usize,
-    /// Hidden layers of the heads, actor and critic.
-    pub layers: usize,
-    /// Categorical latents and classes per latent.
-    pub stoch: usize,
-    pub classes: usize,
-    /// The vector encoder and decoder (the reference keeps them at 5 x 1024
-    /// even in "small").
-    pub encoder_units: usize,
-    pub encoder_layers: usize,
-    /// Channels of the first convolution (pixel observations).
-    pub cnn_depth: usize,
-    /// Uniform mixture of the latent categoricals.
-    pub unimix: f64,
-    /// Two-hot bins of the reward and critic heads, over [-20, 20] in symlog space.
-    pub bins: usize,
-    pub free_bits: f64,
-    pub kl_dynamics_scale: f64,
-    pub kl_representation_scale: f64,
-    /// Imagination horizon.
-    pub horizon: usize,
-    /// How many replayed posteriors imagination starts from, drawn at
-    /// random; `None`: all of them (batch x sequence length, DreamerV3's
-    /// choice). Fewer makes an update cheaper on CPUs.
-    pub imagination_starts: Option<usize>,
-    pub gamma: f64,
-    pub lambda: f64,
-    pub actor_entropy: f64,
-    pub return_ema_decay: f64,
-    pub slow_critic_mix: f64,
-    pub model_lr: f64,
-    pub model_eps: f64,
-    pub model_clip: f64,
-    pub actor_critic_lr: f64,
-    /// The critic's learning rate where it differs from the actor's
-    /// (`actor_critic_lr`): a critic that lags the policy steers the actor
-    /// with stale values (docs/performance.md, the learning benchmark).
-    pub critic_lr: Option<f64>,
-    pub actor_critic_eps: f64,
-    pub actor_critic_clip: f64,
-}
+use super::config::ModelConfig;
 
 impl Default for ModelConfig {
     fn default() -> Self {

@@ -589,9 +589,9 @@ impl Checker<'_> {
         }
     }
 
-    fn model(&mut self, m: &ModelSection) -> Option<ModelConfig> {
+    fn model(&mut self, m: &ModelSection) -> Option<ModelChoice> {
         let at = root().field("model");
-        let Some(mut config) = ModelConfig::preset(&m.preset) else {
+        let Some(mut config) = ModelChoice::preset(&m.preset) else {
             self.error(
                 &at.field("preset"),
                 format!(
@@ -603,121 +603,7 @@ impl Checker<'_> {
             );
             return None;
         };
-        let c = &mut config.config;
-        let mut starts = c.imagination_starts.unwrap_or(1);
-        let sizes: [(&str, Option<usize>, &mut usize, usize, usize); 11] = [
-            ("deter", m.deter, &mut c.deter, 1, 16_384),
-            ("units", m.units, &mut c.units, 1, 16_384),
-            ("layers", m.layers, &mut c.layers, 1, 16),
-            ("stoch", m.stoch, &mut c.stoch, 1, 1024),
-            ("classes", m.classes, &mut c.classes, 1, 1024),
-            ("encoder_units", m.encoder_units, &mut c.encoder_units, 1, 16_384),
-            ("encoder_layers", m.encoder_layers, &mut c.encoder_layers, 1, 16),
-            ("cnn_depth", m.cnn_depth, &mut c.cnn_depth, 1, 1024),
-            ("bins", m.bins, &mut c.bins, 2, 4096),
-            ("horizon", m.horizon, &mut c.horizon, 1, 1000),
-            ("imagination_starts", m.imagination_starts, &mut starts, 1, 1 << 20),
-        ];
-        let mut wrong = Vec::new();
-        for (name, value, slot, min, max) in sizes {
-            if let Some(v) = value {
-                if v < min || v > max {
-                    wrong.push((name, format!("model.{name} is {v}: it must be from {min} to {max}")));
-                } else {
-                    *slot = v;
-                }
-            }
-        }
-        if m.imagination_starts.is_some() {
-            c.imagination_starts = Some(starts);
-        }
-        // (name, value, slot, lowest, highest, whether the lowest is allowed)
-        type Real<'a> = (&'static str, Option<f64>, &'a mut f64, f64, f64, bool);
-        let mut critic_lr = 0.0;
-        let reals: [Real<'_>; 16] = [
-            ("unimix", m.unimix, &mut c.unimix, 0.0, 1.0, true),
-            ("free_bits", m.free_bits, &mut c.free_bits, 0.0, 1e3, true),
-            (
-                "kl_dynamics_scale",
-                m.kl_dynamics_scale,
-                &mut c.kl_dynamics_scale,
-                0.0,
-                1e3,
-                true,
-            ),
-            (
-                "kl_representation_scale",
-                m.kl_representation_scale,
-                &mut c.kl_representation_scale,
-                0.0,
-                1e3,
-                true,
-            ),
-            ("gamma", m.gamma, &mut c.gamma, 0.0, 1.0, false),
-            ("lambda", m.lambda, &mut c.lambda, 0.0, 1.0, true),
-            ("actor_entropy", m.actor_entropy, &mut c.actor_entropy, 0.0, 1e3, true),
-            (
-                "return_ema_decay",
-                m.return_ema_decay,
-                &mut c.return_ema_decay,
-                0.0,
-                1.0,
-                true,
-            ),
-            (
-                "slow_critic_mix",
-                m.slow_critic_mix,
-                &mut c.slow_critic_mix,
-                0.0,
-                1.0,
-                false,
-            ),
-            ("model_lr", m.model_lr, &mut c.model_lr, 0.0, 1.0, false),
-            ("model_eps", m.model_eps, &mut c.model_eps, 0.0, 1.0, false),
-            ("model_clip", m.model_clip, &mut c.model_clip, 0.0, 1e12, false),
-            (
-                "actor_critic_lr",
-                m.actor_critic_lr,
-                &mut c.actor_critic_lr,
-                0.0,
-                1.0,
-                false,
-            ),
-            ("critic_lr", m.critic_lr, &mut critic_lr, 0.0, 1.0, false),
-            (
-                "actor_critic_eps",
-                m.actor_critic_eps,
-                &mut c.actor_critic_eps,
-                0.0,
-                1.0,
-                false,
-            ),
-            (
-                "actor_critic_clip",
-                m.actor_critic_clip,
-                &mut c.actor_critic_clip,
-                0.0,
-                1e12,
-                false,
-            ),
-        ];
-        for (name, value, slot, lowest, highest, lowest_ok) in reals {
-            if let Some(v) = value {
-                let above = if lowest_ok { v >= lowest } else { v > lowest };
-                if !(above && v <= highest) {
-                    let low = if lowest_ok { "from" } else { "above" };
-                    wrong.push((
-                        name,
-                        format!("model.{name} is {v}: it must be {low} {lowest} up to {highest}"),
-                    ));
-                } else {
-                    *slot = v;
-                }
-            }
-        }
-        if m.critic_lr.is_some() {
-            c.critic_lr = Some(critic_lr);
-        }
+        let wrong = m.apply(&mut config.config);
         let ok = wrong.is_empty();
         for (name, message) in wrong {
             self.error(&at.field(name), message);
@@ -828,7 +714,7 @@ fn train_job(
     strategy: Strategy,
     delay: &DelaySpec,
     obs: Obs,
-    model: ModelConfig,
+    model: ModelChoice,
     train: TrainConfig,
 ) -> TrainJob {
     TrainJob {

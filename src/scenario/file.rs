@@ -8,6 +8,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::agent::policy::ActMode;
 use crate::delay::{DelaySpec, Observability};
+use crate::model::ModelConfig;
+use crate::model::config::{FieldRange, FieldType, field_range, model_fields};
 use crate::strategy::Strategy;
 
 /// The three kinds of scenario, written `Train(...)`, `Eval(...)` and
@@ -117,75 +119,49 @@ impl Obs {
     }
 }
 
-/// The agent: a preset, optionally with some of its sizes and
-/// hyperparameters replaced (every field of [`crate::model::ModelConfig`]).
-#[derive(Clone, Debug, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct ModelSection {
-    pub preset: String,
-    pub deter: Option<usize>,
-    pub units: Option<usize>,
-    pub layers: Option<usize>,
-    pub stoch: Option<usize>,
-    pub classes: Option<usize>,
-    pub encoder_units: Option<usize>,
-    pub encoder_layers: Option<usize>,
-    pub cnn_depth: Option<usize>,
-    pub bins: Option<usize>,
-    pub horizon: Option<usize>,
-    pub imagination_starts: Option<usize>,
-    pub unimix: Option<f64>,
-    pub free_bits: Option<f64>,
-    pub kl_dynamics_scale: Option<f64>,
-    pub kl_representation_scale: Option<f64>,
-    pub gamma: Option<f64>,
-    pub lambda: Option<f64>,
-    pub actor_entropy: Option<f64>,
-    pub return_ema_decay: Option<f64>,
-    pub slow_critic_mix: Option<f64>,
-    pub model_lr: Option<f64>,
-    pub model_eps: Option<f64>,
-    pub model_clip: Option<f64>,
-    pub actor_critic_lr: Option<f64>,
-    pub critic_lr: Option<f64>,
-    pub actor_critic_eps: Option<f64>,
-    pub actor_critic_clip: Option<f64>,
+macro_rules! declare_model_section {
+    ($( $(#[doc = $doc:literal])* $name:ident : $ty:ty, $kind:ident $range:tt $(, unset $unset:literal)?; )*) => {
+        /// The agent: a preset, optionally with some of its sizes and
+        /// hyperparameters replaced (any field of [`ModelConfig`]; the fields
+        /// are declared once, in `model::config`).
+        #[derive(Clone, Debug, Deserialize)]
+        #[serde(default, deny_unknown_fields)]
+        pub struct ModelSection {
+            pub preset: String,
+            $( pub $name: Option<<$ty as FieldType>::Value>, )*
+        }
+
+        impl Default for ModelSection {
+            fn default() -> Self {
+                Self {
+                    preset: "small".into(),
+                    $( $name: None, )*
+                }
+            }
+        }
+
+        impl ModelSection {
+            /// Sets every field given to `config`, each checked against its
+            /// range; returns the fields out of range with their messages
+            /// (those stay as the preset has them).
+            pub fn apply(&self, config: &mut ModelConfig) -> Vec<(&'static str, String)> {
+                let mut wrong = Vec::new();
+                $(
+                    if let Some(value) = self.$name {
+                        let range = field_range!($kind $range);
+                        match range.check(stringify!($name), <$ty as FieldType>::number(value), &value) {
+                            Ok(()) => FieldType::set(&mut config.$name, value),
+                            Err(message) => wrong.push((stringify!($name), message)),
+                        }
+                    }
+                )*
+                wrong
+            }
+        }
+    };
 }
 
-impl Default for ModelSection {
-    fn default() -> Self {
-        Self {
-            preset: "small".into(),
-            deter: None,
-            units: None,
-            layers: None,
-            stoch: None,
-            classes: None,
-            encoder_units: None,
-            encoder_layers: None,
-            cnn_depth: None,
-            bins: None,
-            horizon: None,
-            imagination_starts: None,
-            unimix: None,
-            free_bits: None,
-            kl_dynamics_scale: None,
-            kl_representation_scale: None,
-            gamma: None,
-            lambda: None,
-            actor_entropy: None,
-            return_ema_decay: None,
-            slow_critic_mix: None,
-            model_lr: None,
-            model_eps: None,
-            model_clip: None,
-            actor_critic_lr: None,
-            critic_lr: None,
-            actor_critic_eps: None,
-            actor_critic_clip: None,
-        }
-    }
-}
+model_fields!(declare_model_section);
 
 /// The training budget and cadence. Steps are agent steps: one action of
 /// the agent, which is `action_repeat` control steps (frames) of the task.

@@ -144,7 +144,7 @@ pub struct TrainJob {
     /// delay.
     pub train_delay: DelaySpec,
     pub obs: Obs,
-    pub model: ModelConfig,
+    pub model: ModelChoice,
     pub train: TrainConfig,
 }
 
@@ -160,7 +160,7 @@ pub struct EvalJob {
 
 /// The agent's configuration: a preset with the file's overrides applied.
 #[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct ModelConfig {
+pub struct ModelChoice {
     pub preset: String,
     /// Every size and hyperparameter (see [`crate::model::ModelConfig`]).
     #[serde(flatten)]
@@ -171,12 +171,12 @@ pub struct ModelConfig {
 /// [`crate::model::Preset`]).
 pub const PRESETS: [&str; 4] = ["tiny", "small", "medium", "large"];
 
-impl ModelConfig {
+impl ModelChoice {
     /// A preset, from [`crate::model::Preset`]: small, medium and large are
     /// DreamerV3's (2023) sizes; tiny is delaylab's, for CPUs.
-    pub fn preset(name: &str) -> Option<ModelConfig> {
+    pub fn preset(name: &str) -> Option<ModelChoice> {
         let preset: crate::model::Preset = name.parse().ok()?;
-        Some(ModelConfig {
+        Some(ModelChoice {
             preset: name.to_string(),
             config: preset.config(),
         })

@@ -4,7 +4,7 @@
 use std::fmt::Write as _;
 
 use super::*;
-use crate::delay::MaskMode;
+use crate::env::MaskMode;
 
 pub(super) fn trim_float(x: f64) -> String {
     let text = format!("{x}");

@@ -1,16 +1,45 @@
 //! Annotated templates: what `delaylab scenario new KIND` prints. Every
-//! field is shown with its default; each template passes
-//! `delaylab scenario check` as it is.
+//! field is shown with its default (the model's from the field list of
+//! `model::config`); each template passes `delaylab scenario check` as it
+//! is.
 
 use super::ScenarioKind;
+use crate::model::{MODEL_FIELDS, Preset};
 
 /// The annotated template of a kind of scenario.
-pub fn template(kind: ScenarioKind) -> &'static str {
-    match kind {
+pub fn template(kind: ScenarioKind) -> String {
+    let text = match kind {
         ScenarioKind::Train => TRAIN,
         ScenarioKind::Eval => EVAL,
         ScenarioKind::Study => STUDY,
+    };
+    text.replace("MODEL_DEFAULTS\n", &model_defaults("        "))
+}
+
+/// The widest line of a template.
+const WIDTH: usize = 80;
+
+/// Every field of the model section with the small preset's value (or
+/// what it means when unset), as comment lines indented by `indent`.
+fn model_defaults(indent: &str) -> String {
+    let config = Preset::Small.config();
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    for field in MODEL_FIELDS {
+        let item = match config.field_text(field.name) {
+            Some(value) => format!("{}: {value},", field.name),
+            None => format!("{} (default: {}),", field.name, field.unset.unwrap_or("unset")),
+        };
+        if !line.is_empty() && indent.len() + "// ".len() + line.len() + 1 + item.len() > WIDTH {
+            lines.push(std::mem::take(&mut line));
+        }
+        if !line.is_empty() {
+            line.push(' ');
+        }
+        line.push_str(&item);
     }
+    lines.push(line);
+    lines.iter().map(|l| format!("{indent}// {l}\n")).collect()
 }
 
 const STUDY: &str = r#"// A delaylab study: a grid of training runs, tasks x strategies x delays x
@@ -40,15 +69,7 @@ Study(
         // "tiny", "small", "medium" or "large" (DreamerV3's small, medium,
         // large; tiny is for CPUs). Any size below overrides the preset.
         preset: "small",
-        // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
-        // encoder_units: 1024, encoder_layers: 5, cnn_depth: 32, bins: 255,
-        // horizon: 15, imagination_starts: 256 (default: every replayed step),
-        // unimix: 0.01, free_bits: 1.0, kl_dynamics_scale: 0.5,
-        // kl_representation_scale: 0.1, gamma: 0.996996996996997, lambda: 0.95,
-        // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
-        // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
-        // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
-        // critic_lr: 0.0001 (default: actor_critic_lr),
+MODEL_DEFAULTS
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).
@@ -103,15 +124,7 @@ Train(
     model: (
         // "tiny", "small", "medium" or "large"; any size below overrides it.
         preset: "small",
-        // deter: 512, units: 512, layers: 2, stoch: 32, classes: 32,
-        // encoder_units: 1024, encoder_layers: 5, cnn_depth: 32, bins: 255,
-        // horizon: 15, imagination_starts: 256 (default: every replayed step),
-        // unimix: 0.01, free_bits: 1.0, kl_dynamics_scale: 0.5,
-        // kl_representation_scale: 0.1, gamma: 0.996996996996997, lambda: 0.95,
-        // actor_entropy: 0.0003, return_ema_decay: 0.99, slow_critic_mix: 0.02,
-        // model_lr: 0.0001, model_eps: 1e-8, model_clip: 1000.0,
-        // actor_critic_lr: 0.00003, actor_critic_eps: 0.00001, actor_critic_clip: 100.0,
-        // critic_lr: 0.0001 (default: actor_critic_lr),
+MODEL_DEFAULTS
     ),
     train: (
         // Agent steps; each is `action_repeat` control steps (frames).
@@ -171,3 +184,25 @@ Eval(
     out_dir: "runs",
 )
 "#;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_model_field_is_shown_with_its_default_in_the_templates() {
+        let small = Preset::Small.config();
+        for kind in [ScenarioKind::Train, ScenarioKind::Study] {
+            let text = template(kind);
+            assert!(!text.contains("MODEL_DEFAULTS"), "{kind:?}");
+            for field in MODEL_FIELDS {
+                let shown = match small.field_text(field.name) {
+                    Some(value) => format!("{}: {value},", field.name),
+                    None => format!("{} (default: ", field.name),
+                };
+                assert!(text.contains(&shown), "{kind:?}: {shown}");
+            }
+        }
+        assert!(model_defaults("        ").lines().all(|l| l.len() <= WIDTH));
+    }
+}

@@ -54,7 +54,7 @@ fn a_minimal_study_takes_the_defaults() {
     assert_eq!(run.observability, Observability::Full);
     assert_eq!(run.seed, 0);
     assert_eq!(job.obs, Obs::Proprio);
-    assert_eq!(job.model, ModelConfig::preset("small").unwrap());
+    assert_eq!(job.model, ModelChoice::preset("small").unwrap());
     assert_eq!(job.train.env_steps, 500_000);
     assert_eq!(job.train.train_ratio, 512.0);
     assert_eq!((job.train.envs, job.train.batch, job.train.seq_len), (4, 16, 64));
@@ -188,7 +188,7 @@ fn model_presets_and_overrides() {
     // The scenario's preset names are the model's presets.
     assert_eq!(PRESETS, crate::model::Preset::ALL.map(|p| p.name()));
     for p in PRESETS {
-        assert!(ModelConfig::preset(p).is_some());
+        assert!(ModelChoice::preset(p).is_some());
     }
     let text = "Train(\n  task: \"toy/pendulum\",\n  model: (preset: \"smal\"),\n)";
     assert_problem_at(text, "\"smal\"", "did you mean `small`?");
@@ -399,7 +399,7 @@ fn grids_past_the_limit_are_refused() {
 fn templates_are_valid() {
     let dir = tempfile::tempdir().unwrap();
     for kind in [ScenarioKind::Train, ScenarioKind::Eval, ScenarioKind::Study] {
-        let s = parse(template(kind), &dir.path().join("t.ron")).unwrap_or_else(|e| panic!("{kind:?}: {e}"));
+        let s = parse(&template(kind), &dir.path().join("t.ron")).unwrap_or_else(|e| panic!("{kind:?}: {e}"));
         assert_eq!(s.kind, kind);
         assert!(!format_runs(&s).is_empty());
     }

@@ -7,6 +7,7 @@
 pub mod app;
 pub mod catalog;
 pub mod picture;
+pub mod theme;
 pub mod view;
 
 use std::path::PathBuf;

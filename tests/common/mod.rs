@@ -127,6 +127,12 @@ fn scenario_text_sets_and_replaces_fields() {
         .set("seed", "3")
         .set("eval", "(episodes: 1, every: 0)")
         .text();
-    assert!(text.starts_with("Train(name: \"t\", task: \"toy/pendulum\", model: (preset: \"tiny\""));
-    assert!(text.ends_with("eval: (episodes: 1, every: 0), seed: 3)\n"), "{text}");
+    assert!(
+        text.starts_with("Train(name: \"t\", model: (preset: \"tiny\""),
+        "{text}"
+    );
+    assert!(
+        text.ends_with("eval: (episodes: 1, every: 0), task: \"toy/pendulum\", seed: 3)\n"),
+        "{text}"
+    );
 }

@@ -1,11 +1,22 @@
-//! Partial observability for the paper's study: a fraction of the
-//! velocity components removed from the observation.
+//! Partial observability for the paper's study: an observation wrapper
+//! that removes a fraction of the velocity components.
 
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 
-use super::MaskMode;
-use crate::env::{Env, EnvError, EnvSpec, MjSim, ObsField, PhysicsState, Step, TaskRng};
+use serde::{Deserialize, Serialize};
+
+use super::{Env, EnvError, EnvSpec, ObsField, PhysicsState, Step, TaskRng};
+
+/// What a mask does with the components it masks.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+pub enum MaskMode {
+    /// Remove the components: the observation gets shorter.
+    #[default]
+    Drop,
+    /// Set the components to zero: the observation keeps its length.
+    Zero,
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum MaskError {
@@ -97,7 +108,15 @@ impl<E: Env> VelocityMask<E> {
     }
 }
 
-impl<E: Env> Env for VelocityMask<E> {
+impl<E: Env> super::wrappers::Wrapper for VelocityMask<E> {
+    type Inner = E;
+    fn inner(&self) -> &E {
+        &self.inner
+    }
+    fn inner_mut(&mut self) -> &mut E {
+        &mut self.inner
+    }
+
     fn spec(&self) -> &EnvSpec {
         &self.spec
     }
@@ -117,34 +136,10 @@ impl<E: Env> Env for VelocityMask<E> {
         &self.obs
     }
 
-    fn elapsed_steps(&self) -> usize {
-        self.inner.elapsed_steps()
-    }
-
-    fn physics_state(&self) -> Option<PhysicsState> {
-        self.inner.physics_state()
-    }
-
     fn set_physics_state(&mut self, state: &PhysicsState) -> Result<(), EnvError> {
         self.inner.set_physics_state(state)?;
         self.refresh();
         Ok(())
-    }
-
-    fn sim(&self) -> Option<&MjSim> {
-        self.inner.sim()
-    }
-
-    fn sim_mut(&mut self) -> Option<&mut MjSim> {
-        self.inner.sim_mut()
-    }
-
-    fn frame(&self) -> &[u8] {
-        self.inner.frame()
-    }
-
-    fn sketch(&self) -> Vec<crate::env::Segment> {
-        self.inner.sketch()
     }
 }
 

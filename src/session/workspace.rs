@@ -1,0 +1,300 @@
+//! The live session and the background sessions together, and the commands
+//! carried out over them.
+
+use std::fmt::Write as _;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+
+use crate::command::{COMMANDS, Command, ImagineMode};
+use crate::delay::DelaySpec;
+use crate::eval::{EvalRequest, evaluate_checkpoint};
+use crate::model::device::DeviceKind;
+use crate::strategy::Strategy;
+use crate::train::{TrainOptions, Trainer};
+
+use super::*;
+
+/// The live session and the background sessions together: what a REPL or
+/// a TUI steers.
+pub struct Workspace {
+    pub live: Live,
+    pub jobs: Vec<Job>,
+    device: DeviceKind,
+}
+
+/// What a command produced.
+#[derive(Debug, PartialEq)]
+pub enum Outcome {
+    Text(String),
+    Quit,
+}
+
+impl Workspace {
+    pub fn new(device: DeviceKind) -> Result<Self, SessionError> {
+        Ok(Self {
+            live: Live::new(device)?,
+            jobs: Vec::new(),
+            device,
+        })
+    }
+
+    fn spawn(
+        &mut self,
+        label: String,
+        work: impl FnOnce(&AtomicBool, &Arc<Mutex<JobStatus>>) -> JobState + Send + 'static,
+    ) -> usize {
+        let id = self.jobs.len() + 1;
+        let status = Arc::new(Mutex::new(JobStatus::starting()));
+        let stop = Arc::new(AtomicBool::new(false));
+        let (thread_status, thread_stop) = (status.clone(), stop.clone());
+        let handle = std::thread::spawn(move || {
+            let end = work(&thread_stop, &thread_status);
+            Job::set(&thread_status, end);
+        });
+        self.jobs.push(Job {
+            id,
+            label,
+            status,
+            stop,
+            handle: Some(handle),
+        });
+        id
+    }
+
+    /// Copies of every background session's state.
+    pub fn job_views(&self) -> Vec<JobView> {
+        self.jobs.iter().map(Job::view).collect()
+    }
+
+    fn job(&mut self, id: usize) -> Result<&mut Job, SessionError> {
+        let count = self.jobs.len();
+        self.jobs
+            .iter_mut()
+            .find(|j| j.id == id)
+            .ok_or_else(|| usage(format!("no session {id}: there are {count} (see `sessions`)")))
+    }
+
+    /// Carries out one command.
+    pub fn execute(&mut self, command: Command) -> Result<Outcome, SessionError> {
+        let text = match command {
+            Command::Load(dir) => {
+                let meta = self.live.load(&dir)?;
+                describe_meta(meta)
+            }
+            Command::Delay(d) => {
+                self.live.set_delay(d)?;
+                format!("delay {d}")
+            }
+            Command::Strategy(s) => {
+                self.live.set_strategy(s)?;
+                format!("strategy {} (a new episode)", s.name())
+            }
+            Command::Mode(m) => {
+                self.live.set_mode(m);
+                format!("mode {m:?}").to_lowercase()
+            }
+            Command::Reset(seed) => {
+                self.live.reset(seed)?;
+                format!("new episode (seed {})", self.live.seed)
+            }
+            Command::Step(n) => describe_snapshot(&self.live.step(n)?),
+            Command::Run(n) => {
+                let returns = self.live.run(n)?;
+                let (mean, std) = crate::episode::mean_std(&returns);
+                format!(
+                    "{n} episodes: {} (mean {mean:.1} +- {std:.1})",
+                    returns.iter().map(|r| format!("{r:.1}")).collect::<Vec<_>>().join(", ")
+                )
+            }
+            Command::Show => self.show(),
+            Command::Eval(episodes) => {
+                let loaded = self.live.require()?;
+                let dir = loaded.dir.clone();
+                let request = EvalRequest {
+                    delay: DelaySpec::Constant(self.live.delay),
+                    strategy: self.live.strategy,
+                    observability: None,
+                    episodes: episodes.unwrap_or(10),
+                    mode: self.live.mode,
+                    seed: 0,
+                    device: self.device,
+                };
+                let label = format!("eval {} at delay {}", dir.display(), self.live.delay);
+                let id = self.spawn(label, move |_, _| match evaluate_checkpoint(&dir, &request) {
+                    Ok(r) => JobState::Finished(format!(
+                        "return {:.1} +- {:.1} over {} episodes",
+                        r.mean_return,
+                        r.std_return,
+                        r.returns.len()
+                    )),
+                    Err(e) => JobState::Failed(e.to_string()),
+                });
+                format!("session {id}: evaluating")
+            }
+            Command::EvalScenario(path) => {
+                let scenario = crate::scenario::load(&path)?;
+                if scenario.kind != crate::scenario::ScenarioKind::Eval {
+                    return Err(usage(format!(
+                        "{} is a {} scenario: `train` it",
+                        path.display(),
+                        scenario.kind.name()
+                    )));
+                }
+                let device = self.device;
+                let label = format!("eval {}", path.display());
+                let id = self.spawn(label, move |stop, status| {
+                    let total = scenario.runs.len() as u64;
+                    let started = std::time::Instant::now();
+                    let mut lines = Vec::new();
+                    for (i, run) in scenario.runs.iter().enumerate() {
+                        if stop.load(Ordering::SeqCst) {
+                            return JobState::Cancelled(format!("stopped after {i} of {total} evaluations"));
+                        }
+                        {
+                            let mut s = status.lock().expect("not poisoned");
+                            s.steps = Some((i as u64, total));
+                            s.wall_seconds = started.elapsed().as_secs_f64();
+                            s.state = JobState::Running(format!("evaluation {}/{total}", i + 1));
+                        }
+                        let crate::scenario::Job::Eval(job) = &run.job else {
+                            return JobState::Failed(format!("run {} is not an evaluation", run.index));
+                        };
+                        let request = EvalRequest {
+                            delay: run.delay.clone(),
+                            strategy: job.strategy,
+                            observability: Some(run.observability.clone()),
+                            episodes: run.eval.episodes,
+                            mode: run.eval.mode,
+                            seed: run.seed,
+                            device,
+                        };
+                        match evaluate_checkpoint(&checkpoint_dir(&job.checkpoint), &request) {
+                            Ok(r) => {
+                                lines.push(format!(
+                                    "{} {} at delay {}: {:.1} +- {:.1}",
+                                    r.task,
+                                    r.strategy.name(),
+                                    r.delay,
+                                    r.mean_return,
+                                    r.std_return
+                                ));
+                                status
+                                    .lock()
+                                    .expect("not poisoned")
+                                    .curve
+                                    .push((i as u64 + 1, r.mean_return));
+                            }
+                            Err(e) => return JobState::Failed(format!("run {}: {e}", run.index)),
+                        }
+                    }
+                    JobState::Finished(lines.join("; "))
+                });
+                format!("session {id}: evaluating")
+            }
+            Command::Train(path) => {
+                let scenario = crate::scenario::load(&path)?;
+                if scenario.kind == crate::scenario::ScenarioKind::Eval {
+                    return Err(usage(format!("{} is an evaluation scenario", path.display())));
+                }
+                let options = TrainOptions {
+                    device: self.device,
+                    save_replay: true,
+                };
+                let label = format!("train {}", path.display());
+                let id = self.spawn(label, move |stop, status| {
+                    let count = scenario.runs.len();
+                    for (i, run) in scenario.runs.iter().enumerate() {
+                        let mut progress = JobProgress {
+                            status: status.clone(),
+                            run: (i, count),
+                        };
+                        let result = Trainer::new(run, Some(&path), &scenario.name, options.clone())
+                            .and_then(|mut t| t.run(&mut progress, stop));
+                        match result {
+                            Ok(s) if s.outcome == crate::train::Outcome::Stopped => {
+                                return JobState::Cancelled(format!(
+                                    "stopped at step {}, checkpoint kept",
+                                    s.env_steps
+                                ));
+                            }
+                            Ok(_) => {}
+                            Err(e) => return JobState::Failed(e.to_string()),
+                        }
+                    }
+                    JobState::Finished(format!("{} runs trained", scenario.runs.len()))
+                });
+                format!("session {id}: training")
+            }
+            Command::Sessions => {
+                if self.jobs.is_empty() {
+                    "no sessions".to_string()
+                } else {
+                    self.jobs
+                        .iter()
+                        .map(|j| format!("{:>3}  {:<40} {}", j.id, j.label, j.state()))
+                        .collect::<Vec<_>>()
+                        .join("\n")
+                }
+            }
+            Command::Wait(id) => {
+                let ids: Vec<usize> = match id {
+                    Some(id) => vec![self.job(id)?.id],
+                    None => self.jobs.iter().map(|j| j.id).collect(),
+                };
+                let mut lines = Vec::new();
+                for id in ids {
+                    let job = self.job(id)?;
+                    job.wait();
+                    lines.push(format!("session {id}: {}", job.state()));
+                }
+                lines.join("\n")
+            }
+            Command::Cancel(id) => {
+                let job = self.job(id)?;
+                job.cancel();
+                job.wait();
+                format!("session {id}: {}", job.state())
+            }
+            Command::Imagine(mode) => {
+                self.live.set_imagine(mode);
+                match &self.live.trace {
+                    Some(trace) => describe_trace(trace),
+                    None if mode == ImagineMode::Off => "imagination off".to_string(),
+                    None => no_checkpoint().to_string(),
+                }
+            }
+            Command::Help => COMMANDS
+                .iter()
+                .map(|(_, text)| format!("  {text}"))
+                .collect::<Vec<_>>()
+                .join("\n"),
+            Command::Quit => {
+                for job in &mut self.jobs {
+                    job.cancel();
+                    job.wait();
+                }
+                return Ok(Outcome::Quit);
+            }
+        };
+        Ok(Outcome::Text(text))
+    }
+
+    fn show(&self) -> String {
+        let mut out = String::new();
+        match self.live.loaded() {
+            Some(loaded) => out.push_str(&describe_meta(&loaded.meta)),
+            None => out.push_str("no checkpoint loaded (`load DIR`)"),
+        }
+        let _ = write!(
+            out,
+            "\nlive: delay {}, strategy {}, mode {:?}\n",
+            self.live.delay,
+            self.live.strategy.map_or("-", Strategy::name),
+            self.live.mode
+        );
+        if self.live.loaded().is_some() {
+            out.push_str(&describe_snapshot(&self.live.snapshot()));
+        }
+        out
+    }
+}
