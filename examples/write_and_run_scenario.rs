@@ -13,7 +13,7 @@
 
 use std::sync::atomic::AtomicBool;
 
-use delaylab::agent::policy::ActMode;
+use delaylab::acting::ActMode;
 use delaylab::delay::DelaySpec;
 use delaylab::eval::{EvalRequest, evaluate_checkpoint};
 use delaylab::model::device::DeviceKind;

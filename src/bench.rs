@@ -370,7 +370,8 @@ pub fn act_latency(
     steps: usize,
     device: crate::model::device::DeviceKind,
 ) -> Result<f64, crate::model::device::DeviceError> {
-    use crate::agent::policy::{Policy, View};
+    use crate::acting::PolicyInput;
+    use crate::agent::policy::Policy;
     use crate::agent::{AgentNets, Shape};
     let dev = device.device()?;
     let (obs_dim, action_dim) = (17, 6);
@@ -386,7 +387,7 @@ pub fn act_latency(
     let mut times = Vec::with_capacity(steps);
     for t in 0..steps + 5 {
         let k = t.saturating_sub(delay);
-        let view = View {
+        let view = PolicyInput {
             obs: vec![0.1; obs_dim],
             obs_time: k,
             episode_start: t == 0,
@@ -395,7 +396,7 @@ pub fn act_latency(
         };
         let views = vec![view; batch];
         let start = Instant::now();
-        std::hint::black_box(policy.act(&views, crate::agent::policy::ActMode::Sample));
+        std::hint::black_box(policy.act(&views, crate::acting::ActMode::Sample));
         if t >= 5 {
             times.push(start.elapsed().as_secs_f64());
         }

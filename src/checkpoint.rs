@@ -1,7 +1,7 @@
-//! Checkpoints: a directory holding the agent's networks (`model.bpk`, a
-//! burnpack file), the optimisers' states (`optim-*.bpk`), optionally the
-//! replay buffer (`replay.bin`), and `meta.ron`, which says what the
-//! checkpoint is (task, spaces, model sizes, strategy, delay, progress).
+//! Checkpoints: a directory holding `meta.ron`, which says what the
+//! checkpoint is (the kind of agent, task, spaces, model sizes, strategy,
+//! delay, progress), and the files the kind of agent keeps (DreamerV3's:
+//! `learner/dreamer.rs`).
 //!
 //! A checkpoint is written to `NAME.tmp` and renamed into place; the one
 //! it replaces is first renamed to `NAME.old` and removed last. A crash
@@ -12,24 +12,17 @@ use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
-use burn::module::Module;
-use burn::optim::OptimizerRecord;
-use burn::store::ModuleRecord;
-use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use crate::agent::{Agent, AgentNets, Shape};
+use crate::agent::Shape;
 use crate::delay::{DelaySpec, Observability};
 use crate::model::ModelConfig;
 use crate::model::dist::ReturnScale;
-use crate::replay::{Replay, ReplayConfig, ReplayError};
+use crate::replay::ReplayError;
 use crate::scenario::{EvalConfig, TrainConfig};
 use crate::strategy::Strategy;
 
 pub const META_FILE: &str = "meta.ron";
-pub const MODEL_FILE: &str = "model.bpk";
-pub const REPLAY_FILE: &str = "replay.bin";
-const OPTIMIZER_FILES: [&str; 3] = ["optim-world-model.bpk", "optim-actor.bpk", "optim-critic.bpk"];
 /// The version of the layout above; a checkpoint with another is refused.
 pub const FORMAT: u32 = 1;
 
@@ -39,6 +32,10 @@ pub const FORMAT: u32 = 1;
 pub struct CheckpointMeta {
     pub format: u32,
     pub delaylab_version: String,
+    /// The kind of agent (`crate::learner`); checkpoints from before the
+    /// field are DreamerV3's.
+    #[serde(default = "dreamer")]
+    pub learner: String,
     /// The scenario file the run came from, and its name and run index.
     pub scenario: Option<PathBuf>,
     pub name: String,
@@ -131,7 +128,7 @@ fn io_error(path: &Path) -> impl FnOnce(io::Error) -> CheckpointError + '_ {
     }
 }
 
-fn record_error(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
+pub(crate) fn record_error(path: &Path, e: impl std::fmt::Display) -> CheckpointError {
     CheckpointError::Record {
         path: path.to_path_buf(),
         message: e.to_string(),
@@ -159,35 +156,22 @@ pub fn resolve(dir: &Path) -> Result<PathBuf, CheckpointError> {
     })
 }
 
-/// Writes a checkpoint of `agent` (and `replay`, when given) to `dir`,
-/// atomically replacing any checkpoint there.
-pub fn save(dir: &Path, meta: &CheckpointMeta, agent: &Agent, replay: Option<&Replay>) -> Result<(), CheckpointError> {
+/// Writes a checkpoint to `dir`, atomically replacing any checkpoint there:
+/// `write` puts the learner's files into the folder it is given (and says
+/// whether they hold its experience), then `meta.ron` follows.
+pub fn save(
+    dir: &Path,
+    meta: &CheckpointMeta,
+    write: impl FnOnce(&Path) -> Result<bool, CheckpointError>,
+) -> Result<(), CheckpointError> {
     let tmp = sibling(dir, ".tmp");
     if tmp.exists() {
         fs::remove_dir_all(&tmp).map_err(io_error(&tmp))?;
     }
     fs::create_dir_all(&tmp).map_err(io_error(&tmp))?;
-    let model = tmp.join(MODEL_FILE);
-    agent
-        .nets
-        .clone()
-        .into_record()
-        .save(&model)
-        .map_err(|e| record_error(&model, e))?;
-    let optimizers = [
-        &agent.optimizers.world_model,
-        &agent.optimizers.actor,
-        &agent.optimizers.critic,
-    ];
-    for (file, optimizer) in OPTIMIZER_FILES.iter().zip(optimizers) {
-        let path = tmp.join(file);
-        optimizer.to_record().save(&path).map_err(|e| record_error(&path, e))?;
-    }
-    if let Some(replay) = replay {
-        replay.save(&tmp.join(REPLAY_FILE))?;
-    }
+    let has_replay = write(&tmp)?;
     let meta = CheckpointMeta {
-        has_replay: replay.is_some(),
+        has_replay,
         ..meta.clone()
     };
     let text =
@@ -231,60 +215,6 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
         });
     }
     Ok(meta)
-}
-
-/// The agent of the checkpoint at `dir` on `device` (an autodiff device),
-/// with its optimisers' states; `meta` is the checkpoint's own.
-pub fn load_agent(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Agent, CheckpointError> {
-    let dir = resolve(dir)?;
-    let nets = load_nets(&dir, meta, device)?;
-    let shape = meta.shape();
-    let mut agent = Agent::from_parts(
-        meta.model.clone(),
-        shape,
-        meta.imagination_delay(),
-        nets,
-        meta.seed,
-        device,
-    );
-    let mut optimizers = [
-        &mut agent.optimizers.world_model,
-        &mut agent.optimizers.actor,
-        &mut agent.optimizers.critic,
-    ];
-    for (file, optimizer) in OPTIMIZER_FILES.iter().zip(optimizers.iter_mut()) {
-        let path = dir.join(file);
-        let record = OptimizerRecord::load(&path).map_err(|e| record_error(&path, e))?;
-        let fresh = std::mem::replace(&mut **optimizer, burn::optim::AdamConfig::new().init());
-        **optimizer = fresh.load_record(record);
-    }
-    agent.return_scale = meta.return_scale;
-    agent.updates = meta.updates;
-    agent.reseed(meta.seed);
-    Ok(agent)
-}
-
-/// The networks of the checkpoint at `dir` on `device` (for acting: no
-/// optimiser state is read).
-pub fn load_nets(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<AgentNets, CheckpointError> {
-    let dir = resolve(dir)?;
-    let path = dir.join(MODEL_FILE);
-    let record = ModuleRecord::load(&path).map_err(|e| record_error(&path, e))?;
-    AgentNets::new(&meta.model, meta.shape(), meta.seed, device)
-        .try_load_record(record)
-        .map_err(|e| {
-            record_error(
-                &path,
-                format!("the networks do not match the sizes in {META_FILE}: {e}"),
-            )
-        })
-}
-
-/// The replay buffer saved with the checkpoint at `dir`, checked against
-/// the sizes `expected`.
-pub fn load_replay(dir: &Path, expected: &ReplayConfig) -> Result<Replay, CheckpointError> {
-    let dir = resolve(dir)?;
-    Ok(Replay::load_matching(&dir.join(REPLAY_FILE), expected)?)
 }
 
 /// What an agent must match to act in an environment.
@@ -335,4 +265,8 @@ pub fn check(dir: &Path, meta: &CheckpointMeta, expected: &Expected<'_>) -> Resu
             mismatches,
         })
     }
+}
+
+fn dreamer() -> String {
+    "dreamer".into()
 }

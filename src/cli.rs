@@ -145,11 +145,11 @@ pub enum ActModeArg {
     Mean,
 }
 
-impl From<ActModeArg> for delaylab::agent::policy::ActMode {
+impl From<ActModeArg> for delaylab::acting::ActMode {
     fn from(mode: ActModeArg) -> Self {
         match mode {
-            ActModeArg::Sample => delaylab::agent::policy::ActMode::Sample,
-            ActModeArg::Mean => delaylab::agent::policy::ActMode::Mean,
+            ActModeArg::Sample => delaylab::acting::ActMode::Sample,
+            ActModeArg::Mean => delaylab::acting::ActMode::Mean,
         }
     }
 }

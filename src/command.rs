@@ -5,7 +5,7 @@
 use std::fmt;
 use std::path::PathBuf;
 
-use crate::agent::policy::ActMode;
+use crate::acting::ActMode;
 use crate::strategy::Strategy;
 
 /// Every command with a one-line description, for `help` and completion.

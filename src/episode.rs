@@ -7,18 +7,14 @@
 use rand::RngExt;
 use rayon::prelude::*;
 
-use crate::agent::nets::{to_agent_action, to_env_action};
-use crate::agent::policy::{ActMode, Policy, View};
-use crate::delay::{DelayError, DelayedEnv, DelayedStep};
-use crate::env::{ActionSpace, Env, EnvSpec, TaskRng};
-
-/// The environments an agent acts in.
-pub type AgentEnv = DelayedEnv<Box<dyn Env>>;
+use crate::acting::{Act, ActMode, PolicyInput, to_agent_action, to_env_action};
+use crate::delay::{AgentEnv, DelayError, DelayedStep};
+use crate::env::{ActionSpace, EnvSpec, TaskRng};
 
 /// Who chooses the actions.
 pub enum Chooser<'a> {
     Policy {
-        policy: &'a mut Policy,
+        policy: &'a mut dyn Act,
         mode: ActMode,
     },
     /// Uniformly random actions (the random-policy baseline).
@@ -39,7 +35,7 @@ pub fn action_bounds(spec: &EnvSpec) -> Option<(&[f64], &[f64])> {
 /// Buffers for one batch of environments: what each shows the agent, and
 /// the actions taken (in the agent's [-1, 1] space).
 pub struct Inputs {
-    pub views: Vec<View>,
+    pub views: Vec<PolicyInput>,
     pub actions: Vec<f32>,
 }
 
@@ -49,10 +45,10 @@ impl Inputs {
     pub fn new(envs: usize, input_dim: usize, action_dim: usize) -> Self {
         Self {
             views: vec![
-                View {
+                PolicyInput {
                     obs: vec![0.0; input_dim],
                     previous: vec![0.0; action_dim],
-                    ..View::default()
+                    ..PolicyInput::default()
                 };
                 envs
             ],
@@ -62,7 +58,7 @@ impl Inputs {
 }
 
 /// What `env` shows the agent now, written into `view`.
-pub fn view_of(env: &AgentEnv, low: &[f64], high: &[f64], view: &mut View) {
+pub fn view_of(env: &AgentEnv, low: &[f64], high: &[f64], view: &mut PolicyInput) {
     env.write_input(&mut view.obs);
     view.obs_time = env.obs_time();
     view.episode_start = env.time() == 0;

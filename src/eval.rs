@@ -1,7 +1,7 @@
 //! Evaluating a checkpoint: any delay, any strategy its networks allow,
 //! episodes in parallel ([`evaluate_checkpoint`]).
 
-use crate::agent::policy::{ActMode, Policy};
+use crate::acting::ActMode;
 use crate::delay::DelayError;
 use crate::episode::{Chooser, mean_std, run_episodes};
 use crate::strategy::Strategy;
@@ -17,6 +17,8 @@ pub enum EvalError {
     Delay(#[from] DelayError),
     #[error(transparent)]
     Device(#[from] crate::model::device::DeviceError),
+    #[error(transparent)]
+    Learner(#[from] crate::learner::LearnerError),
     #[error("{0}")]
     Unavailable(String),
 }
@@ -70,7 +72,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         .clone()
         .unwrap_or_else(|| meta.observability.clone());
     let device = request.device.device()?;
-    let nets = checkpoint::load_nets(dir, &meta, &device)?;
+    let trained = crate::learner::kind_of(&meta)?.load(dir, &meta, &device)?;
     let mut envs = (0..request.episodes)
         .map(|_| {
             crate::delay::agent_env(
@@ -94,8 +96,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         checkpoint::check(dir, &meta, &expected)?;
     }
     device.seed(crate::env::stream_seed(request.seed, 0x0000_e7a1));
-    let shape = meta.shape();
-    let mut policy = Policy::new(&nets, shape, strategy, &device, request.episodes);
+    let mut policy = trained.policy(strategy, request.episodes);
     let seeds: Vec<u64> = (0..request.episodes as u64)
         .map(|j| crate::env::stream_seed(request.seed, j))
         .collect();
@@ -103,7 +104,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         &mut envs,
         &seeds,
         Chooser::Policy {
-            policy: &mut policy,
+            policy: policy.as_mut(),
             mode: request.mode,
         },
     )?;

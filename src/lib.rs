@@ -4,6 +4,7 @@
 //! The library holds everything; the `delaylab` binary is a thin command
 //! line over it.
 
+pub mod acting;
 pub mod agent;
 pub mod bench;
 pub mod checkpoint;
@@ -13,6 +14,7 @@ pub mod env;
 pub mod episode;
 pub mod eval;
 pub mod input;
+pub mod learner;
 pub mod model;
 pub mod repl;
 pub mod replay;

@@ -9,6 +9,7 @@ use std::sync::atomic::AtomicBool;
 use common::{ScenarioText, repo};
 
 use delaylab::checkpoint::{self, Expected};
+use delaylab::learner::{self, dreamer};
 use delaylab::scenario;
 use delaylab::train::{CHECKPOINT_DIR, Outcome, Quiet, TrainError, TrainOptions, Trainer};
 
@@ -85,7 +86,7 @@ fn a_run_trains_writes_metrics_and_a_checkpoint_and_resumes_after_a_stop() {
         meta.evaluations.iter().map(|e| e.env_steps).collect::<Vec<_>>(),
         [400, 600]
     );
-    for file in [checkpoint::MODEL_FILE, checkpoint::META_FILE, checkpoint::REPLAY_FILE] {
+    for file in [dreamer::MODEL_FILE, checkpoint::META_FILE, dreamer::REPLAY_FILE] {
         assert!(ckpt.join(file).is_file(), "{file}");
     }
     // Metrics: a header and rows with increasing steps, losses once training began.
@@ -105,7 +106,7 @@ fn a_run_trains_writes_metrics_and_a_checkpoint_and_resumes_after_a_stop() {
 
     // The checkpoint loads and says what it does not fit.
     let device = burn::tensor::Device::flex();
-    checkpoint::load_nets(&ckpt, &meta, &device).unwrap();
+    learner::kind_of(&meta).unwrap().load(&ckpt, &meta, &device).unwrap();
     let expected = Expected {
         task: Some("dmc/cartpole-balance"),
         obs_dim: Some(5),
@@ -146,7 +147,7 @@ fn a_checkpoint_without_its_replay_resumes_by_collecting_again() {
     assert_eq!(first.updates, 200);
     let ckpt: PathBuf = run.dir.join(CHECKPOINT_DIR);
     let meta = checkpoint::read_meta(&ckpt).unwrap();
-    assert!(!meta.has_replay && !ckpt.join(checkpoint::REPLAY_FILE).exists());
+    assert!(!meta.has_replay && !ckpt.join(dreamer::REPLAY_FILE).exists());
     // A finished run resumes as finished.
     let mut trainer = Trainer::resume(&run.dir, options).unwrap();
     let again = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
@@ -173,7 +174,7 @@ fn unsupported_runs_are_refused_with_the_reason() {
 
 #[test]
 fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
-    use delaylab::agent::policy::ActMode;
+    use delaylab::acting::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
     use delaylab::model::device::DeviceKind;
@@ -232,7 +233,7 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
 /// evaluates under delay. Skips, saying why, where nothing renders.
 #[test]
 fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
-    use delaylab::agent::policy::ActMode;
+    use delaylab::acting::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::env::FrameShape;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
@@ -282,7 +283,7 @@ fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
 
 #[test]
 fn the_shipped_checkpoints_load_and_act() {
-    use delaylab::agent::policy::ActMode;
+    use delaylab::acting::ActMode;
     use delaylab::delay::DelaySpec;
     use delaylab::eval::{EvalRequest, evaluate_checkpoint};
     use delaylab::model::device::DeviceKind;

@@ -2,7 +2,7 @@
 //! what the actor reads ([`ActorInput`]).
 //!
 //! Actions live in [-1, 1] per component here; environments with other
-//! bounds are reached through [`to_env_action`].
+//! bounds are reached through [`crate::acting::to_env_action`].
 
 use crate::model::activation::{sigmoid, tanh};
 use burn::module::Module;
@@ -12,28 +12,6 @@ use crate::env::TaskRng;
 use crate::model::ModelConfig;
 use crate::model::dist::TwoHot;
 use crate::model::world_model::Head;
-
-/// Maps an agent action in [-1, 1] (clipped first) to the environment's
-/// bounds [low, high].
-pub fn to_env_action(action: &[f32], low: &[f64], high: &[f64]) -> Vec<f64> {
-    action
-        .iter()
-        .zip(low.iter().zip(high))
-        .map(|(a, (l, h))| l + (f64::from(a.clamp(-1.0, 1.0)) + 1.0) / 2.0 * (h - l))
-        .collect()
-}
-
-/// The inverse of [`to_env_action`]: an environment action as the agent
-/// sees it, in [-1, 1] for actions within the bounds, written into `out`.
-pub fn to_agent_action(action: &[f64], low: &[f64], high: &[f64], out: &mut [f32]) {
-    for (o, (a, (l, h))) in out.iter_mut().zip(action.iter().zip(low.iter().zip(high))) {
-        *o = if h > l {
-            (2.0 * (a - l) / (h - l) - 1.0) as f32
-        } else {
-            0.0
-        };
-    }
-}
 
 /// The policy: Normal(tanh(mu), sigma) per action component, with
 /// sigma = 0.9 sigmoid(s + 2) + 0.1.
@@ -176,22 +154,6 @@ impl ActorInput {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn env_actions_are_mapped_from_the_unit_box() {
-        assert_eq!(
-            to_env_action(&[-1.0, 0.0, 1.0, 3.0], &[-0.4, 0.0, -2.0, 0.0], &[0.4, 1.0, 2.0, 1.0]),
-            vec![-0.4, 0.5, 2.0, 1.0]
-        );
-    }
-
-    #[test]
-    fn agent_actions_invert_env_actions() {
-        let (low, high) = ([-0.4, 0.0, -2.0], [0.4, 1.0, 2.0]);
-        let mut back = [0.0f32; 3];
-        to_agent_action(&to_env_action(&[-1.0, 0.25, 0.5], &low, &high), &low, &high, &mut back);
-        assert_eq!(back, [-1.0, 0.25, 0.5]);
-    }
 
     #[test]
     fn entropy_of_a_normal_by_hand() {

@@ -15,40 +15,12 @@
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use serde::{Deserialize, Serialize};
-
 use super::nets::Actor;
 use super::{AgentNets, Shape};
+use crate::acting::{Act, ActMode, PolicyInput};
 use crate::model::rssm::LatentState;
 use crate::model::world_model::WorldModel;
 use crate::strategy::{PendingUse, Strategy};
-
-/// How the policy picks an action from its distribution (in evaluation;
-/// training always samples).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub enum ActMode {
-    /// Sample from the policy, as the paper's code does.
-    #[default]
-    Sample,
-    /// Take the policy's mean (its mode for discrete actions).
-    Mean,
-}
-
-/// What one environment shows the agent at a step, in the agent's action
-/// space ([-1, 1]).
-#[derive(Clone, Debug, Default, PartialEq)]
-pub struct View {
-    /// The newest delivered observation o_k.
-    pub obs: Vec<f32>,
-    /// k, its time.
-    pub obs_time: usize,
-    /// The episode starts at this step (t = 0).
-    pub episode_start: bool,
-    /// a_{k-1} (zeros for o_0).
-    pub previous: Vec<f32>,
-    /// a_k .. a_{t-1}, flattened.
-    pub pending: Vec<f32>,
-}
 
 /// A batch of environments' model states and the networks that act.
 pub struct Policy {
@@ -129,7 +101,7 @@ impl Policy {
 
     /// One step for every environment; returns the actions
     /// [envs x action_dim], each component in [-1, 1].
-    pub fn act(&mut self, views: &[View], mode: ActMode) -> Vec<f32> {
+    pub fn act(&mut self, views: &[PolicyInput], mode: ActMode) -> Vec<f32> {
         let n = self.envs();
         assert_eq!(views.len(), n, "one view per environment");
         let (input_dim, adim) = (self.shape.input_dim(), self.shape.action_dim);
@@ -194,6 +166,16 @@ impl Policy {
     }
 }
 
+impl Act for Policy {
+    fn act(&mut self, inputs: &[PolicyInput], mode: ActMode) -> Vec<f32> {
+        Policy::act(self, inputs, mode)
+    }
+
+    fn envs(&self) -> usize {
+        Policy::envs(self)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -209,9 +191,9 @@ mod tests {
         }
     }
 
-    fn view(t: usize, d: usize) -> View {
+    fn view(t: usize, d: usize) -> PolicyInput {
         let k = t.saturating_sub(d);
-        View {
+        PolicyInput {
             obs: vec![0.1 * k as f32; 3],
             obs_time: k,
             episode_start: t == 0,

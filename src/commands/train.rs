@@ -167,8 +167,12 @@ impl TrainObserver for BarObserver {
                 if let Some(r) = p.train_return {
                     status.push_str(&format!(", train return {r:.1}"));
                 }
-                if let Some(m) = &p.metrics {
-                    status.push_str(&format!(", model loss {:.3}", m.world_model_loss));
+                if let Some(loss) = p
+                    .metrics
+                    .as_ref()
+                    .and_then(|m| delaylab::learner::metric(m, "world_model_loss"))
+                {
+                    status.push_str(&format!(", model loss {loss:.3}"));
                 }
                 if status != self.status {
                     self.bar.set_message(status.clone());

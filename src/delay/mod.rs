@@ -24,6 +24,9 @@ pub enum StackError {
     DelaySpec(#[from] DelaySpecError),
 }
 
+/// The environments an agent acts in: a task behind its wrappers, delayed.
+pub type AgentEnv = DelayedEnv<Box<dyn crate::env::Env>>;
+
 /// The environment an agent acts in, built in the one order every command
 /// uses: the task (with `params`), action repeat, the observability mask,
 /// the camera when `frame` asks for pictures, then the delay (`max_delay` bounds what [`DelayedEnv::set_delay`] may
@@ -36,7 +39,7 @@ pub fn agent_env(
     frame: Option<crate::env::FrameShape>,
     delay: &DelaySpec,
     max_delay: usize,
-) -> Result<DelayedEnv<Box<dyn crate::env::Env>>, StackError> {
+) -> Result<AgentEnv, StackError> {
     use crate::env::{ActionRepeat, Env};
     let env = crate::env::make_with(task, params)?;
     let env: Box<dyn Env> = if action_repeat > 1 {

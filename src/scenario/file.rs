@@ -6,7 +6,7 @@ use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
-use crate::agent::policy::ActMode;
+use crate::acting::ActMode;
 use crate::delay::{DelaySpec, Observability};
 use crate::model::ModelConfig;
 use crate::model::config::{FieldRange, FieldType, field_range, model_fields};

@@ -37,7 +37,7 @@ pub use messages::{closest, edit_distance};
 pub use table::{delay_label, format_runs, observability_label};
 pub use template::template;
 
-use crate::agent::policy::ActMode;
+use crate::acting::ActMode;
 use crate::delay::{DelaySpec, Observability};
 use crate::input::InputError;
 use crate::strategy::Strategy;

@@ -153,9 +153,13 @@ impl TrainObserver for JobProgress {
                 status.updates = p.updates;
                 status.wall_seconds = p.wall_seconds;
                 if let Some(m) = &p.metrics {
-                    status
-                        .losses
-                        .push((p.env_steps, m.world_model_loss, m.actor_loss, m.critic_loss));
+                    let value = |name| crate::learner::metric(m, name).unwrap_or(f32::NAN);
+                    status.losses.push((
+                        p.env_steps,
+                        value("world_model_loss"),
+                        value("actor_loss"),
+                        value("critic_loss"),
+                    ));
                 }
             }
             TrainEvent::Evaluated(e) => status.curve.push((e.env_steps, e.mean_return)),

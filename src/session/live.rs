@@ -5,14 +5,16 @@ use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 
-use crate::agent::AgentNets;
-use crate::agent::policy::{ActMode, Policy};
+use crate::acting::Act;
+use crate::acting::ActMode;
 use crate::agent::probe::{LatentProbe, LatentTrace};
 use crate::checkpoint::{self, CheckpointMeta};
 use crate::command::ImagineMode;
+use crate::delay::AgentEnv;
 use crate::delay::{DelaySampler, DelaySpec, agent_env};
 use crate::env::Segment;
-use crate::episode::{AgentEnv, Chooser, Inputs, step_all};
+use crate::episode::{Chooser, Inputs, step_all};
+use crate::learner::{self, Trained};
 use crate::model::device::DeviceKind;
 use crate::strategy::Strategy;
 
@@ -28,7 +30,7 @@ pub const IMAGINE_BEYOND: usize = 15;
 pub struct Loaded {
     pub dir: PathBuf,
     pub meta: CheckpointMeta,
-    pub(super) nets: AgentNets,
+    pub(super) trained: Box<dyn Trained>,
 }
 
 /// What the live episode looks like now.
@@ -70,7 +72,7 @@ pub struct Snapshot {
 pub struct Live {
     pub(super) loaded: Option<Loaded>,
     pub(super) env: Option<AgentEnv>,
-    pub(super) policy: Option<Policy>,
+    pub(super) policy: Option<Box<dyn Act>>,
     pub(super) inputs: Option<Inputs>,
     pub(super) device: Device,
     pub(super) strategy: Option<Strategy>,
@@ -130,10 +132,10 @@ impl Live {
     pub fn load(&mut self, dir: &Path) -> Result<&CheckpointMeta, SessionError> {
         let dir = checkpoint_dir(dir);
         let meta = checkpoint::read_meta(&dir)?;
-        let nets = checkpoint::load_nets(&dir, &meta, &self.device)?;
+        let trained = learner::kind_of(&meta)?.load(&dir, &meta, &self.device)?;
         self.strategy = Some(meta.strategy);
         self.delay = meta.eval_delay.max_delay().min(LIVE_MAX_DELAY);
-        self.loaded = Some(Loaded { dir, meta, nets });
+        self.loaded = Some(Loaded { dir, meta, trained });
         self.reset(None)?;
         Ok(&self.loaded.as_ref().expect("just loaded").meta)
     }
@@ -162,13 +164,14 @@ impl Live {
         // The same seed plays the same episode, sampled actions included.
         self.device.seed(crate::env::stream_seed(seed, 0x11fe));
         let strategy = self.strategy.unwrap_or(meta.strategy);
-        let shape = meta.shape();
-        let policy = Policy::new(&loaded.nets, shape, strategy, &self.device, 1);
-        let mut probe = LatentProbe::new(&loaded.nets, shape, strategy, &self.device);
-        probe.reset(&agent_observation(&env));
+        let policy = loaded.trained.policy(strategy, 1);
+        let mut probe = loaded.trained.probe(strategy);
+        if let Some(probe) = &mut probe {
+            probe.reset(&agent_observation(&env));
+        }
         let inputs = Inputs::new(1, meta.shape().input_dim(), meta.action_dim);
         self.policy = Some(policy);
-        self.probe = Some(probe);
+        self.probe = probe;
         self.inputs = Some(inputs);
         self.env = Some(env);
         self.seed = seed;
@@ -249,7 +252,7 @@ impl Live {
                 break;
             }
             let mut chooser = Chooser::Policy {
-                policy,
+                policy: policy.as_mut(),
                 mode: self.mode,
             };
             let steps = step_all(std::slice::from_mut(env), &[true], &mut chooser, inputs)?;

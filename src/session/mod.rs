@@ -44,6 +44,8 @@ pub enum SessionError {
     Train(#[from] crate::train::TrainError),
     #[error(transparent)]
     Device(#[from] crate::model::device::DeviceError),
+    #[error(transparent)]
+    Learner(#[from] crate::learner::LearnerError),
 }
 
 fn usage(message: impl Into<String>) -> SessionError {

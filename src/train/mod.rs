@@ -29,28 +29,25 @@ use std::time::Instant;
 
 use rand::SeedableRng;
 
-use crate::agent::policy::Policy;
-use crate::agent::{Agent, NonFinite, UpdateMetrics};
+use crate::agent::NonFinite;
 use crate::checkpoint::{self, CheckpointError, CheckpointMeta, EvalRecord};
+use crate::delay::AgentEnv;
 use crate::delay::{DelayError, DelaySpec, StackError, agent_env};
 use crate::env::{TaskParams, TaskRng, stream_seed};
-use crate::episode::{AgentEnv, Inputs, action_bounds, mean_std};
+use crate::episode::{Inputs, action_bounds, mean_std};
+use crate::learner::{self, Learner, LearnerError, Metrics};
 use crate::model::device::{DeviceError, DeviceKind};
-use crate::replay::{Replay, ReplayError};
+use crate::replay::ReplayError;
 use crate::scenario::{Job, Run};
 use metrics::MetricsLog;
-pub use steps::store_transitions;
-use steps::{MetricSums, next_multiple, replay_config};
+use steps::{MetricSums, next_multiple};
 
 /// The checkpoint's folder inside a run directory.
 pub const CHECKPOINT_DIR: &str = "checkpoint";
-/// The replay keeps at most this many steps (the paper's capacity).
-pub const MAX_REPLAY_STEPS: u64 = 1_000_000;
 
 // Sub-streams of the run's seed.
 const ENV_STREAM: u64 = 1 << 20;
 const EVAL_STREAM: u64 = 2 << 20;
-const REPLAY_STREAM: u64 = 3;
 const PREFILL_STREAM: u64 = 4;
 const BURN_STREAM: u64 = 5;
 
@@ -94,6 +91,16 @@ pub enum TrainError {
     },
 }
 
+impl From<LearnerError> for TrainError {
+    fn from(e: LearnerError) -> Self {
+        match e {
+            LearnerError::Checkpoint(e) => TrainError::Checkpoint(e),
+            LearnerError::Replay(e) => TrainError::Replay(e),
+            unknown @ LearnerError::Unknown { .. } => TrainError::Unsupported(unknown.to_string()),
+        }
+    }
+}
+
 /// Settings of a training session that are not part of the run itself.
 #[derive(Clone, Debug)]
 pub struct TrainOptions {
@@ -124,7 +131,8 @@ pub struct TrainProgress {
     /// Mean return of the training episodes in the last logging interval.
     pub train_return: Option<f64>,
     pub last_eval: Option<EvalRecord>,
-    pub metrics: Option<UpdateMetrics>,
+    /// What the latest update measured.
+    pub metrics: Option<Metrics>,
 }
 
 /// Events a caller can watch (a progress bar, a TUI session).
@@ -170,13 +178,11 @@ pub struct TrainSummary {
 pub struct Trainer {
     meta: CheckpointMeta,
     run_dir: PathBuf,
-    agent: Agent,
-    replay: Replay,
+    learner: Box<dyn Learner>,
     envs: Vec<AgentEnv>,
     eval_envs: Vec<AgentEnv>,
     inputs: Inputs,
     prefill_rng: TaskRng,
-    policy: Option<Policy>,
     /// Steps before which actions are random (the prefill; again after a
     /// resume without a saved replay).
     prefill_until: u64,
@@ -235,6 +241,8 @@ impl Trainer {
         let meta = CheckpointMeta {
             format: checkpoint::FORMAT,
             delaylab_version: env!("CARGO_PKG_VERSION").to_string(),
+            // Scenario files do not name a kind yet: DreamerV3 is the only one.
+            learner: learner::DEFAULT_KIND.to_string(),
             scenario: scenario.map(Path::to_path_buf),
             name: name.to_string(),
             run_index: run.index,
@@ -264,14 +272,7 @@ impl Trainer {
         };
         let device = options.device.training_device()?;
         device.seed(stream_seed(run.seed, BURN_STREAM));
-        let agent = Agent::new(
-            meta.model.clone(),
-            meta.shape(),
-            meta.imagination_delay(),
-            meta.seed,
-            &device,
-        );
-        let replay = Replay::new(replay_config(&meta), stream_seed(meta.seed, REPLAY_STREAM))?;
+        let learner = learner::kind_of(&meta)?.create(&meta, &device)?;
         std::fs::create_dir_all(&run.dir).map_err(|source| TrainError::Io {
             path: run.dir.clone(),
             source,
@@ -281,7 +282,7 @@ impl Trainer {
             source,
         })?;
         let prefill_until = train.prefill;
-        Self::assemble(meta, run.dir.clone(), agent, replay, log, options, prefill_until, None)
+        Self::assemble(meta, run.dir.clone(), learner, log, options, prefill_until, None)
     }
 
     /// Continues the run whose directory is `run_dir` from its checkpoint.
@@ -290,21 +291,13 @@ impl Trainer {
         let meta = checkpoint::read_meta(&checkpoint_dir)?;
         let device = options.device.training_device()?;
         device.seed(stream_seed(stream_seed(meta.seed, BURN_STREAM), meta.updates));
-        let agent = checkpoint::load_agent(&checkpoint_dir, &meta, &device)?;
-        let (replay, prefill_until, note) = if meta.has_replay {
-            (
-                checkpoint::load_replay(&checkpoint_dir, &replay_config(&meta))?,
-                0,
-                None,
-            )
+        let resumed = learner::kind_of(&meta)?.resume(&checkpoint_dir, &meta, &device)?;
+        let (prefill_until, note) = if resumed.experience {
+            (0, None)
         } else {
-            let fresh = Replay::new(
-                replay_config(&meta),
-                stream_seed(stream_seed(meta.seed, REPLAY_STREAM), meta.env_steps),
-            )?;
             let until = meta.env_steps + meta.train.prefill;
             let note = "the checkpoint holds no replay buffer: collecting random experience again before training";
-            (fresh, until, Some(note))
+            (until, Some(note))
         };
         let log = MetricsLog::resume(run_dir, meta.env_steps).map_err(|source| TrainError::Io {
             path: run_dir.to_path_buf(),
@@ -313,8 +306,7 @@ impl Trainer {
         let mut trainer = Self::assemble(
             meta,
             run_dir.to_path_buf(),
-            agent,
-            replay,
+            resumed.learner,
             log,
             options,
             prefill_until,
@@ -324,12 +316,10 @@ impl Trainer {
         Ok(trainer)
     }
 
-    #[allow(clippy::too_many_arguments)]
     fn assemble(
         meta: CheckpointMeta,
         run_dir: PathBuf,
-        agent: Agent,
-        replay: Replay,
+        learner: Box<dyn Learner>,
         log: MetricsLog,
         options: TrainOptions,
         prefill_until: u64,
@@ -369,10 +359,9 @@ impl Trainer {
             eval_envs,
             inputs,
             prefill_rng,
-            policy: None,
             prefill_until,
             update_credit: 0.0,
-            sums: MetricSums::default(),
+            sums: MetricSums::new(learner.metric_names()),
             log,
             options,
             started: Instant::now(),
@@ -382,8 +371,7 @@ impl Trainer {
             pending_note: None,
             meta,
             run_dir,
-            agent,
-            replay,
+            learner,
         })
     }
 
@@ -427,14 +415,9 @@ impl Trainer {
             self.collect(prefilling)?;
             if !prefilling {
                 self.update_credit += updates_per_step * self.envs.len() as f64;
-                let mut updated = false;
-                while self.update_credit >= 1.0 && self.replay.can_sample(self.meta.train.seq_len) {
+                while self.update_credit >= 1.0 && self.learner.can_update() {
                     self.update_once()?;
                     self.update_credit -= 1.0;
-                    updated = true;
-                }
-                if updated && let Some(policy) = &mut self.policy {
-                    policy.refresh(&self.agent.nets);
                 }
             }
             let steps = self.meta.env_steps;
@@ -466,7 +449,7 @@ impl Trainer {
         TrainSummary {
             outcome,
             env_steps: self.meta.env_steps,
-            updates: self.agent.updates,
+            updates: self.learner.updates(),
             wall_seconds: self.wall_seconds(),
             last_eval: self.meta.evaluations.last().cloned(),
             checkpoint: self.checkpoint_dir(),
@@ -477,13 +460,13 @@ impl Trainer {
         TrainProgress {
             env_steps: self.meta.env_steps,
             total_steps: self.meta.train.env_steps,
-            updates: self.agent.updates,
+            updates: self.learner.updates(),
             episodes: self.meta.episodes,
             prefilling: self.meta.env_steps < self.prefill_until.max(self.meta.train.prefill),
             wall_seconds: self.wall_seconds(),
             train_return: (!self.finished_returns.is_empty()).then(|| mean_std(&self.finished_returns).0),
             last_eval: self.meta.evaluations.last().cloned(),
-            metrics: self.sums.last,
+            metrics: self.sums.last.clone(),
         }
     }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
 use super::catalog::{CheckpointEntry, find_checkpoints, find_scenarios};
-use crate::agent::policy::ActMode;
+use crate::acting::ActMode;
 use crate::checkpoint::CheckpointMeta;
 use crate::command::{self, Command, ImagineMode};
 use crate::scenario::ScenarioKind;

@@ -146,7 +146,17 @@ fn a_run_trained_beside_another_is_the_run_trained_alone() {
 #[test]
 fn a_study_child_stops_with_a_checkpoint_when_its_input_closes() {
     let tmp = tempfile::tempdir().unwrap();
-    let study = two_run_study(tmp.path(), "long", 1_000_000);
+    // Evaluations far apart: the child's first steps are random and fast,
+    // and on a loaded machine it may reach step 100 before it notices that
+    // its input has closed.
+    let study = ScenarioText::study("long")
+        .set("strategies", "[Latent]")
+        .set("delays", "[Constant(2)]")
+        .set("seeds", "[1, 2]")
+        .set("train", &study_train(1_000_000))
+        .set("eval", "(episodes: 2, every: 500000)")
+        .out_dir(&tmp.path().join("long"))
+        .write(tmp.path(), "long.ron");
     let study = study.to_str().unwrap();
     // An empty standard input closes at once, as the parent's does on Ctrl-C.
     let out = stdout_of_command(

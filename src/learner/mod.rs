@@ -1,0 +1,162 @@
+//! The seam every kind of agent plugs into. Training, evaluation, studies,
+//! checkpoints, the TUI and the REPL reach an agent only through these
+//! traits:
+//!
+//! - [`LearnerKind`]: a kind of agent, registered by name in [`KINDS`]; it
+//!   makes a fresh [`Learner`] for a run, resumes one from a checkpoint, and
+//!   loads a checkpoint's networks for acting ([`Trained`]).
+//! - [`Learner`]: an agent being trained: it stores the experience of its
+//!   environments, updates itself, acts for its environments and for
+//!   evaluation, and writes its part of a checkpoint.
+//! - [`Trained`]: a checkpoint's networks, acting with any strategy they
+//!   allow ([`crate::acting::Act`]), and, where the kind has a world model,
+//!   the latent probe of the TUI.
+//!
+//! A checkpoint's `meta.ron` names its kind (`learner`; checkpoints from
+//! before the field are DreamerV3's). To add a kind: implement the three
+//! traits in a file of this folder and add it to [`KINDS`].
+
+pub mod dreamer;
+
+use std::path::Path;
+
+use burn::tensor::Device;
+
+use crate::acting::Act;
+use crate::agent::NonFinite;
+use crate::agent::probe::LatentProbe;
+use crate::checkpoint::{CheckpointError, CheckpointMeta};
+use crate::delay::AgentEnv;
+use crate::replay::ReplayError;
+use crate::strategy::Strategy;
+
+/// Every kind of agent delaylab has, by name.
+pub const KINDS: &[&dyn LearnerKind] = &[&dreamer::Dreamer];
+
+/// The kind a checkpoint without a `learner` field was written by.
+pub const DEFAULT_KIND: &str = "dreamer";
+
+/// Named values an update measured, in a fixed order per kind.
+pub type Metrics = Vec<(&'static str, f32)>;
+
+/// The value named `name` among `metrics`.
+pub fn metric(metrics: &Metrics, name: &str) -> Option<f32> {
+    metrics.iter().find(|(n, _)| *n == name).map(|&(_, v)| v)
+}
+
+/// Why a learner could not be made, resumed or loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Replay(#[from] ReplayError),
+    #[error("unknown learner `{name}`; the learners: {}", names().join(", "))]
+    Unknown { name: String },
+}
+
+/// The names of the registered kinds.
+pub fn names() -> Vec<&'static str> {
+    KINDS.iter().map(|k| k.name()).collect()
+}
+
+/// The kind registered as `name`.
+pub fn kind(name: &str) -> Result<&'static dyn LearnerKind, LearnerError> {
+    KINDS
+        .iter()
+        .copied()
+        .find(|k| k.name() == name)
+        .ok_or_else(|| LearnerError::Unknown { name: name.to_string() })
+}
+
+/// The kind that wrote the checkpoint `meta` describes.
+pub fn kind_of(meta: &CheckpointMeta) -> Result<&'static dyn LearnerKind, LearnerError> {
+    kind(&meta.learner)
+}
+
+/// A kind of agent.
+pub trait LearnerKind: Sync {
+    /// The name in checkpoints (and, later, scenario files).
+    fn name(&self) -> &'static str;
+
+    /// A fresh learner for the run `meta` describes (nothing trained yet),
+    /// on `device` (a training device). Seed burn's generator first.
+    fn create(&self, meta: &CheckpointMeta, device: &Device) -> Result<Box<dyn Learner>, LearnerError>;
+
+    /// The learner saved in the checkpoint at `dir` (whose meta is `meta`),
+    /// and whether its experience came back with it (a checkpoint may
+    /// leave out the replay).
+    fn resume(&self, dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Resumed, LearnerError>;
+
+    /// The checkpoint's networks at `dir` for acting, on `device`.
+    fn load(&self, dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Box<dyn Trained>, LearnerError>;
+}
+
+/// A learner back from a checkpoint.
+pub struct Resumed {
+    pub learner: Box<dyn Learner>,
+    /// Its experience was saved and restored; otherwise it starts empty.
+    pub experience: bool,
+}
+
+/// An agent being trained.
+pub trait Learner: Send {
+    /// Takes the experience environment `stream` has completed (its
+    /// undelayed transitions, `AgentEnv::drain_transitions`).
+    fn store(&mut self, env: &mut AgentEnv, stream: usize) -> Result<(), ReplayError>;
+
+    /// It holds enough experience for an update.
+    fn can_update(&self) -> bool;
+
+    /// One update; nothing changes when it fails.
+    fn update(&mut self) -> Result<Metrics, NonFinite>;
+
+    /// The names of what [`Learner::update`] measures, in its order.
+    fn metric_names(&self) -> Vec<&'static str>;
+
+    /// Updates applied so far.
+    fn updates(&self) -> u64;
+
+    /// Steps of experience held.
+    fn experience(&self) -> usize;
+
+    /// The policy of the training environments (acting with the run's
+    /// strategy and the newest networks).
+    fn acting(&mut self) -> &mut dyn Act;
+
+    /// A policy of the newest networks for `envs` evaluation episodes.
+    fn evaluation_policy(&self, envs: usize) -> Box<dyn Act>;
+
+    /// Writes what the kind keeps in a checkpoint into the folder `dir`
+    /// (being written; `meta.ron` is not its business), the experience
+    /// too when `with_experience`; returns whether it wrote it.
+    fn write_checkpoint(&self, dir: &Path, with_experience: bool) -> Result<bool, CheckpointError>;
+
+    /// Records its progress in the checkpoint's meta before a save.
+    fn record(&self, meta: &mut CheckpointMeta);
+}
+
+/// A checkpoint's networks, loaded for acting.
+pub trait Trained: Send {
+    /// A policy for `envs` environments acting with `strategy` (which
+    /// `Strategy::can_act_as` allows for the checkpoint).
+    fn policy(&self, strategy: Strategy, envs: usize) -> Box<dyn Act>;
+
+    /// The TUI's look inside the world model, for kinds that have one.
+    fn probe(&self, strategy: Strategy) -> Option<LatentProbe>;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_are_found_by_name_and_unknown_ones_listed() {
+        assert_eq!(kind(DEFAULT_KIND).unwrap().name(), "dreamer");
+        let err = kind("sack").err().unwrap().to_string();
+        assert_eq!(err, "unknown learner `sack`; the learners: dreamer");
+        let mut seen = names();
+        seen.dedup();
+        assert_eq!(seen.len(), KINDS.len(), "each name once");
+    }
+}
