@@ -23,6 +23,8 @@ use crate::scenario::{EvalConfig, TrainConfig};
 use crate::strategy::Strategy;
 
 pub const META_FILE: &str = "meta.ron";
+/// The checkpoint's folder inside a run directory.
+pub const CHECKPOINT_DIR: &str = "checkpoint";
 /// The version of the layout above; a checkpoint with another is refused.
 pub const FORMAT: u32 = 1;
 
@@ -154,6 +156,16 @@ pub fn resolve(dir: &Path) -> Result<PathBuf, CheckpointError> {
     Err(CheckpointError::Missing {
         path: dir.to_path_buf(),
     })
+}
+
+/// A run directory's checkpoint, or the checkpoint itself.
+pub fn checkpoint_dir(dir: &Path) -> PathBuf {
+    let inner = dir.join(CHECKPOINT_DIR);
+    if resolve(&inner).is_ok() {
+        inner
+    } else {
+        dir.to_path_buf()
+    }
 }
 
 /// Writes a checkpoint to `dir`, atomically replacing any checkpoint there:

@@ -17,7 +17,7 @@ use delaylab::env::MaskMode;
 pub struct Cli {
     /// Without a command: the interactive screen (TUI).
     #[command(subcommand)]
-    pub command: Option<Command>,
+    pub command: Option<CliCommand>,
     /// The TUI loads this checkpoint (a run directory or its checkpoint/) at the start.
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
@@ -27,7 +27,7 @@ pub struct Cli {
 }
 
 #[derive(Debug, Subcommand)]
-pub enum Command {
+pub enum CliCommand {
     /// Inspect and drive the environments.
     #[command(subcommand)]
     Env(EnvCommand),

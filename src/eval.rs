@@ -130,3 +130,74 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         outside_training,
     })
 }
+
+/// How an evaluation of many runs is going ([`evaluate_runs`]).
+pub enum EvalEvent<'a> {
+    /// Run `index` (of `total`) starts.
+    Starting {
+        index: usize,
+        total: usize,
+        run: &'a crate::scenario::Run,
+    },
+    /// Run `index` is done.
+    Done { index: usize, result: &'a EvalResult },
+}
+
+/// Why an evaluation of many runs ended early.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalRunsError {
+    #[error("stopped after {done} of {total} evaluations")]
+    Stopped { done: usize, total: usize },
+    #[error("run {index} is not an evaluation")]
+    NotEvaluation { index: usize },
+    #[error("run {index} ({}): {source}", checkpoint.display())]
+    Run {
+        index: usize,
+        checkpoint: std::path::PathBuf,
+        #[source]
+        source: EvalError,
+    },
+}
+
+/// Evaluates the runs of an Eval scenario one after the other, each with
+/// its own delay, observability, episodes and seed, and the strategy its
+/// run names (else `strategy`, else the checkpoint's own). `stop` is read
+/// before each run; `observe` hears each run start and end. The one way
+/// `delaylab eval` and the TUI's and REPL's sessions evaluate a scenario.
+pub fn evaluate_runs(
+    runs: &[crate::scenario::Run],
+    strategy: Option<Strategy>,
+    device: crate::model::device::DeviceKind,
+    stop: &std::sync::atomic::AtomicBool,
+    mut observe: impl FnMut(EvalEvent<'_>),
+) -> Result<Vec<EvalResult>, EvalRunsError> {
+    let total = runs.len();
+    let mut results = Vec::with_capacity(total);
+    for (index, run) in runs.iter().enumerate() {
+        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+            return Err(EvalRunsError::Stopped { done: index, total });
+        }
+        observe(EvalEvent::Starting { index, total, run });
+        let crate::scenario::Job::Eval(job) = &run.job else {
+            return Err(EvalRunsError::NotEvaluation { index: run.index });
+        };
+        let request = EvalRequest {
+            delay: run.delay.clone(),
+            strategy: job.strategy.or(strategy),
+            observability: Some(run.observability.clone()),
+            episodes: run.eval.episodes,
+            mode: run.eval.mode,
+            seed: run.seed,
+            device,
+        };
+        let checkpoint = crate::checkpoint::checkpoint_dir(&job.checkpoint);
+        let result = evaluate_checkpoint(&checkpoint, &request).map_err(|source| EvalRunsError::Run {
+            index: run.index,
+            checkpoint,
+            source,
+        })?;
+        observe(EvalEvent::Done { index, result: &result });
+        results.push(result);
+    }
+    Ok(results)
+}

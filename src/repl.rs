@@ -12,7 +12,7 @@ use rustyline::validate::Validator;
 use rustyline::{Context, Editor, Helper};
 
 use crate::command::{self, complete};
-use crate::session::{Outcome, SessionError, Workspace};
+use crate::session::{Reply, SessionError, Workspace};
 
 /// Why a script stopped.
 #[derive(Debug, thiserror::Error)]
@@ -34,11 +34,11 @@ fn run_line(workspace: &mut Workspace, text: &str, out: &mut impl Write) -> Resu
         return Ok(true);
     };
     match workspace.execute(command).map_err(|e| e.to_string())? {
-        Outcome::Text(text) => {
+        Reply::Text(text) => {
             let _ = writeln!(out, "{text}");
             Ok(true)
         }
-        Outcome::Quit => Ok(false),
+        Reply::Quit => Ok(false),
     }
 }
 

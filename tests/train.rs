@@ -8,10 +8,11 @@ use std::sync::atomic::AtomicBool;
 
 use common::{ScenarioText, repo};
 
+use delaylab::checkpoint::CHECKPOINT_DIR;
 use delaylab::checkpoint::{self, Expected};
 use delaylab::learner::{self, dreamer};
 use delaylab::scenario;
-use delaylab::train::{CHECKPOINT_DIR, Outcome, Quiet, TrainError, TrainOptions, Trainer};
+use delaylab::train::{Outcome, Quiet, TrainError, TrainOptions, Trainer};
 
 /// A model small enough to train a few hundred steps in seconds.
 pub const SMALL_MODEL: &str = "(preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, \

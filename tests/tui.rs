@@ -301,7 +301,8 @@ fn q_quits_after_the_workspace_has_stopped() {
 fn pixel_agents_show_seen_imagined_and_true_pictures() {
     use std::sync::atomic::AtomicBool;
 
-    use delaylab::train::{CHECKPOINT_DIR, Quiet, TrainOptions, Trainer};
+    use delaylab::checkpoint::CHECKPOINT_DIR;
+    use delaylab::train::{Quiet, TrainOptions, Trainer};
 
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     if let Err(why) = delaylab::env::pixels::availability() {

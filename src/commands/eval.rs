@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use delaylab::delay::DelaySpec;
-use delaylab::eval::{EvalRequest, EvalResult, evaluate_checkpoint};
+use delaylab::eval::{EvalEvent, EvalRequest, EvalResult, EvalRunsError, evaluate_checkpoint, evaluate_runs};
 use delaylab::scenario::{self, Job, ScenarioKind};
 use delaylab::session::checkpoint_dir;
 use delaylab::strategy::Strategy;
@@ -63,27 +63,23 @@ pub fn run(args: EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
                 .expect("a valid template")
                 .progress_chars("=> "),
         );
-        let mut results = Vec::new();
-        for run in &scenario.runs {
-            let Job::Eval(job) = &run.job else {
-                unreachable!("an Eval scenario expands to evaluations")
-            };
-            bar.set_message(job.checkpoint.display().to_string());
-            let request = EvalRequest {
-                delay: run.delay.clone(),
-                strategy: job.strategy.or(strategy),
-                observability: Some(run.observability.clone()),
-                episodes: run.eval.episodes,
-                mode: run.eval.mode,
-                seed: run.seed,
-                device,
-            };
-            let dir = checkpoint_dir(&job.checkpoint);
-            let result = evaluate_checkpoint(&dir, &request)
-                .with_context(|| format!("run {} ({})", run.index, dir.display()))?;
-            results.push(result);
-            bar.inc(1);
-        }
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let results = evaluate_runs(&scenario.runs, strategy, device, &never, |event| match event {
+            EvalEvent::Starting { run, .. } => {
+                if let Job::Eval(job) = &run.job {
+                    bar.set_message(job.checkpoint.display().to_string());
+                }
+            }
+            EvalEvent::Done { .. } => bar.inc(1),
+        })
+        .map_err(|e| match e {
+            EvalRunsError::Run {
+                index,
+                checkpoint,
+                source,
+            } => anyhow::Error::new(source).context(format!("run {index} ({})", checkpoint.display())),
+            other => anyhow::Error::new(other),
+        })?;
         bar.finish_and_clear();
         let default_out = scenario
             .runs

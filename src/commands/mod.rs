@@ -10,7 +10,7 @@ mod train;
 
 use std::io::{self, Write};
 
-use crate::cli::{Cli, Command};
+use crate::cli::{Cli, CliCommand};
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     let stdout = io::stdout();
@@ -24,13 +24,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         "--checkpoint before a command is for the TUI (`delaylab --checkpoint DIR`); the commands take their own flags"
     );
     let result = match command {
-        Command::Env(command) => env::run(command, &mut out),
-        Command::Bench(command) => bench::run(command, &mut out),
-        Command::Scenario(command) => scenario::run(command, &mut out),
-        Command::Train(args) => train::run(args, &mut out),
-        Command::Eval(args) => eval::run(args, &mut out),
-        Command::Study(args) => study::run(args, &mut out),
-        Command::Repl { device } => {
+        CliCommand::Env(command) => env::run(command, &mut out),
+        CliCommand::Bench(command) => bench::run(command, &mut out),
+        CliCommand::Scenario(command) => scenario::run(command, &mut out),
+        CliCommand::Train(args) => train::run(args, &mut out),
+        CliCommand::Eval(args) => eval::run(args, &mut out),
+        CliCommand::Study(args) => study::run(args, &mut out),
+        CliCommand::Repl { device } => {
             use std::io::IsTerminal;
             let device = anyhow::Context::context(device.parse(), "--device")?;
             let mut workspace = delaylab::session::Workspace::new(device)?;
@@ -42,7 +42,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 result.map_err(anyhow::Error::from)
             }
         }
-        Command::Report {
+        CliCommand::Report {
             dirs,
             out: dir,
             random_episodes,
@@ -113,8 +113,8 @@ fn text_rollout(
     for (text, command) in script {
         writeln!(out, "> {text}")?;
         match workspace.execute(command)? {
-            delaylab::session::Outcome::Text(text) => writeln!(out, "{text}")?,
-            delaylab::session::Outcome::Quit => break,
+            delaylab::session::Reply::Text(text) => writeln!(out, "{text}")?,
+            delaylab::session::Reply::Quit => break,
         }
     }
     workspace.execute(Line::Quit)?;

@@ -74,7 +74,7 @@ impl std::fmt::Display for JobState {
 }
 
 /// A background session.
-pub struct Job {
+pub struct BackgroundJob {
     pub id: usize,
     pub label: String,
     pub(super) status: Arc<Mutex<JobStatus>>,
@@ -90,7 +90,7 @@ pub struct JobView {
     pub status: JobStatus,
 }
 
-impl Job {
+impl BackgroundJob {
     pub fn state(&self) -> JobState {
         self.status().state
     }

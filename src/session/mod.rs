@@ -16,14 +16,12 @@ mod workspace;
 
 pub use describe::{describe_meta, describe_snapshot, describe_trace};
 use jobs::JobProgress;
-pub use jobs::{Job, JobState, JobStatus, JobView};
+pub use jobs::{BackgroundJob, JobState, JobStatus, JobView};
 pub use live::{IMAGINE_BEYOND, LIVE_MAX_DELAY, Live, Loaded, Snapshot, channel_names};
-pub use workspace::{Outcome, Workspace};
-
-use std::path::{Path, PathBuf};
+pub use workspace::{Reply, Workspace};
 
 use crate::checkpoint;
-use crate::train::CHECKPOINT_DIR;
+pub use crate::checkpoint::checkpoint_dir;
 
 /// Why a command could not be carried out.
 #[derive(Debug, thiserror::Error)]
@@ -54,14 +52,4 @@ fn usage(message: impl Into<String>) -> SessionError {
 
 fn no_checkpoint() -> SessionError {
     usage("no checkpoint loaded: `load DIR` first (e.g. a run directory under runs/)")
-}
-
-/// A run directory's checkpoint, or the checkpoint itself.
-pub fn checkpoint_dir(dir: &Path) -> PathBuf {
-    let inner = dir.join(CHECKPOINT_DIR);
-    if checkpoint::resolve(&inner).is_ok() {
-        inner
-    } else {
-        dir.to_path_buf()
-    }
 }

@@ -5,7 +5,7 @@
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
-use super::{JobView, Outcome, SessionError, Snapshot, Workspace};
+use super::{JobView, Reply, SessionError, Snapshot, Workspace};
 use crate::checkpoint::CheckpointMeta;
 use crate::command::Command;
 
@@ -21,7 +21,7 @@ enum Request {
 pub struct Report {
     /// The command it answers (`None` for a refresh).
     pub command: Option<Command>,
-    pub result: Result<Outcome, String>,
+    pub result: Result<Reply, String>,
     pub snapshot: Snapshot,
     /// The loaded checkpoint's meta and directory.
     pub loaded: Option<(std::path::PathBuf, CheckpointMeta)>,
@@ -48,9 +48,9 @@ impl Worker {
                         let result = workspace.execute(command.clone()).map_err(|e| e.to_string());
                         (Some(command), result)
                     }
-                    Request::Refresh => (None, Ok(Outcome::Text(String::new()))),
+                    Request::Refresh => (None, Ok(Reply::Text(String::new()))),
                 };
-                let quit = matches!(result, Ok(Outcome::Quit));
+                let quit = matches!(result, Ok(Reply::Quit));
                 let report = Report {
                     command,
                     result,
@@ -161,7 +161,7 @@ mod tests {
         let reports = worker.settle();
         assert_eq!(worker.in_flight(), 0);
         assert_eq!(reports.len(), 3);
-        assert_eq!(reports[0].result, Ok(Outcome::Text("delay 3".into())));
+        assert_eq!(reports[0].result, Ok(Reply::Text("delay 3".into())));
         assert_eq!(reports[0].snapshot.delay, 3);
         // Stepping without a checkpoint fails with the reason.
         assert!(reports[1].result.as_ref().unwrap_err().contains("no checkpoint loaded"));

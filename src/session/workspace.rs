@@ -2,12 +2,12 @@
 //! carried out over them.
 
 use std::fmt::Write as _;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
 use crate::command::{COMMANDS, Command, ImagineMode};
 use crate::delay::DelaySpec;
-use crate::eval::{EvalRequest, evaluate_checkpoint};
+use crate::eval::{EvalEvent, EvalRequest, EvalRunsError, evaluate_checkpoint, evaluate_runs};
 use crate::model::device::DeviceKind;
 use crate::strategy::Strategy;
 use crate::train::{TrainOptions, Trainer};
@@ -18,13 +18,13 @@ use super::*;
 /// a TUI steers.
 pub struct Workspace {
     pub live: Live,
-    pub jobs: Vec<Job>,
+    pub jobs: Vec<BackgroundJob>,
     device: DeviceKind,
 }
 
 /// What a command produced.
 #[derive(Debug, PartialEq)]
-pub enum Outcome {
+pub enum Reply {
     Text(String),
     Quit,
 }
@@ -49,9 +49,9 @@ impl Workspace {
         let (thread_status, thread_stop) = (status.clone(), stop.clone());
         let handle = std::thread::spawn(move || {
             let end = work(&thread_stop, &thread_status);
-            Job::set(&thread_status, end);
+            BackgroundJob::set(&thread_status, end);
         });
-        self.jobs.push(Job {
+        self.jobs.push(BackgroundJob {
             id,
             label,
             status,
@@ -63,10 +63,10 @@ impl Workspace {
 
     /// Copies of every background session's state.
     pub fn job_views(&self) -> Vec<JobView> {
-        self.jobs.iter().map(Job::view).collect()
+        self.jobs.iter().map(BackgroundJob::view).collect()
     }
 
-    fn job(&mut self, id: usize) -> Result<&mut Job, SessionError> {
+    fn job(&mut self, id: usize) -> Result<&mut BackgroundJob, SessionError> {
         let count = self.jobs.len();
         self.jobs
             .iter_mut()
@@ -75,7 +75,7 @@ impl Workspace {
     }
 
     /// Carries out one command.
-    pub fn execute(&mut self, command: Command) -> Result<Outcome, SessionError> {
+    pub fn execute(&mut self, command: Command) -> Result<Reply, SessionError> {
         let text = match command {
             Command::Load(dir) => {
                 let meta = self.live.load(&dir)?;
@@ -143,51 +143,39 @@ impl Workspace {
                 let device = self.device;
                 let label = format!("eval {}", path.display());
                 let id = self.spawn(label, move |stop, status| {
-                    let total = scenario.runs.len() as u64;
                     let started = std::time::Instant::now();
                     let mut lines = Vec::new();
-                    for (i, run) in scenario.runs.iter().enumerate() {
-                        if stop.load(Ordering::SeqCst) {
-                            return JobState::Cancelled(format!("stopped after {i} of {total} evaluations"));
-                        }
-                        {
+                    let outcome = evaluate_runs(&scenario.runs, None, device, stop, |event| match event {
+                        EvalEvent::Starting { index, total, .. } => {
                             let mut s = status.lock().expect("not poisoned");
-                            s.steps = Some((i as u64, total));
+                            s.steps = Some((index as u64, total as u64));
                             s.wall_seconds = started.elapsed().as_secs_f64();
-                            s.state = JobState::Running(format!("evaluation {}/{total}", i + 1));
+                            s.state = JobState::Running(format!("evaluation {}/{total}", index + 1));
                         }
-                        let crate::scenario::Job::Eval(job) = &run.job else {
-                            return JobState::Failed(format!("run {} is not an evaluation", run.index));
-                        };
-                        let request = EvalRequest {
-                            delay: run.delay.clone(),
-                            strategy: job.strategy,
-                            observability: Some(run.observability.clone()),
-                            episodes: run.eval.episodes,
-                            mode: run.eval.mode,
-                            seed: run.seed,
-                            device,
-                        };
-                        match evaluate_checkpoint(&checkpoint_dir(&job.checkpoint), &request) {
-                            Ok(r) => {
-                                lines.push(format!(
-                                    "{} {} at delay {}: {:.1} +- {:.1}",
-                                    r.task,
-                                    r.strategy.name(),
-                                    r.delay,
-                                    r.mean_return,
-                                    r.std_return
-                                ));
-                                status
-                                    .lock()
-                                    .expect("not poisoned")
-                                    .curve
-                                    .push((i as u64 + 1, r.mean_return));
-                            }
-                            Err(e) => return JobState::Failed(format!("run {}: {e}", run.index)),
+                        EvalEvent::Done { index, result: r } => {
+                            lines.push(format!(
+                                "{} {} at delay {}: {:.1} +- {:.1}",
+                                r.task,
+                                r.strategy.name(),
+                                r.delay,
+                                r.mean_return,
+                                r.std_return
+                            ));
+                            status
+                                .lock()
+                                .expect("not poisoned")
+                                .curve
+                                .push((index as u64 + 1, r.mean_return));
                         }
+                    });
+                    match outcome {
+                        Ok(_) => JobState::Finished(lines.join("; ")),
+                        Err(stopped @ EvalRunsError::Stopped { .. }) => JobState::Cancelled(stopped.to_string()),
+                        Err(EvalRunsError::Run { index, source, .. }) => {
+                            JobState::Failed(format!("run {index}: {source}"))
+                        }
+                        Err(other) => JobState::Failed(other.to_string()),
                     }
-                    JobState::Finished(lines.join("; "))
                 });
                 format!("session {id}: evaluating")
             }
@@ -273,10 +261,10 @@ impl Workspace {
                     job.cancel();
                     job.wait();
                 }
-                return Ok(Outcome::Quit);
+                return Ok(Reply::Quit);
             }
         };
-        Ok(Outcome::Text(text))
+        Ok(Reply::Text(text))
     }
 
     fn show(&self) -> String {

@@ -30,7 +30,7 @@ use std::time::Instant;
 use rand::SeedableRng;
 
 use crate::agent::NonFinite;
-use crate::checkpoint::{self, CheckpointError, CheckpointMeta, EvalRecord};
+use crate::checkpoint::{self, CHECKPOINT_DIR, CheckpointError, CheckpointMeta, EvalRecord};
 use crate::delay::AgentEnv;
 use crate::delay::{DelayError, DelaySpec, StackError, agent_env};
 use crate::env::{TaskParams, TaskRng, stream_seed};
@@ -41,9 +41,6 @@ use crate::replay::ReplayError;
 use crate::scenario::{Job, Run};
 use metrics::MetricsLog;
 use steps::{MetricSums, next_multiple};
-
-/// The checkpoint's folder inside a run directory.
-pub const CHECKPOINT_DIR: &str = "checkpoint";
 
 // Sub-streams of the run's seed.
 const ENV_STREAM: u64 = 1 << 20;

@@ -13,7 +13,7 @@ use crate::checkpoint::CheckpointMeta;
 use crate::command::{self, Command, ImagineMode};
 use crate::scenario::ScenarioKind;
 use crate::session::worker::{Report, Worker};
-use crate::session::{JobState, JobView, Outcome, Snapshot};
+use crate::session::{JobState, JobView, Reply, Snapshot};
 use crate::strategy::Strategy;
 
 /// The screens, in the order of their number keys.
@@ -221,7 +221,7 @@ impl App {
             return;
         };
         match report.result {
-            Ok(Outcome::Text(text)) => {
+            Ok(Reply::Text(text)) => {
                 // Steps of the playback speak through the screen itself.
                 if matches!(command, Command::Step(_)) && !text.is_empty() && self.playing {
                     return;
@@ -236,7 +236,7 @@ impl App {
                     error: false,
                 };
             }
-            Ok(Outcome::Quit) => self.quit = true,
+            Ok(Reply::Quit) => self.quit = true,
             Err(text) => {
                 self.playing = false;
                 self.message = Message { text, error: true };

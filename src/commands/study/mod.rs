@@ -6,8 +6,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
+use delaylab::checkpoint::CHECKPOINT_DIR;
 use delaylab::scenario::{self, Run, ScenarioKind};
-use delaylab::train::{CHECKPOINT_DIR, Outcome, TrainEvent, TrainObserver, TrainOptions, Trainer};
+use delaylab::train::{Outcome, TrainEvent, TrainObserver, TrainOptions, Trainer};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::StudyArgs;
