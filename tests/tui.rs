@@ -237,7 +237,7 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
         unreachable!()
     };
     assert!(text.contains("checkpoint kept"), "{text}");
-    let kept = delaylab::tui::catalog::find_checkpoints(std::slice::from_ref(&runs));
+    let kept = delaylab::session::catalog::find_checkpoints(std::slice::from_ref(&runs));
     assert_eq!(kept.len(), 1, "a checkpoint under {}", runs.display());
     assert!(kept[0].meta.as_ref().unwrap().env_steps > 300);
 

@@ -66,6 +66,9 @@ pub struct Snapshot {
     /// This episode's mean error of imagined observations, k steps ahead
     /// at index k-1.
     pub error_by_horizon: Vec<f64>,
+    /// Each strategy, and whether the loaded checkpoint can act with it
+    /// (why not, if not); empty without a checkpoint.
+    pub strategies: Vec<(Strategy, Result<(), String>)>,
 }
 
 /// The live rollout.
@@ -291,12 +294,19 @@ impl Live {
     }
 
     pub fn snapshot(&self) -> Snapshot {
+        let strategies = self.loaded.as_ref().map_or_else(Vec::new, |loaded| {
+            Strategy::ALL
+                .iter()
+                .map(|&s| (s, loaded.meta.strategy.can_act_as(s)))
+                .collect()
+        });
         let Some(env) = &self.env else {
             return Snapshot {
                 delay: self.delay,
                 strategy: self.strategy,
                 imagine: self.imagine,
                 mode: self.mode,
+                strategies,
                 ..Snapshot::default()
             };
         };
@@ -325,6 +335,7 @@ impl Live {
                 .as_ref()
                 .map(LatentProbe::error_by_horizon)
                 .unwrap_or_default(),
+            strategies,
         }
     }
 }

@@ -8,6 +8,7 @@
 //! (background sessions and their status), `workspace.rs` (the commands
 //! carried out over both) and `describe.rs` (their text for the REPL).
 
+pub mod catalog;
 mod describe;
 mod jobs;
 mod live;

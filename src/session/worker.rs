@@ -5,6 +5,7 @@
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 
+use super::catalog::{Catalog, scan};
 use super::{JobView, Reply, SessionError, Snapshot, Workspace};
 use crate::checkpoint::CheckpointMeta;
 use crate::command::Command;
@@ -14,6 +15,11 @@ enum Request {
     Execute(Command),
     /// Only report the current state.
     Refresh,
+    /// Look for checkpoints and scenarios (reported in `catalog`).
+    Scan {
+        checkpoints: Vec<std::path::PathBuf>,
+        scenarios: std::path::PathBuf,
+    },
 }
 
 /// The worker's answer to one request.
@@ -26,6 +32,8 @@ pub struct Report {
     /// The loaded checkpoint's meta and directory.
     pub loaded: Option<(std::path::PathBuf, CheckpointMeta)>,
     pub jobs: Vec<JobView>,
+    /// What a scan found (only in the answer to one).
+    pub catalog: Option<Catalog>,
 }
 
 /// A workspace running on a worker thread.
@@ -43,12 +51,17 @@ impl Worker {
         let (outbox, reports) = channel();
         let handle = std::thread::spawn(move || {
             while let Ok(request) = inbox.recv() {
+                let mut catalog = None;
                 let (command, result) = match request {
                     Request::Execute(command) => {
                         let result = workspace.execute(command.clone()).map_err(|e| e.to_string());
                         (Some(command), result)
                     }
                     Request::Refresh => (None, Ok(Reply::Text(String::new()))),
+                    Request::Scan { checkpoints, scenarios } => {
+                        catalog = Some(scan(&checkpoints, &scenarios));
+                        (None, Ok(Reply::Text(String::new())))
+                    }
                 };
                 let quit = matches!(result, Ok(Reply::Quit));
                 let report = Report {
@@ -57,6 +70,7 @@ impl Worker {
                     snapshot: workspace.live.snapshot(),
                     loaded: workspace.live.loaded().map(|l| (l.dir.clone(), l.meta.clone())),
                     jobs: workspace.job_views(),
+                    catalog,
                 };
                 if outbox.send(report).is_err() || quit {
                     break;
@@ -94,6 +108,12 @@ impl Worker {
     /// Asks for a report of the current state.
     pub fn refresh(&mut self) {
         self.send(Request::Refresh);
+    }
+
+    /// Asks for the checkpoints below `checkpoints` and the scenarios in
+    /// `scenarios` (the report's `catalog`).
+    pub fn scan(&mut self, checkpoints: Vec<std::path::PathBuf>, scenarios: std::path::PathBuf) {
+        self.send(Request::Scan { checkpoints, scenarios });
     }
 
     /// Requests sent and not yet answered.
@@ -167,5 +187,24 @@ mod tests {
         assert!(reports[1].result.as_ref().unwrap_err().contains("no checkpoint loaded"));
         assert_eq!(reports[2].command, None);
         assert!(reports[2].loaded.is_none());
+    }
+
+    #[test]
+    fn the_worker_scans_and_reports_what_the_checkpoint_can_act_as() {
+        let repo = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+        let mut worker = Worker::new(DeviceKind::Flex).unwrap();
+        worker.scan(vec![repo.join("checkpoints")], repo.join("scenarios"));
+        worker.execute(Command::Load(repo.join("checkpoints/pendulum")));
+        let reports = worker.settle();
+        let catalog = reports[0].catalog.as_ref().expect("a scan answers with a catalog");
+        assert!(catalog.checkpoints.iter().any(|c| c.dir.ends_with("pendulum")));
+        assert!(catalog.scenarios.iter().any(|s| s.path.ends_with("quickstart.ron")));
+        assert!(reports[1].catalog.is_none());
+        // The pendulum checkpoint is Extended's: it acts as Extended only.
+        let strategies = &reports[1].snapshot.strategies;
+        assert_eq!(strategies.len(), 4);
+        for (strategy, available) in strategies {
+            assert_eq!(available.is_ok(), strategy.actor_reads_pending(), "{strategy}");
+        }
     }
 }

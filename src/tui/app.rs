@@ -7,11 +7,11 @@ use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
-use super::catalog::{CheckpointEntry, find_checkpoints, find_scenarios};
 use crate::acting::ActMode;
 use crate::checkpoint::CheckpointMeta;
 use crate::command::{self, Command, ImagineMode};
 use crate::scenario::ScenarioKind;
+use crate::session::catalog::{CheckpointEntry, ScenarioEntry};
 use crate::session::worker::{Report, Worker};
 use crate::session::{JobState, JobView, Reply, Snapshot};
 use crate::strategy::Strategy;
@@ -47,13 +47,6 @@ pub const SPEEDS: [f64; 9] = [1.0, 2.0, 5.0, 10.0, 15.0, 30.0, 60.0, 120.0, 240.
 const DEFAULT_SPEED: usize = 3;
 /// At most this many steps are asked for in one go, so the picture moves.
 const MOST_STEPS_AT_ONCE: usize = 8;
-
-/// A scenario file and what it holds (or why it does not load).
-#[derive(Clone, Debug)]
-pub struct ScenarioEntry {
-    pub path: PathBuf,
-    pub summary: Result<(ScenarioKind, usize), String>,
-}
 
 /// Which list of the sessions screen the arrow keys move in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -160,20 +153,11 @@ impl App {
         self.worker.refresh();
     }
 
-    /// Looks for checkpoints and scenarios again.
+    /// Asks the worker to look for checkpoints and scenarios again.
     pub fn rescan(&mut self) {
-        self.checkpoints = find_checkpoints(&self.places.checkpoints);
-        self.checkpoint_selected = self.checkpoint_selected.min(self.checkpoints.len().saturating_sub(1));
-        self.scenarios = find_scenarios(&self.places.scenarios)
-            .into_iter()
-            .map(|path| {
-                let summary = crate::scenario::load(&path)
-                    .map(|s| (s.kind, s.runs.len()))
-                    .map_err(|e| e.to_string());
-                ScenarioEntry { path, summary }
-            })
-            .collect();
-        self.scenario_selected = self.scenario_selected.min(self.scenarios.len().saturating_sub(1));
+        self.typed.push_back(false);
+        self.worker
+            .scan(self.places.checkpoints.clone(), self.places.scenarios.clone());
     }
 
     /// Sends a command to the workspace.
@@ -217,6 +201,12 @@ impl App {
             self.channel = 0;
         }
         self.channel = self.channel.min(self.snapshot.channels.len().saturating_sub(1));
+        if let Some(catalog) = report.catalog {
+            self.checkpoints = catalog.checkpoints;
+            self.checkpoint_selected = self.checkpoint_selected.min(self.checkpoints.len().saturating_sub(1));
+            self.scenarios = catalog.scenarios;
+            self.scenario_selected = self.scenario_selected.min(self.scenarios.len().saturating_sub(1));
+        }
         let Some(command) = report.command else {
             return;
         };
@@ -281,10 +271,10 @@ impl App {
     }
 
     /// Whether the loaded checkpoint's networks can act with `strategy`
-    /// (and why not).
+    /// (and why not), as the workspace reported.
     pub fn availability(&self, strategy: Strategy) -> Result<(), String> {
-        match &self.loaded {
-            Some((_, meta)) => meta.strategy.can_act_as(strategy),
+        match self.snapshot.strategies.iter().find(|(s, _)| *s == strategy) {
+            Some((_, available)) => available.clone(),
             None => Err("no checkpoint loaded".into()),
         }
     }

@@ -5,7 +5,6 @@
 //! panic (ratatui's init installs the hook).
 
 pub mod app;
-pub mod catalog;
 pub mod picture;
 pub mod theme;
 pub mod view;

@@ -1,10 +1,12 @@
-//! What the TUI offers to open: checkpoints (under checkpoints/ and run
-//! directories) and scenario files, found on disk.
+//! What an interface offers to open: checkpoints (under checkpoints/ and
+//! run directories) and scenario files, found on disk and read, by the
+//! worker (`Worker::scan`), never by the interface's drawing thread.
 
 use std::path::{Path, PathBuf};
 
+use crate::checkpoint::checkpoint_dir;
 use crate::checkpoint::{self, CheckpointMeta};
-use crate::session::checkpoint_dir;
+use crate::scenario::ScenarioKind;
 
 /// A checkpoint found on disk, with its meta (or why it cannot be read).
 #[derive(Clone, Debug)]
@@ -53,6 +55,38 @@ fn visit(dir: &Path, base: &Path, depth: usize, out: &mut Vec<CheckpointEntry>) 
     children.sort();
     for child in children {
         visit(&child, base, depth - 1, out);
+    }
+}
+
+/// A scenario file found on disk, with its kind and number of runs (or why
+/// it does not parse).
+#[derive(Clone, Debug)]
+pub struct ScenarioEntry {
+    pub path: PathBuf,
+    pub summary: Result<(ScenarioKind, usize), String>,
+}
+
+/// Everything found under some places.
+#[derive(Clone, Debug, Default)]
+pub struct Catalog {
+    pub checkpoints: Vec<CheckpointEntry>,
+    pub scenarios: Vec<ScenarioEntry>,
+}
+
+/// The checkpoints below `checkpoint_roots` and the scenarios in
+/// `scenario_dir`, each read.
+pub fn scan(checkpoint_roots: &[PathBuf], scenario_dir: &Path) -> Catalog {
+    Catalog {
+        checkpoints: find_checkpoints(checkpoint_roots),
+        scenarios: find_scenarios(scenario_dir)
+            .into_iter()
+            .map(|path| {
+                let summary = crate::scenario::load(&path)
+                    .map(|s| (s.kind, s.runs.len()))
+                    .map_err(|e| e.to_string());
+                ScenarioEntry { path, summary }
+            })
+            .collect(),
     }
 }
 
