@@ -1,0 +1,199 @@
+//! The world model's loss (reconstruction, reward, continue, balanced KL
+//! with free bits) and its gradients, the sequences split into parts on
+//! threads.
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::Tensor;
+use burn::tensor::activation::log_sigmoid;
+use rayon::prelude::*;
+
+use super::super::dist::balanced_kl;
+use super::super::optim::{split_rows, sum_gradients};
+use super::super::rssm::LatentState;
+use super::{ObserveNoise, SequenceBatch, WorldModel};
+
+/// Per-term losses of one update, averaged over the batch and time (for
+/// metrics; `total` carries the gradient).
+#[derive(Clone, Debug)]
+pub struct WorldModelLoss {
+    pub total: Tensor<1>,
+    pub decoder: Tensor<1>,
+    pub reward: Tensor<1>,
+    pub cont: Tensor<1>,
+    pub dynamics: Tensor<1>,
+    pub representation: Tensor<1>,
+    pub kl: Tensor<1>,
+    /// Entropies of the posterior and the prior latents (summed over the
+    /// latents), for metrics only.
+    pub posterior_entropy: Tensor<1>,
+    pub prior_entropy: Tensor<1>,
+}
+
+impl WorldModelLoss {
+    /// Every term times `share` (a part's weight in a batch split in parts).
+    fn weighted(self, share: f32) -> Self {
+        self.map(|term| term.mul_scalar(share))
+    }
+
+    fn detach(self) -> Self {
+        self.map(Tensor::detach)
+    }
+
+    fn map(self, f: impl Fn(Tensor<1>) -> Tensor<1>) -> Self {
+        Self {
+            total: f(self.total),
+            decoder: f(self.decoder),
+            reward: f(self.reward),
+            cont: f(self.cont),
+            dynamics: f(self.dynamics),
+            representation: f(self.representation),
+            kl: f(self.kl),
+            posterior_entropy: f(self.posterior_entropy),
+            prior_entropy: f(self.prior_entropy),
+        }
+    }
+
+    /// The terms of the parts added up.
+    fn sum(parts: Vec<Self>) -> Self {
+        parts
+            .into_iter()
+            .reduce(|a, b| Self {
+                total: a.total + b.total,
+                decoder: a.decoder + b.decoder,
+                reward: a.reward + b.reward,
+                cont: a.cont + b.cont,
+                dynamics: a.dynamics + b.dynamics,
+                representation: a.representation + b.representation,
+                kl: a.kl + b.kl,
+                posterior_entropy: a.posterior_entropy + b.posterior_entropy,
+                prior_entropy: a.prior_entropy + b.prior_entropy,
+            })
+            .expect("at least one part")
+    }
+}
+
+impl WorldModel {
+    /// The loss of one batch: decoder (squared error summed over the
+    /// observation, in symlog space for vectors), reward (two-hot), continue (Bernoulli on
+    /// 1 - is_terminal), and the balanced KL with free bits, each averaged
+    /// over batch and time. Also returns the posteriors for imagination.
+    pub fn loss(&self, batch: &SequenceBatch) -> (WorldModelLoss, Vec<LatentState>) {
+        self.loss_with(batch, &ObserveNoise::draw(self, batch))
+    }
+
+    /// The loss and its gradients, computed in up to `parts` parts of the
+    /// batch's sequences on rayon's threads, as the behaviour update's parts
+    /// are (`agent::behavior::behavior_update`): each part on its own fork
+    /// of the model (its own autodiff graph), its loss weighted by its share
+    /// of the sequences, the gradients added; the latents' draws are made
+    /// first, for the whole batch, so the result does not depend on the
+    /// split beyond the order of floating-point sums. Returns the loss
+    /// (detached: for metrics), the gradients and the posteriors.
+    pub fn loss_and_gradients(
+        &self,
+        batch: &SequenceBatch,
+        parts: usize,
+    ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
+        self.loss_and_gradients_with(batch, parts, &ObserveNoise::draw(self, batch))
+    }
+
+    /// [`WorldModel::loss_and_gradients`] with given draws for the latents.
+    pub(super) fn loss_and_gradients_with(
+        &self,
+        batch: &SequenceBatch,
+        parts: usize,
+        noise: &ObserveNoise,
+    ) -> (WorldModelLoss, GradientsParams, Vec<LatentState>) {
+        let b = batch.obs.dims()[0];
+        let device = batch.obs.device();
+        let ranges = split_rows(b, parts);
+        let parts = ranges.len();
+        let results: Vec<(WorldModelLoss, GradientsParams, Vec<LatentState>)> = ranges
+            .par_iter()
+            .map(|rows| {
+                let model = self.clone().fork(&device);
+                let share = rows.len() as f32 / b as f32;
+                let (loss, posts) = model.loss_with(&batch.rows(rows.clone()), &noise.rows(rows.clone()));
+                let loss = loss.weighted(share);
+                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                let posts = posts.into_iter().map(LatentState::detach).collect();
+                (loss.detach(), grads, posts)
+            })
+            .collect();
+        let mut losses = Vec::with_capacity(parts);
+        let mut grads = Vec::with_capacity(parts);
+        let mut posts_by_part = Vec::with_capacity(parts);
+        for (loss, part_grads, posts) in results {
+            losses.push(loss);
+            grads.push(part_grads);
+            posts_by_part.push(posts);
+        }
+        // Per step, the parts' states one after the other: the batch's order.
+        let posts = (0..posts_by_part[0].len())
+            .map(|step| LatentState::cat(posts_by_part.iter().map(|part| part[step].clone()).collect()))
+            .collect();
+        (WorldModelLoss::sum(losses), sum_gradients(self, grads), posts)
+    }
+
+    /// [`WorldModel::loss`] with given draws for the latents.
+    pub(super) fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
+        let [b, t, _] = batch.obs.dims();
+        let n = b * t;
+        let (posts, priors) = self.observe_with(batch, None, noise);
+        // [B, T, ...] in the same (batch-major) order as the batch.
+        let stack2 = |parts: Vec<Tensor<2>>, width: usize| Tensor::stack::<3>(parts, 1).reshape([n, width]);
+        let features = stack2(
+            posts.iter().map(LatentState::features).collect(),
+            self.rssm.feature_size(),
+        );
+        let latents = self.rssm.latent_shape();
+        let stack3 = |parts: Vec<Tensor<3>>| Tensor::stack::<4>(parts, 1).reshape([n, latents.0, latents.1]);
+        let post_probs = stack3(posts.iter().map(|p| p.probs.clone()).collect());
+        let prior_probs = stack3(priors.iter().map(|p| p.probs.clone()).collect());
+
+        let target = self.decoder_target(batch.obs.clone().reshape([n, self.obs_dim]));
+        let decoder = (self.decoder_output(features.clone()) - target)
+            .square()
+            .sum_dim(1)
+            .mean();
+        let reward = self
+            .two_hot()
+            .log_prob(self.reward.forward(features.clone()), batch.reward.clone().reshape([n]))
+            .mean()
+            .neg();
+        let cont_target = batch.is_terminal.clone().reshape([n]).neg().add_scalar(1.0);
+        let logits = self.cont.forward(features).reshape([n]);
+        // -log p of a Bernoulli: -(c log sigmoid(l) + (1 - c) log sigmoid(-l)).
+        let cont = (cont_target.clone() * log_sigmoid(logits.clone())
+            + cont_target.neg().add_scalar(1.0) * log_sigmoid(logits.neg()))
+        .mean()
+        .neg();
+        let entropy = |p: &Tensor<3>| {
+            let p = p.clone().detach();
+            (p.clone() * p.log()).sum_dim(2).sum_dim(1).mean().neg()
+        };
+        let (posterior_entropy, prior_entropy) = (entropy(&post_probs), entropy(&prior_probs));
+        let (dynamics, representation, kl) = balanced_kl(post_probs, prior_probs, self.free_bits);
+        let (dynamics, representation, kl) = (dynamics.mean(), representation.mean(), kl.mean());
+        let total = decoder.clone()
+            + reward.clone()
+            + cont.clone()
+            + dynamics.clone().mul_scalar(self.kl_dynamics_scale)
+            + representation.clone().mul_scalar(self.kl_representation_scale);
+        (
+            WorldModelLoss {
+                total,
+                decoder,
+                reward,
+                cont,
+                dynamics,
+                representation,
+                kl,
+                posterior_entropy,
+                prior_entropy,
+            },
+            posts,
+        )
+    }
+}
