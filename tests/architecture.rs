@@ -37,9 +37,7 @@ const BINARY: &[&str] = &["main", "cli", "commands"];
 
 /// Files over the limit that are still to be split along their seams, each
 /// with the length it may not exceed. The list only shrinks.
-const STILL_TO_SPLIT: &[(&str, usize)] = &[
-    ("src/env/dmc/mod.rs", 624),
-];
+const STILL_TO_SPLIT: &[(&str, usize)] = &[];
 
 const MAX_LINES: usize = 600;
 

@@ -53,7 +53,7 @@ fn integrators_pick_the_legacy_stepping_path() {
     for kind in DmcTaskKind::ALL {
         let task = DmcTask::new(kind).unwrap();
         let rk4 = matches!(kind, DmcTaskKind::AcrobotSwingup | DmcTaskKind::CartpoleBalance);
-        assert_eq!(task.rk4, rk4, "{}", kind.name());
+        assert_eq!(task.rk4(), rk4, "{}", kind.name());
     }
 }
 
@@ -166,14 +166,13 @@ fn steps_leave_kinematics_in_sync_with_the_state() {
 fn finger_resets_are_collision_free_with_the_task_model_edits() {
     let mut task = DmcTask::new(DmcTaskKind::FingerSpin).unwrap();
     let mut r = rng(3);
-    let (target, tip, hinge) = match task.layout {
-        Layout::Finger {
-            target_site,
-            tip_site,
-            hinge_dof,
-            ..
-        } => (target_site, tip_site, hinge_dof),
-        _ => unreachable!(),
+    let (target, tip, hinge) = {
+        let (sim, name) = (task.sim().unwrap(), "dmc/finger-spin");
+        (
+            sim.site_id(name, "target").unwrap(),
+            sim.site_id(name, "tip").unwrap(),
+            sim.joint_dof_adr(name, "hinge").unwrap(),
+        )
     };
     for _ in 0..50 {
         task.reset(&mut r);
@@ -200,23 +199,23 @@ fn initial_state_distributions() {
     let mut walker_rooty = Vec::new();
     for _ in 0..n {
         acrobot.reset(&mut r);
-        let qpos = acrobot.sim.data().qpos();
+        let qpos = acrobot.physics.sim.data().qpos();
         assert!(qpos.iter().all(|q| (-PI..PI).contains(q)));
-        assert!(acrobot.sim.data().qvel().iter().all(|&v| v == 0.0));
+        assert!(acrobot.physics.sim.data().qvel().iter().all(|&v| v == 0.0));
 
         cartpole.reset(&mut r);
-        let data = cartpole.sim.data();
+        let data = cartpole.physics.sim.data();
         assert!((-0.1..0.1).contains(&data.qpos()[0]));
         assert!((-0.034..0.034).contains(&data.qpos()[1]));
         cart_qvel_sq += data.qvel().iter().map(|v| v * v).sum::<f64>();
 
         walker.reset(&mut r);
-        let data = walker.sim.data();
+        let data = walker.physics.sim.data();
         // rootz and rootx are unlimited slides: left at 0; rooty is an
         // unlimited hinge: uniform in [-pi, pi).
         assert_eq!(&data.qpos()[..2], &[0.0, 0.0]);
         walker_rooty.push(data.qpos()[2]);
-        let model = walker.sim.model();
+        let model = walker.physics.sim.model();
         for j in 3..model.ffi().njnt as usize {
             let [low, high] = model.jnt_range()[j];
             let q = data.qpos()[model.jnt_qposadr()[j] as usize];
@@ -232,8 +231,8 @@ fn initial_state_distributions() {
     // Cheetah settles for 200 physics steps, then the clock restarts.
     for _ in 0..5 {
         cheetah.reset(&mut r);
-        assert_eq!(cheetah.sim.time(), 0.0);
-        assert!(cheetah.sim.data().qvel().iter().any(|&v| v != 0.0));
+        assert_eq!(cheetah.physics.sim.time(), 0.0);
+        assert!(cheetah.physics.sim.data().qvel().iter().any(|&v| v != 0.0));
     }
 }
 
@@ -244,9 +243,9 @@ fn cartpole_reward_reads_the_raw_control() {
     let mut task = DmcTask::new(DmcTaskKind::CartpoleBalance).unwrap();
     let mut r = rng(0);
     task.reset(&mut r);
-    let state = task.sim.state();
+    let state = task.physics.sim.state();
     let mut reward_at = |u: f64| {
-        task.sim.set_state("t", &state).unwrap();
+        task.physics.sim.set_state("t", &state).unwrap();
         task.step(&[u], &mut r).0
     };
     let (r0, r_half, r_two) = (reward_at(0.0), reward_at(0.5), reward_at(2.0));
