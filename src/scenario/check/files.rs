@@ -73,28 +73,13 @@ impl Checker<'_> {
         if let Some(delays) = &delays {
             self.max_delay(&f.train, &f.strategies, delays);
         }
-        let axes = vec![
-            Axis {
-                name: "tasks",
-                len: f.tasks.len(),
-            },
-            Axis {
-                name: "strategies",
-                len: f.strategies.len(),
-            },
-            Axis {
-                name: "delays",
-                len: f.delays.len(),
-            },
-            Axis {
-                name: "observability",
-                len: f.observability.len(),
-            },
-            Axis {
-                name: "seeds",
-                len: f.seeds.len(),
-            },
-        ];
+        let axes = grid_axes([
+            ("tasks", f.tasks.len()),
+            ("strategies", f.strategies.len()),
+            ("delays", f.delays.len()),
+            ("observability", f.observability.len()),
+            ("seeds", f.seeds.len()),
+        ]);
         let total = self.total(&axes)?;
         let (delays, model) = (delays?, model?);
         if !self.problems.is_empty() {
@@ -170,28 +155,13 @@ impl Checker<'_> {
             every: 0,
             mode: f.eval.mode,
         };
-        let axes = vec![
-            Axis {
-                name: "checkpoints",
-                len: f.checkpoints.len(),
-            },
-            Axis {
-                name: "strategies",
-                len: strategies.len(),
-            },
-            Axis {
-                name: "delays",
-                len: f.delays.len(),
-            },
-            Axis {
-                name: "observability",
-                len: f.observability.len(),
-            },
-            Axis {
-                name: "seeds",
-                len: f.seeds.len(),
-            },
-        ];
+        let axes = grid_axes([
+            ("checkpoints", f.checkpoints.len()),
+            ("strategies", strategies.len()),
+            ("delays", f.delays.len()),
+            ("observability", f.observability.len()),
+            ("seeds", f.seeds.len()),
+        ]);
         let total = self.total(&axes)?;
         let delays = delays?;
         if !self.problems.is_empty() {
@@ -265,4 +235,10 @@ fn train_job(
         model,
         train,
     }
+}
+
+/// The axes of a grid, in the order its runs are numbered (the last varies
+/// fastest).
+fn grid_axes<const N: usize>(axes: [(&'static str, usize); N]) -> Vec<Axis> {
+    axes.into_iter().map(|(name, len)| Axis { name, len }).collect()
 }
