@@ -189,27 +189,53 @@ pub fn mean_std(values: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
+/// Why episodes could not be played.
+#[derive(Debug, thiserror::Error)]
+pub enum EpisodeError {
+    #[error(transparent)]
+    Stack(#[from] crate::delay::StackError),
+    #[error(transparent)]
+    Delay(#[from] DelayError),
+}
+
+/// `n` environments of `task` with its whole observation and no delay.
+pub fn undelayed_envs(task: &str, action_repeat: usize, n: usize) -> Result<Vec<AgentEnv>, crate::delay::StackError> {
+    use crate::delay::{DelaySpec, Observability, agent_env};
+    (0..n)
+        .map(|_| {
+            agent_env(
+                task,
+                Default::default(),
+                action_repeat,
+                &Observability::Full,
+                None,
+                &DelaySpec::Constant(0),
+                0,
+            )
+        })
+        .collect()
+}
+
+/// The returns of the random policy (uniform actions drawn from a
+/// generator seeded with `seed`) over `episodes` undelayed episodes of
+/// `task`, reset with seeds 0, 1, ...: the baseline of the normalised
+/// tables (delay does not change what random actions earn).
+pub fn random_returns(task: &str, action_repeat: usize, episodes: usize, seed: u64) -> Result<Vec<f64>, EpisodeError> {
+    use rand::SeedableRng;
+    let mut envs = undelayed_envs(task, action_repeat, episodes)?;
+    let seeds: Vec<u64> = (0..episodes as u64).collect();
+    let mut rng = TaskRng::seed_from_u64(seed);
+    let results = run_episodes(&mut envs, &seeds, Chooser::Random { rng: &mut rng })?;
+    Ok(results.iter().map(|e| e.total_reward).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::delay::{DelaySpec, Observability, agent_env};
     use rand::SeedableRng;
 
     fn pendulums(n: usize) -> Vec<AgentEnv> {
-        (0..n)
-            .map(|_| {
-                agent_env(
-                    "toy/pendulum",
-                    Default::default(),
-                    1,
-                    &Observability::Full,
-                    None,
-                    &DelaySpec::Constant(0),
-                    0,
-                )
-                .unwrap()
-            })
-            .collect()
+        undelayed_envs("toy/pendulum", 1, n).unwrap()
     }
 
     #[test]

@@ -5,12 +5,9 @@
 
 use std::sync::atomic::AtomicBool;
 
-use delaylab::delay::{DelaySpec, Observability, agent_env};
-use delaylab::env::TaskRng;
-use delaylab::episode::{Chooser, mean_std, run_episodes};
+use delaylab::episode::{mean_std, random_returns};
 use delaylab::scenario;
 use delaylab::train::{Quiet, TrainOptions, Trainer};
-use rand::SeedableRng;
 
 /// Evaluation episodes of each policy.
 const EPISODES: usize = 10;
@@ -40,24 +37,8 @@ fn the_tiny_agent_learns_the_pendulum() {
     let summary = trainer.run(&mut Quiet, &AtomicBool::new(false)).unwrap();
     let trained = summary.last_eval.expect("an evaluation at the end");
 
-    let mut envs: Vec<_> = (0..EPISODES)
-        .map(|_| {
-            agent_env(
-                "toy/pendulum",
-                Default::default(),
-                1,
-                &Observability::Full,
-                None,
-                &DelaySpec::Constant(0),
-                0,
-            )
-            .unwrap()
-        })
-        .collect();
-    let seeds: Vec<u64> = (0..EPISODES as u64).collect();
-    let mut rng = TaskRng::seed_from_u64(7);
-    let random = run_episodes(&mut envs, &seeds, Chooser::Random { rng: &mut rng }).unwrap();
-    let (random_mean, random_std) = mean_std(&random.iter().map(|e| e.total_reward).collect::<Vec<_>>());
+    let random = random_returns("toy/pendulum", 1, EPISODES, 7).unwrap();
+    let (random_mean, random_std) = mean_std(&random);
     eprintln!(
         "trained: {:.1} +- {:.1}; random: {random_mean:.1} +- {random_std:.1} ({} updates, {:.0} s)",
         trained.mean_return, trained.std_return, summary.updates, summary.wall_seconds

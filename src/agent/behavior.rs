@@ -289,30 +289,27 @@ mod tests {
     use burn::tensor::{Device, Distribution};
     use rand::SeedableRng;
 
-    /// Behaviour nets for tests: world model, actor, critic, slow critic.
-    /// The actor reads `extra_inputs` numbers besides the features.
-    fn behavior_nets(
-        config: &ModelConfig,
-        extra_inputs: usize,
-        device: &Device,
-    ) -> (WorldModel, Actor, Critic, Critic) {
+    /// A test configuration with imagination `horizon`, on an autodiff
+    /// device, and behaviour nets for it: world model, actor, critic, slow
+    /// critic. The actor reads `extra_inputs` numbers besides the features.
+    fn behavior_nets(horizon: usize, extra_inputs: usize) -> (ModelConfig, Device, WorldModel, Actor, Critic, Critic) {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig {
+            horizon,
+            ..ModelConfig::for_tests()
+        };
         let mut rng = TaskRng::seed_from_u64(3);
-        let world_model = WorldModel::new(config, 5, None, 2, &mut rng, device);
+        let world_model = WorldModel::new(&config, 5, None, 2, &mut rng, &device);
         let features = world_model.rssm.feature_size();
-        let actor = Actor::new(config, features + extra_inputs, 2, &mut rng, device);
-        let critic = Critic::new(config, features, &mut rng, device);
+        let actor = Actor::new(&config, features + extra_inputs, 2, &mut rng, &device);
+        let critic = Critic::new(&config, features, &mut rng, &device);
         let slow = critic.clone();
-        (world_model, actor, critic, slow)
+        (config, device, world_model, actor, critic, slow)
     }
 
     #[test]
     fn behavior_losses_are_finite_and_train_actor_and_critic() {
-        let device = Device::flex().autodiff();
-        let config = ModelConfig {
-            horizon: 5,
-            ..ModelConfig::for_tests()
-        };
-        let (world_model, actor, critic, slow) = behavior_nets(&config, 0, &device);
+        let (config, device, world_model, actor, critic, slow) = behavior_nets(5, 0);
         let start = world_model.rssm.initial(6);
         let mut scale = ReturnScale::default();
         let nets = BehaviorNets {
@@ -346,12 +343,7 @@ mod tests {
 
     #[test]
     fn a_behavior_update_in_parts_equals_the_update_in_one() {
-        let device = Device::flex().autodiff();
-        let config = ModelConfig {
-            horizon: 4,
-            ..ModelConfig::for_tests()
-        };
-        let (world_model, actor, critic, slow) = behavior_nets(&config, 2, &device);
+        let (config, device, world_model, actor, critic, slow) = behavior_nets(4, 2);
         let n = 3 * MIN_STARTS_PER_PART + 5;
         // Distinct starts: a few prior steps from the initial state.
         let mut start = world_model.rssm.initial(n);

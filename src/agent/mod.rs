@@ -42,6 +42,38 @@ pub struct AgentNets {
     pub slow_critic: Critic,
 }
 
+/// What a policy and the latent probe act with: copies of the world model
+/// and the actor without autodiff, on the inference device, with what
+/// they are built for and the strategy they act by.
+pub struct ActingNets {
+    pub world_model: WorldModel,
+    pub actor: Actor,
+    pub device: Device,
+    pub shape: Shape,
+    /// The strategy acted by (Agnostic acts as Latent does).
+    pub strategy: Strategy,
+}
+
+impl ActingNets {
+    /// Copies of `nets` (on `device`, with or without autodiff) acting by
+    /// `strategy`.
+    pub fn new(nets: &AgentNets, shape: Shape, strategy: Strategy, device: &Device) -> Self {
+        Self {
+            world_model: nets.world_model.valid(),
+            actor: nets.actor.valid(),
+            device: device.clone().inner(),
+            shape,
+            strategy,
+        }
+    }
+
+    /// Takes newer networks.
+    pub fn refresh(&mut self, nets: &AgentNets) {
+        self.world_model = nets.world_model.valid();
+        self.actor = nets.actor.valid();
+    }
+}
+
 /// What the networks are built for: the spaces, and the strategy with the
 /// largest delay it handles (Extended's actor reads that many pending
 /// actions besides the latent state).

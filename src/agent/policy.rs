@@ -12,24 +12,16 @@
 //! largest delay it was built for and rolls through the excess), and the
 //! actor's input is put together by [`super::nets::ActorInput`].
 
-use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::nets::Actor;
-use super::{AgentNets, Shape};
+use super::{ActingNets, AgentNets, Shape};
 use crate::acting::{Act, ActMode, PolicyInput};
 use crate::model::rssm::LatentState;
-use crate::model::world_model::WorldModel;
 use crate::strategy::{PendingUse, Strategy};
 
 /// A batch of environments' model states and the networks that act.
 pub struct Policy {
-    world_model: WorldModel,
-    actor: Actor,
-    device: Device,
-    shape: Shape,
-    /// The strategy it acts with (Agnostic acts as Latent does).
-    strategy: Strategy,
+    nets: ActingNets,
     /// One row per environment; `None` until the first step.
     state: Option<LatentState>,
     /// Per environment: the time of the observation in the posterior and
@@ -43,11 +35,7 @@ impl Policy {
     /// (which live on `device`, with or without autodiff) by `strategy`.
     pub fn new(nets: &AgentNets, shape: Shape, strategy: Strategy, device: &Device, envs: usize) -> Self {
         Self {
-            world_model: nets.world_model.valid(),
-            actor: nets.actor.valid(),
-            device: device.clone().inner(),
-            shape,
-            strategy,
+            nets: ActingNets::new(nets, shape, strategy, device),
             state: None,
             folded: vec![None; envs],
             last_pending: vec![Vec::new(); envs],
@@ -56,8 +44,7 @@ impl Policy {
 
     /// Acts with newer networks from now on, keeping the model states.
     pub fn refresh(&mut self, nets: &AgentNets) {
-        self.world_model = nets.world_model.valid();
-        self.actor = nets.actor.valid();
+        self.nets.refresh(nets);
     }
 
     pub fn envs(&self) -> usize {
@@ -65,7 +52,7 @@ impl Policy {
     }
 
     pub fn strategy(&self) -> Strategy {
-        self.strategy
+        self.nets.strategy
     }
 
     /// The model state of every environment (at its delivered observation).
@@ -75,7 +62,7 @@ impl Policy {
 
     fn rows(&self, values: Vec<f32>, width: usize) -> Tensor<2> {
         let n = self.envs();
-        Tensor::from_data(TensorData::new(values, [n, width]), &self.device)
+        Tensor::from_data(TensorData::new(values, [n, width]), &self.nets.device)
     }
 
     fn mask(&self, flags: impl Iterator<Item = bool>) -> Tensor<2> {
@@ -85,8 +72,8 @@ impl Policy {
     /// Rolls `state` through the prior: step r takes `actions(i, r)` for
     /// environment i while r < `steps[i]`.
     fn roll(&self, state: LatentState, steps: &[usize], action: impl Fn(usize, usize) -> Vec<f32>) -> LatentState {
-        let adim = self.shape.action_dim;
-        self.world_model.rssm.roll_prior(state, steps, |r| {
+        let adim = self.nets.shape.action_dim;
+        self.nets.world_model.rssm.roll_prior(state, steps, |r| {
             let mut actions = Vec::with_capacity(self.envs() * adim);
             for (i, &n) in steps.iter().enumerate() {
                 if r < n {
@@ -104,11 +91,14 @@ impl Policy {
     pub fn act(&mut self, views: &[PolicyInput], mode: ActMode) -> Vec<f32> {
         let n = self.envs();
         assert_eq!(views.len(), n, "one view per environment");
-        let (input_dim, adim) = (self.shape.input_dim(), self.shape.action_dim);
+        let (input_dim, adim) = (self.nets.shape.input_dim(), self.nets.shape.action_dim);
         let slice = |v: &[f32], r: usize| v[r * adim..(r + 1) * adim].to_vec();
 
         // Bring each posterior up to its newest observation.
-        let state = self.state.take().unwrap_or_else(|| self.world_model.rssm.initial(n));
+        let state = self
+            .state
+            .take()
+            .unwrap_or_else(|| self.nets.world_model.rssm.initial(n));
         let mut between = vec![0usize; n];
         let mut fold = vec![false; n];
         for (i, v) in views.iter().enumerate() {
@@ -125,8 +115,9 @@ impl Policy {
         let obs: Vec<f32> = views.iter().flat_map(|v| v.obs.iter().copied()).collect();
         let previous: Vec<f32> = views.iter().flat_map(|v| v.previous.iter().copied()).collect();
         let first = self.mask(views.iter().map(|v| v.episode_start));
-        let embed = self.world_model.embed(self.rows(obs, input_dim));
+        let embed = self.nets.world_model.embed(self.rows(obs, input_dim));
         let (post, _) = self
+            .nets
             .world_model
             .rssm
             .obs_step(&state, self.rows(previous, adim), embed, &first);
@@ -142,7 +133,7 @@ impl Policy {
         let pending_len: Vec<usize> = views.iter().map(|v| v.pending.len() / adim.max(1)).collect();
         let uses: Vec<PendingUse> = pending_len
             .iter()
-            .map(|&p| self.strategy.pending_use(p, self.shape.max_delay))
+            .map(|&p| self.nets.strategy.pending_use(p, self.nets.shape.max_delay))
             .collect();
         let roll: Vec<usize> = uses.iter().map(|u| u.roll).collect();
         let rolled = self.roll(state.clone(), &roll, |i, r| slice(&views[i].pending, r));
@@ -151,9 +142,9 @@ impl Policy {
             .zip(&uses)
             .map(|(v, u)| &v.pending[u.roll * adim..(u.roll + u.read) * adim])
             .collect();
-        let features = self.shape.actor_input().build_rows(rolled.features(), &read);
+        let features = self.nets.shape.actor_input().build_rows(rolled.features(), &read);
         self.state = Some(state);
-        let dist = self.actor.forward(features);
+        let dist = self.nets.actor.forward(features);
         let chosen = match mode {
             ActMode::Sample => dist.sample(),
             ActMode::Mean => dist.mean,

@@ -14,13 +14,10 @@
 //! actions in between). Latents take the mode of each categorical rather
 //! than a sample, so that one imagination is one point prediction.
 
-use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use super::nets::Actor;
-use super::{AgentNets, Shape};
+use super::{ActingNets, AgentNets, Shape};
 use crate::model::rssm::LatentState;
-use crate::model::world_model::WorldModel;
 use crate::strategy::{PendingUse, Strategy};
 
 /// One imagination set against what happened.
@@ -46,11 +43,7 @@ pub struct LatentTrace {
 
 /// The world model of a loaded agent, following one episode.
 pub struct LatentProbe {
-    world_model: WorldModel,
-    actor: Actor,
-    device: Device,
-    shape: Shape,
-    strategy: Strategy,
+    nets: ActingNets,
     posteriors: Vec<LatentState>,
     observations: Vec<Vec<f32>>,
     actions: Vec<Vec<f32>>,
@@ -62,11 +55,7 @@ pub struct LatentProbe {
 impl LatentProbe {
     pub fn new(nets: &AgentNets, shape: Shape, strategy: Strategy, device: &Device) -> Self {
         Self {
-            world_model: nets.world_model.valid(),
-            actor: nets.actor.valid(),
-            device: device.clone().inner(),
-            shape,
-            strategy,
+            nets: ActingNets::new(nets, shape, strategy, device),
             posteriors: Vec::new(),
             observations: Vec::new(),
             actions: Vec::new(),
@@ -75,7 +64,7 @@ impl LatentProbe {
     }
 
     fn row(&self, values: &[f32]) -> Tensor<2> {
-        Tensor::from_data(TensorData::new(values.to_vec(), [1, values.len()]), &self.device)
+        Tensor::from_data(TensorData::new(values.to_vec(), [1, values.len()]), &self.nets.device)
     }
 
     /// The state with each latent at its most likely class.
@@ -98,12 +87,12 @@ impl LatentProbe {
             .posteriors
             .last()
             .cloned()
-            .unwrap_or_else(|| self.world_model.rssm.initial(1));
-        let zeros = vec![0.0; self.shape.action_dim];
+            .unwrap_or_else(|| self.nets.world_model.rssm.initial(1));
+        let zeros = vec![0.0; self.nets.shape.action_dim];
         let action = self.row(previous_action.unwrap_or(&zeros));
-        let embed = self.world_model.embed(self.row(obs));
+        let embed = self.nets.world_model.embed(self.row(obs));
         let first = self.row(&[f32::from(u8::from(start))]);
-        let (post, _) = self.world_model.rssm.obs_step(&state, action, embed, &first);
+        let (post, _) = self.nets.world_model.rssm.obs_step(&state, action, embed, &first);
         let post = self.at_mode(post);
         self.posteriors.push(post);
         self.observations.push(obs.to_vec());
@@ -137,11 +126,16 @@ impl LatentProbe {
     fn actor_action(&self, states: &[LatentState], actions: &[Vec<f32>], delay: usize) -> Vec<f32> {
         let j = states.len() - 1;
         let pending = delay.min(j);
-        let PendingUse { roll, read } = self.strategy.pending_use(pending, self.shape.max_delay);
+        let PendingUse { roll, read } = self.nets.strategy.pending_use(pending, self.nets.shape.max_delay);
         let at = j - pending + roll;
         let read: Vec<f32> = actions[at..at + read].iter().flatten().copied().collect();
-        let input = self.shape.actor_input().build_rows(states[at].features(), &[&read]);
-        self.actor
+        let input = self
+            .nets
+            .shape
+            .actor_input()
+            .build_rows(states[at].features(), &[&read]);
+        self.nets
+            .actor
             .forward(input)
             .mean
             .into_data()
@@ -166,7 +160,7 @@ impl LatentProbe {
             } else {
                 self.actor_action(&states, &actions, delay)
             };
-            let next = self.world_model.rssm.img_step(&states[k], self.row(&action));
+            let next = self.nets.world_model.rssm.img_step(&states[k], self.row(&action));
             states.push(self.at_mode(next));
             actions.push(action);
         }
@@ -181,6 +175,7 @@ impl LatentProbe {
         }
         let features = Tensor::cat(states[1..].iter().map(LatentState::features).collect(), 0);
         let decoded = self
+            .nets
             .world_model
             .decode(features)
             .into_data()
@@ -188,7 +183,7 @@ impl LatentProbe {
             .expect("observations are f32");
         for (k, state) in states[1..].iter().enumerate() {
             let time = anchor + k + 1;
-            let imagined = decoded[k * self.shape.input_dim()..(k + 1) * self.shape.input_dim()].to_vec();
+            let imagined = decoded[k * self.nets.shape.input_dim()..(k + 1) * self.nets.shape.input_dim()].to_vec();
             let truth = self.observations.get(time).cloned();
             let obs_error = truth.as_ref().map(|t| rms(&imagined, t));
             let latent_error = self.posteriors.get(time).map(|post| {

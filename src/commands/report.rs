@@ -5,11 +5,9 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use delaylab::delay::{DelaySpec, Observability, agent_env};
-use delaylab::env::TaskRng;
-use delaylab::episode::{Chooser, mean_std, run_episodes};
+use delaylab::delay::Observability;
+use delaylab::episode::{mean_std, random_returns};
 use delaylab::report;
-use rand::SeedableRng;
 
 pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut impl Write) -> anyhow::Result<()> {
     for dir in dirs {
@@ -130,21 +128,5 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
 /// The random policy's mean return on `task` (undelayed: delay does not
 /// change what random actions earn).
 fn random_return(task: &str, action_repeat: usize, episodes: usize) -> anyhow::Result<f64> {
-    let mut envs = (0..episodes)
-        .map(|_| {
-            agent_env(
-                task,
-                Default::default(),
-                action_repeat,
-                &Observability::Full,
-                None,
-                &DelaySpec::Constant(0),
-                0,
-            )
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let seeds: Vec<u64> = (0..episodes as u64).collect();
-    let mut rng = TaskRng::seed_from_u64(0);
-    let results = run_episodes(&mut envs, &seeds, Chooser::Random { rng: &mut rng })?;
-    Ok(mean_std(&results.iter().map(|e| e.total_reward).collect::<Vec<_>>()).0)
+    Ok(mean_std(&random_returns(task, action_repeat, episodes, 0)?).0)
 }

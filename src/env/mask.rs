@@ -109,17 +109,7 @@ impl<E: Env> VelocityMask<E> {
 }
 
 impl<E: Env> super::wrappers::Wrapper for VelocityMask<E> {
-    type Inner = E;
-    fn inner(&self) -> &E {
-        &self.inner
-    }
-    fn inner_mut(&mut self) -> &mut E {
-        &mut self.inner
-    }
-
-    fn spec(&self) -> &EnvSpec {
-        &self.spec
-    }
+    super::wrappers::inner_and_spec!(E);
 
     fn reset(&mut self, seed: Option<u64>) {
         self.inner.reset(seed);

@@ -51,6 +51,25 @@ pub trait Wrapper: Send {
     }
 }
 
+/// The `Inner`, `inner`, `inner_mut` and `spec` of a wrapper that keeps
+/// its inner environment (of type `$inner`) in a field `inner` and its own
+/// spec in a field `spec`.
+macro_rules! inner_and_spec {
+    ($inner:ty) => {
+        type Inner = $inner;
+        fn inner(&self) -> &$inner {
+            &self.inner
+        }
+        fn inner_mut(&mut self) -> &mut $inner {
+            &mut self.inner
+        }
+        fn spec(&self) -> &EnvSpec {
+            &self.spec
+        }
+    };
+}
+pub(crate) use inner_and_spec;
+
 impl<W: Wrapper> Env for W {
     fn spec(&self) -> &EnvSpec {
         Wrapper::spec(self)

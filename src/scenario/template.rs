@@ -14,7 +14,37 @@ pub fn template(kind: ScenarioKind) -> String {
         ScenarioKind::Study => STUDY,
     };
     text.replace("MODEL_DEFAULTS\n", &model_defaults("        "))
+        .replace("TRAIN_SECTION\n", TRAIN_SECTION)
+        .replace("EVAL_SECTION\n", EVAL_SECTION)
 }
+
+/// The training section of the Train and Study templates, up to the line
+/// on `max_delay`, which differs.
+const TRAIN_SECTION: &str = r#"    train: (
+        // Agent steps; each is `action_repeat` control steps (frames).
+        env_steps: 500_000,
+        // Replayed steps per agent step (DreamerV3: 512).
+        train_ratio: 512,
+        envs: 4,
+        batch: 16,
+        seq_len: 64,
+        // Random-action steps before the first update.
+        prefill: 2_500,
+        // Default: 2 for dmc/ tasks, 1 otherwise.
+        // action_repeat: 1,
+        // Agent steps between checkpoints; 0: only at the end.
+        checkpoint_every: 50_000,
+"#;
+
+/// The evaluation section of the Train and Study templates.
+const EVAL_SECTION: &str = r#"    eval: (
+        episodes: 10,
+        // Agent steps between evaluations; 0: only at the end.
+        every: 10_000,
+        // Sample (as the paper's code) or Mean.
+        mode: Sample,
+    ),
+"#;
 
 /// The widest line of a template.
 const WIDTH: usize = 80;
@@ -71,31 +101,12 @@ Study(
         preset: "small",
 MODEL_DEFAULTS
     ),
-    train: (
-        // Agent steps; each is `action_repeat` control steps (frames).
-        env_steps: 500_000,
-        // Replayed steps per agent step (DreamerV3: 512).
-        train_ratio: 512,
-        envs: 4,
-        batch: 16,
-        seq_len: 64,
-        // Random-action steps before the first update.
-        prefill: 2_500,
-        // Default: 2 for dmc/ tasks, 1 otherwise.
-        // action_repeat: 1,
-        // Agent steps between checkpoints; 0: only at the end.
-        checkpoint_every: 50_000,
+TRAIN_SECTION
         // The largest delay Extended's actor takes pending actions for;
         // default: each run's largest delay.
         // max_delay: 20,
     ),
-    eval: (
-        episodes: 10,
-        // Agent steps between evaluations; 0: only at the end.
-        every: 10_000,
-        // Sample (as the paper's code) or Mean.
-        mode: Sample,
-    ),
+EVAL_SECTION
     // Runs write to OUT_DIR/NAME/INDEX-...; relative to the current directory.
     out_dir: "runs",
 )
@@ -126,30 +137,11 @@ Train(
         preset: "small",
 MODEL_DEFAULTS
     ),
-    train: (
-        // Agent steps; each is `action_repeat` control steps (frames).
-        env_steps: 500_000,
-        // Replayed steps per agent step (DreamerV3: 512).
-        train_ratio: 512,
-        envs: 4,
-        batch: 16,
-        seq_len: 64,
-        // Random-action steps before the first update.
-        prefill: 2_500,
-        // Default: 2 for dmc/ tasks, 1 otherwise.
-        // action_repeat: 1,
-        // Agent steps between checkpoints; 0: only at the end.
-        checkpoint_every: 50_000,
+TRAIN_SECTION
         // Extended's action padding; default: the largest value of `delay`.
         // max_delay: 0,
     ),
-    eval: (
-        episodes: 10,
-        // Agent steps between evaluations; 0: only at the end.
-        every: 10_000,
-        // Sample (as the paper's code) or Mean.
-        mode: Sample,
-    ),
+EVAL_SECTION
     // The run writes to OUT_DIR/NAME/0000-...; relative to the current directory.
     out_dir: "runs",
 )
@@ -194,7 +186,10 @@ mod tests {
         let small = Preset::Small.config();
         for kind in [ScenarioKind::Train, ScenarioKind::Study] {
             let text = template(kind);
-            assert!(!text.contains("MODEL_DEFAULTS"), "{kind:?}");
+            for marker in ["MODEL_DEFAULTS", "TRAIN_SECTION", "EVAL_SECTION"] {
+                assert!(!text.contains(marker), "{kind:?}: {marker}");
+            }
+            assert!(text.contains("checkpoint_every: 50_000,") && text.contains("every: 10_000,"));
             for field in MODEL_FIELDS {
                 let shown = match small.field_text(field.name) {
                     Some(value) => format!("{}: {value},", field.name),

@@ -12,12 +12,7 @@ fn repl_scripts_steer_a_live_session_and_stop_at_the_first_failure() {
     let tmp = tempfile::tempdir().unwrap();
     let scenario = tiny_train_scenario(tmp.path(), "Latent", 2);
     stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
-    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
     let script = format!(
         "# a comment\nload {}\nstep 3\ndelay 5\nstep 10\nstrategy memoryless\nmode mean\nrun 1\nshow\neval 2\nwait\nsessions\nquit\n",
         run_dir.display()

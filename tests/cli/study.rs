@@ -92,26 +92,6 @@ fn metrics_without_timing(run_dir: &std::path::Path) -> Vec<Vec<String>> {
         .collect()
 }
 
-/// The one run directory under `dir` (at any depth) whose name starts with
-/// `index_prefix`.
-fn only_run_dir(dir: &std::path::Path, index_prefix: &str) -> std::path::PathBuf {
-    let mut found = Vec::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(dir) = todo.pop() {
-        for path in std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()) {
-            if path.is_dir() {
-                if path.file_name().unwrap().to_string_lossy().starts_with(index_prefix) {
-                    found.push(path);
-                } else {
-                    todo.push(path);
-                }
-            }
-        }
-    }
-    assert_eq!(found.len(), 1, "{found:?}");
-    found.pop().unwrap()
-}
-
 #[test]
 fn a_run_trained_beside_another_is_the_run_trained_alone() {
     // burn's random stream is per process: runs trained at once must each

@@ -26,12 +26,7 @@ fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
     let out = stdout_of(&["train", path, "--quiet"]);
     assert!(out.contains("finished: 300 env steps"), "{out}");
     assert!(out.contains("evaluation return"), "{out}");
-    let run_dir = std::fs::read_dir(tmp.path().join("runs/tiny"))
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap()
-        .path();
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
     let run = run_dir.to_str().unwrap();
     // Starting it again is refused with the way out.
     let err = stderr_of_failure(&["train", path, "--quiet"]);

@@ -58,6 +58,26 @@ pub fn jsonl(text: &str) -> Vec<Value> {
     text.lines().map(|l| serde_json::from_str(l).unwrap()).collect()
 }
 
+/// The one run directory under `dir` (at any depth) whose name starts with
+/// `index_prefix`.
+pub fn only_run_dir(dir: &Path, index_prefix: &str) -> PathBuf {
+    let mut found = Vec::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(dir) = todo.pop() {
+        for path in std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()) {
+            if path.is_dir() {
+                if path.file_name().unwrap().to_string_lossy().starts_with(index_prefix) {
+                    found.push(path);
+                } else {
+                    todo.push(path);
+                }
+            }
+        }
+    }
+    assert_eq!(found.len(), 1, "{found:?}");
+    found.pop().unwrap()
+}
+
 /// A model small enough to train a few hundred steps in seconds.
 pub const TINY_MODEL: &str = "(preset: \"tiny\", deter: 32, units: 32, layers: 1, stoch: 4, classes: 4, \
                               encoder_units: 16, encoder_layers: 1, horizon: 4, imagination_starts: 16)";
