@@ -10,7 +10,7 @@ fn help_and_version() {
     assert!(help.contains("env"), "{help}");
     let version = stdout_of(&["--version"]);
     assert_eq!(version.trim(), format!("delaylab {}", env!("CARGO_PKG_VERSION")));
-    assert!(stdout_of(&["env", "rollout", "--help"]).contains("--init-state"));
+    assert!(rollout(&["--help"]).contains("--init-state"));
 }
 
 #[test]
@@ -30,16 +30,7 @@ fn env_list_shows_every_task() {
 
 #[test]
 fn rollout_jsonl_has_the_documented_shape() {
-    let text = stdout_of(&[
-        "env",
-        "rollout",
-        "--task",
-        "gym/HalfCheetah-v4",
-        "--random",
-        "3",
-        "--format",
-        "jsonl",
-    ]);
+    let text = rollout(&["--task", "gym/HalfCheetah-v4", "--random", "3", "--format", "jsonl"]);
     let lines = jsonl(&text);
     assert_eq!(lines.len(), 4);
     assert_eq!(lines[0].as_object().unwrap().len(), 2);
@@ -86,9 +77,7 @@ fn the_same_seed_gives_the_same_rollout() {
 fn init_state_and_actions_files_drive_a_rollout() {
     let state = temp_file(r#"{"qpos": [0.1, 0.2], "qvel": [0.0, 0.5]}"#);
     let actions = temp_file("[0.5]\n[-0.5]\n\n[2.0]\n");
-    let lines = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let lines = jsonl(&rollout(&[
         "--task",
         "dmc/cartpole-balance",
         "--init-state",
@@ -113,9 +102,7 @@ fn init_state_and_actions_files_drive_a_rollout() {
 
 #[test]
 fn action_repeat_shortens_the_episode() {
-    let lines = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let lines = jsonl(&rollout(&[
         "--task",
         "toy/pendulum",
         "--action-repeat",
@@ -153,7 +140,7 @@ fn an_episode_stops_at_its_end_unless_asked_to_go_on() {
 
 #[test]
 fn unknown_task_lists_the_known_ones() {
-    let err = stderr_of_failure(&["env", "rollout", "--task", "gym/HalfCheetah-v9"]);
+    let err = rollout_failure(&["--task", "gym/HalfCheetah-v9"]);
     assert!(err.contains("unknown task `gym/HalfCheetah-v9`"), "{err}");
     assert!(
         err.contains("gym/HalfCheetah-v4") && err.contains("toy/pendulum"),
@@ -164,9 +151,7 @@ fn unknown_task_lists_the_known_ones() {
 #[test]
 fn bad_actions_files_name_the_line() {
     let wrong_length = temp_file("[0.1, 0.2, 0.3, 0.4, 0.5, 0.6]\n[0.1, 0.2]\n");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "gym/HalfCheetah-v4",
         "--actions",
@@ -175,20 +160,11 @@ fn bad_actions_files_name_the_line() {
     assert!(err.contains(":2: action has 2 components, the task expects 6"), "{err}");
 
     let nan = temp_file("[NaN, 0]\n");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "gym/Reacher-v4",
-        "--actions",
-        nan.path().to_str().unwrap(),
-    ]);
+    let err = rollout_failure(&["--task", "gym/Reacher-v4", "--actions", nan.path().to_str().unwrap()]);
     assert!(err.contains(":1:") && err.contains("must be finite"), "{err}");
 
     let garbage = temp_file("[0.1, 0.2]\n{\"a\": 1}\n");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "gym/Reacher-v4",
         "--actions",
@@ -199,23 +175,14 @@ fn bad_actions_files_name_the_line() {
         "{err}"
     );
 
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "gym/Reacher-v4",
-        "--actions",
-        "/nonexistent/actions.jsonl",
-    ]);
+    let err = rollout_failure(&["--task", "gym/Reacher-v4", "--actions", "/nonexistent/actions.jsonl"]);
     assert!(err.contains("/nonexistent/actions.jsonl: cannot read"), "{err}");
 }
 
 #[test]
 fn bad_initial_states_say_what_is_wrong() {
     let short = temp_file(r#"{"qpos": [0.1], "qvel": [0.0, 0.5]}"#);
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "dmc/cartpole-balance",
         "--init-state",
@@ -227,9 +194,7 @@ fn bad_initial_states_say_what_is_wrong() {
     );
 
     let typo = temp_file("{\"qpos\": [0.1, 0],\n \"qvel\": [0.0, 0.5], \"qacc\": []}");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "dmc/cartpole-balance",
         "--init-state",
@@ -238,35 +203,19 @@ fn bad_initial_states_say_what_is_wrong() {
     assert!(err.contains(":2:") && err.contains("unknown field `qacc`"), "{err}");
 
     let state = temp_file(r#"{"qpos": [0.1], "qvel": [0.0]}"#);
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "toy/pendulum",
-        "--init-state",
-        state.path().to_str().unwrap(),
-    ]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--init-state", state.path().to_str().unwrap()]);
     assert!(err.contains("no physics state"), "{err}");
 }
 
 #[test]
 fn bad_flags_are_refused_without_a_panic() {
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--action-repeat", "0"]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--action-repeat", "0"]);
     assert!(err.contains("--action-repeat") && err.contains("at least 1"), "{err}");
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/hardness-mdp", "--param", "delta=0.9"]);
+    let err = rollout_failure(&["--task", "toy/hardness-mdp", "--param", "delta=0.9"]);
     assert!(err.contains("0 <= delta <= 0.5"), "{err}");
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/hardness-mdp", "--param", "delta"]);
+    let err = rollout_failure(&["--task", "toy/hardness-mdp", "--param", "delta"]);
     assert!(err.contains("NAME=VALUE"), "{err}");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "toy/pendulum",
-        "--random",
-        "3",
-        "--actions",
-        "x",
-    ]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--random", "3", "--actions", "x"]);
     assert!(err.contains("cannot be used with"), "{err}");
 }
 
@@ -277,9 +226,7 @@ fn out_of_bound_actions_are_passed_on_as_the_references_do() {
     let at_bound = temp_file(&format!("{:?}\n", [1.0; 6]));
     let beyond = temp_file(&format!("{:?}\n", [2.0; 6]));
     let reward = |file: &tempfile::NamedTempFile| {
-        let lines = jsonl(&stdout_of(&[
-            "env",
-            "rollout",
+        let lines = jsonl(&rollout(&[
             "--task",
             "gym/HalfCheetah-v4",
             "--actions",
@@ -305,9 +252,7 @@ fn demo_runs_every_task() {
 
 #[test]
 fn delayed_rollouts_show_what_the_agent_sees_beside_the_truth() {
-    let lines = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let lines = jsonl(&rollout(&[
         "--task",
         "gym/Reacher-v4",
         "--delay",
@@ -327,9 +272,7 @@ fn delayed_rollouts_show_what_the_agent_sees_beside_the_truth() {
         assert_eq!(line["obs"], lines[obs_time.min(50)]["true_obs"], "t = {t}");
     }
     let total: f64 = lines.iter().skip(1).map(|l| l["reward"].as_f64().unwrap()).sum();
-    let plain = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let plain = jsonl(&rollout(&[
         "--task",
         "gym/Reacher-v4",
         "--delay",
@@ -340,16 +283,7 @@ fn delayed_rollouts_show_what_the_agent_sees_beside_the_truth() {
     assert_eq!(plain.len(), 51);
     assert!(total.is_finite());
 
-    let table = stdout_of(&[
-        "env",
-        "rollout",
-        "--task",
-        "gym/Reacher-v4",
-        "--delay",
-        "2",
-        "--random",
-        "4",
-    ]);
+    let table = rollout(&["--task", "gym/Reacher-v4", "--delay", "2", "--random", "4"]);
     assert!(
         table.contains("agent sees") && table.contains("truth") && table.contains("rand"),
         "{table}"
@@ -358,9 +292,7 @@ fn delayed_rollouts_show_what_the_agent_sees_beside_the_truth() {
 
 #[test]
 fn random_delays_and_masks_from_the_command_line() {
-    let lines = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let lines = jsonl(&rollout(&[
         "--task",
         "gym/HalfCheetah-v4",
         "--delay-dist",
@@ -380,9 +312,7 @@ fn random_delays_and_masks_from_the_command_line() {
         last = k;
     }
     let hist = temp_file("# delay count\n2 3\n5, 1\n");
-    let out = stdout_of(&[
-        "env",
-        "rollout",
+    let out = rollout(&[
         "--task",
         "toy/pendulum",
         "--delay-dist",
@@ -395,50 +325,32 @@ fn random_delays_and_masks_from_the_command_line() {
     assert_eq!(out.lines().count(), 6);
 
     let bad = temp_file("2 3\n5 lots\n");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "toy/pendulum",
         "--delay-dist",
         &format!("hist:{}", bad.path().display()),
     ]);
     assert!(err.contains(":2: `lots` is not a count"), "{err}");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "toy/pendulum",
-        "--delay-dist",
-        "uniform:5-2",
-    ]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--delay-dist", "uniform:5-2"]);
     assert!(err.contains("empty"), "{err}");
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay-dist", "sometimes"]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--delay-dist", "sometimes"]);
     assert!(err.contains("uniform:MIN-MAX"), "{err}");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "toy/hardness-mdp",
-        "--mask-velocities",
-        "0.5",
-    ]);
+    let err = rollout_failure(&["--task", "toy/hardness-mdp", "--mask-velocities", "0.5"]);
     assert!(
         err.contains("does not say which of its observation components are velocities"),
         "{err}"
     );
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay", "5000"]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--delay", "5000"]);
     assert!(err.contains("at most 1000"), "{err}");
-    let err = stderr_of_failure(&["env", "rollout", "--task", "toy/pendulum", "--delay", "2", "--past-end"]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--delay", "2", "--past-end"]);
     assert!(err.contains("cannot be used with"), "{err}");
 }
 
 #[test]
 fn a_delayed_rollout_starts_from_the_given_state() {
     let state = temp_file(r#"{"qpos": [0.1, 0.2], "qvel": [0.0, 0.5]}"#);
-    let lines = jsonl(&stdout_of(&[
-        "env",
-        "rollout",
+    let lines = jsonl(&rollout(&[
         "--task",
         "dmc/cartpole-balance",
         "--delay",
@@ -455,9 +367,7 @@ fn a_delayed_rollout_starts_from_the_given_state() {
     // The agent still sees o_0 at t = 2.
     assert_eq!(lines[2]["obs"], lines[0]["obs"]);
     let short = temp_file(r#"{"qpos": [0.1], "qvel": [0.0, 0.5]}"#);
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "dmc/cartpole-balance",
         "--delay",
@@ -474,35 +384,15 @@ fn a_delayed_rollout_starts_from_the_given_state() {
 #[test]
 fn a_pixel_rollout_writes_the_pictures_the_agent_sees() {
     // Refusals need no renderer.
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "toy/pendulum",
-        "--obs",
-        "pixels",
-        "--random",
-        "2",
-    ]);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--obs", "pixels", "--random", "2"]);
     assert!(err.contains("no simulation to draw"), "{err}");
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
-        "--task",
-        "dmc/cheetah-run",
-        "--save-frames",
-        "x",
-        "--random",
-        "2",
-    ]);
+    let err = rollout_failure(&["--task", "dmc/cheetah-run", "--save-frames", "x", "--random", "2"]);
     assert!(err.contains("--save-frames needs --obs pixels"), "{err}");
     if let Err(why) = delaylab::env::pixels::availability() {
         eprintln!("skipped: no offscreen rendering here ({why})");
         return;
     }
-    let err = stderr_of_failure(&[
-        "env",
-        "rollout",
+    let err = rollout_failure(&[
         "--task",
         "dmc/cheetah-run",
         "--obs",
@@ -515,9 +405,7 @@ fn a_pixel_rollout_writes_the_pictures_the_agent_sees() {
     assert!(err.contains("larger than the offscreen buffer"), "{err}");
     let tmp = tempfile::tempdir().unwrap();
     let frames = tmp.path().join("frames");
-    let out = stdout_of(&[
-        "env",
-        "rollout",
+    let out = rollout(&[
         "--task",
         "dmc/cheetah-run",
         "--obs",
@@ -553,4 +441,14 @@ fn a_pixel_rollout_writes_the_pictures_the_agent_sees() {
         std::fs::read(frames.join("t00001.png")).unwrap(),
         std::fs::read(frames.join("t00002.png")).unwrap()
     );
+}
+
+/// `delaylab env rollout ARGS`, expected to succeed: its stdout.
+fn rollout(args: &[&str]) -> String {
+    stdout_of(&[&["env", "rollout"], args].concat())
+}
+
+/// `delaylab env rollout ARGS`, expected to fail: its stderr.
+fn rollout_failure(args: &[&str]) -> String {
+    stderr_of_failure(&[&["env", "rollout"], args].concat())
 }
