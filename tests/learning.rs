@@ -3,7 +3,11 @@
 //! (a few minutes on 2 cores), so it is the check that the whole loop
 //! learns, not only that it runs.
 
+mod common;
+
 use std::sync::atomic::AtomicBool;
+
+use common::ScenarioText;
 
 use delaylab::episode::{mean_std, random_returns};
 use delaylab::scenario;
@@ -20,14 +24,17 @@ const MARGIN: f64 = 300.0;
 #[test]
 fn the_tiny_agent_learns_the_pendulum() {
     let tmp = tempfile::tempdir().unwrap();
-    let text = format!(
-        "Train(name: \"learn\", task: \"toy/pendulum\", strategy: Agnostic, seed: 1, \
-         model: (preset: \"tiny\"), \
-         train: (env_steps: 4000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, \
-                 checkpoint_every: 0), \
-         eval: (episodes: {EPISODES}, every: 0, mode: Mean), out_dir: {:?})",
-        tmp.path().display().to_string()
-    );
+    let text = ScenarioText::train("learn")
+        .set("strategy", "Agnostic")
+        .set("seed", "1")
+        .set("model", "(preset: \"tiny\")")
+        .set(
+            "train",
+            "(env_steps: 4000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, checkpoint_every: 0)",
+        )
+        .set("eval", &format!("(episodes: {EPISODES}, every: 0, mode: Mean)"))
+        .out_dir(tmp.path())
+        .text();
     let scenario = scenario::parse(&text, &tmp.path().join("learn.ron")).unwrap();
     let options = TrainOptions {
         save_replay: false,

@@ -161,10 +161,12 @@ fn a_checkpoint_without_its_replay_resumes_by_collecting_again() {
 #[test]
 fn unsupported_runs_are_refused_with_the_reason() {
     let tmp = tempfile::tempdir().unwrap();
-    let text = format!(
-        "Train(task: \"toy/hardness-mdp\", strategy: Agnostic, model: {SMALL_MODEL}, out_dir: {:?})",
-        tmp.path().display().to_string()
-    );
+    let text = ScenarioText::train("h")
+        .set("task", "\"toy/hardness-mdp\"")
+        .set("strategy", "Agnostic")
+        .set("model", SMALL_MODEL)
+        .out_dir(tmp.path())
+        .text();
     let s = scenario::parse(&text, &tmp.path().join("h.ron")).unwrap();
     let err = Trainer::new(&s.runs[0], None, "h", TrainOptions::default())
         .err()
@@ -183,14 +185,17 @@ fn every_strategy_trains_at_delay_3_saves_reloads_and_evaluates() {
 
     let tmp = tempfile::tempdir().unwrap();
     for strategy in Strategy::ALL {
-        let text = format!(
-            "Train(name: \"{}\", task: \"toy/pendulum\", strategy: {strategy:?}, delay: Constant(3), seed: 1, \
-             model: {SMALL_MODEL}, \
-             train: (env_steps: 300, prefill: 100, envs: 2, batch: 4, seq_len: 8, train_ratio: 16, checkpoint_every: 0), \
-             eval: (episodes: 2, every: 0), out_dir: {:?})",
-            strategy.name(),
-            tmp.path().display().to_string()
-        );
+        let text = ScenarioText::train(strategy.name())
+            .set("strategy", &format!("{strategy:?}"))
+            .set("delay", "Constant(3)")
+            .set("seed", "1")
+            .set("model", SMALL_MODEL)
+            .set(
+                "train",
+                "(env_steps: 300, prefill: 100, envs: 2, batch: 4, seq_len: 8, train_ratio: 16, checkpoint_every: 0)",
+            )
+            .out_dir(tmp.path())
+            .text();
         let s = scenario::parse(&text, &tmp.path().join("s.ron")).unwrap();
         let run = &s.runs[0];
         let mut trainer = Trainer::new(run, None, strategy.name(), TrainOptions::default()).unwrap();
@@ -248,14 +253,21 @@ fn every_strategy_trains_from_pixels_saves_reloads_and_evaluates() {
     let tmp = tempfile::tempdir().unwrap();
     let model = SMALL_MODEL.replace("(preset", "(cnn_depth: 4, preset");
     for strategy in Strategy::ALL {
-        let text = format!(
-            "Train(name: \"{}\", task: \"dmc/cartpole-balance\", obs: Pixels(size: 16), strategy: {strategy:?}, \
-             delay: Constant(2), seed: 1, model: {model}, \
-             train: (env_steps: 60, prefill: 40, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, action_repeat: 4, \
-             checkpoint_every: 0), eval: (episodes: 1, every: 0), out_dir: {:?})",
-            strategy.name(),
-            tmp.path().display().to_string()
-        );
+        let text = ScenarioText::train(strategy.name())
+            .set("task", "\"dmc/cartpole-balance\"")
+            .set("obs", "Pixels(size: 16)")
+            .set("strategy", &format!("{strategy:?}"))
+            .set("delay", "Constant(2)")
+            .set("seed", "1")
+            .set("model", &model)
+            .set(
+                "train",
+                "(env_steps: 60, prefill: 40, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, action_repeat: 4, \
+                 checkpoint_every: 0)",
+            )
+            .set("eval", "(episodes: 1, every: 0)")
+            .out_dir(tmp.path())
+            .text();
         let s = scenario::parse(&text, &tmp.path().join("p.ron")).unwrap();
         let run = &s.runs[0];
         let mut trainer = Trainer::new(run, None, strategy.name(), TrainOptions::default()).unwrap();

@@ -201,23 +201,17 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
     let scenarios = dir.path().join("scenarios");
     std::fs::create_dir(&scenarios).unwrap();
     let runs = dir.path().join("runs");
-    std::fs::write(
-        scenarios.join("short.ron"),
-        format!(
-            r#"Train(
-    name: "short",
-    task: "toy/pendulum",
-    strategy: Latent,
-    delay: Constant(1),
-    out_dir: "{}",
-    model: (preset: "tiny"),
-    train: (env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64),
-    eval: (episodes: 1, every: 50000),
-)"#,
-            runs.display()
-        ),
-    )
-    .unwrap();
+    common::ScenarioText::train("short")
+        .set("strategy", "Latent")
+        .set("delay", "Constant(1)")
+        .set("model", "(preset: \"tiny\")")
+        .set(
+            "train",
+            "(env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64)",
+        )
+        .set("eval", "(episodes: 1, every: 50000)")
+        .out_dir(&runs)
+        .write(&scenarios, "short.ron");
     let mut app = app_with(&scenarios);
     press(&mut app, "3");
     insta::assert_snapshot!("sessions", render(&app, 80, 24));
@@ -310,14 +304,25 @@ fn pixel_agents_show_seen_imagined_and_true_pictures() {
         return;
     }
     let tmp = tempfile::tempdir().unwrap();
-    let text = format!(
-        "Train(name: \"pix\", task: \"dmc/cartpole-balance\", obs: Pixels(size: 16), strategy: Latent, \
-         delay: Constant(2), seed: 1, model: (preset: \"tiny\", cnn_depth: 4, deter: 16, units: 16, layers: 1, \
-         stoch: 4, classes: 4, horizon: 3, imagination_starts: 8), \
-         train: (env_steps: 30, prefill: 20, envs: 1, batch: 2, seq_len: 4, train_ratio: 8, action_repeat: 4, \
-         checkpoint_every: 0), eval: (episodes: 1, every: 0), out_dir: {:?})",
-        tmp.path().display().to_string()
-    );
+    let text = common::ScenarioText::train("pix")
+        .set("task", "\"dmc/cartpole-balance\"")
+        .set("obs", "Pixels(size: 16)")
+        .set("strategy", "Latent")
+        .set("delay", "Constant(2)")
+        .set("seed", "1")
+        .set(
+            "model",
+            "(preset: \"tiny\", cnn_depth: 4, deter: 16, units: 16, layers: 1, stoch: 4, classes: 4, horizon: 3, \
+             imagination_starts: 8)",
+        )
+        .set(
+            "train",
+            "(env_steps: 30, prefill: 20, envs: 1, batch: 2, seq_len: 4, train_ratio: 8, action_repeat: 4, \
+             checkpoint_every: 0)",
+        )
+        .set("eval", "(episodes: 1, every: 0)")
+        .out_dir(tmp.path())
+        .text();
     let scenario = delaylab::scenario::parse(&text, &tmp.path().join("pix.ron")).unwrap();
     let run = &scenario.runs[0];
     let mut trainer = Trainer::new(run, None, "pix", TrainOptions::default()).unwrap();
