@@ -74,3 +74,19 @@ fn train_refuses_bad_input_with_a_clear_message() {
     let err = stderr_of_failure(&["eval", path]);
     assert!(err.contains("train it with `delaylab train`"), "{err}");
 }
+
+#[test]
+fn a_checkpoint_of_an_unknown_kind_of_agent_is_refused_by_name() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("checkpoint");
+    std::fs::create_dir(&dir).unwrap();
+    let shipped = repo("checkpoints/pendulum/checkpoint");
+    std::fs::copy(shipped.join("model.bpk"), dir.join("model.bpk")).unwrap();
+    let meta = std::fs::read_to_string(shipped.join("meta.ron")).unwrap();
+    // The shipped checkpoint predates the field: it names no kind.
+    assert!(!meta.contains("learner:"));
+    let meta = meta.replacen("    format: 1,\n", "    format: 1,\n    learner: \"sac\",\n", 1);
+    std::fs::write(dir.join("meta.ron"), meta).unwrap();
+    let err = stderr_of_failure(&["eval", "--checkpoint", dir.to_str().unwrap(), "--episodes", "1"]);
+    assert!(err.contains("unknown learner `sac`; the learners: dreamer"), "{err}");
+}
