@@ -273,7 +273,7 @@ impl Agent {
         Self {
             optimizers: Optimizers::new(&config),
             return_scale: ReturnScale {
-                decay: config.return_ema_decay as f32,
+                decay: config.return_ema_decay,
                 ..ReturnScale::default()
             },
             config,

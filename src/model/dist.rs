@@ -216,11 +216,14 @@ pub fn percentile(values: &[f32], q: f64) -> f32 {
 /// The return scale of the actor loss: an exponential moving average of
 /// the 95th minus the 5th percentile of lambda returns (DreamerV3 2023:
 /// decay 0.99, started at zero); advantages are divided by max(1, scale).
+/// The decay is kept in double precision and 1 - decay taken there, as the
+/// reference does (its decay is a Python float): in f32, 1 - 0.99 is off by
+/// 1e-6 relative, which the golden test of the normaliser sees.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ReturnScale {
     pub low: f32,
     pub high: f32,
-    pub decay: f32,
+    pub decay: f64,
 }
 
 impl Default for ReturnScale {
@@ -237,8 +240,9 @@ impl ReturnScale {
     /// Folds in a batch of returns; returns the divisor max(1, high - low).
     pub fn update(&mut self, returns: &[f32]) -> f32 {
         let (p5, p95) = (percentile(returns, 5.0), percentile(returns, 95.0));
-        self.low = self.decay * self.low + (1.0 - self.decay) * p5;
-        self.high = self.decay * self.high + (1.0 - self.decay) * p95;
+        let (keep, take) = (self.decay as f32, (1.0 - self.decay) as f32);
+        self.low = keep * self.low + take * p5;
+        self.high = keep * self.high + take * p95;
         self.divisor()
     }
 

@@ -1,0 +1,120 @@
+"""Golden values of DreamerV3's learning core, computed by the reference
+implementation itself (indylab/DelayedDreamer, the paper's JAX fork of
+DreamerV3), for tests/dreamer_golden.rs.
+
+    python generate.py REFERENCE_CHECKOUT OUT_DIR
+
+The reference's modules are loaded from the checkout's `dreamerv3/` folder
+as a package of their own, without running its `__init__.py` (which pulls
+in the environments): only `jaxutils.py` and `ninjax.py` run. Nothing of the
+reference is copied; this script only calls it and writes what it returns.
+
+What is covered so far (issue 17 is under way; the networks, the RSSM, the
+losses and the updates come next, with weights exported across):
+- symlog and symexp;
+- the two-hot distribution of the reward and critic heads (`DiscDist`, 255
+  bins over [-20, 20] in symlog space): log-likelihood of targets inside,
+  on and beyond the bins, and the mean;
+- the return normaliser (`Moments`, `perc_ema` with the paper's settings):
+  offset and inverse scale after each of several batches of returns.
+"""
+
+import importlib
+import json
+import pathlib
+import sys
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+jax.config.update("jax_platform_name", "cpu")
+
+
+def load_reference(checkout):
+    folder = pathlib.Path(checkout) / "dreamerv3"
+    if not (folder / "jaxutils.py").is_file():
+        sys.exit(f"{checkout}: no dreamerv3/jaxutils.py here; point at a DelayedDreamer checkout")
+    package = types.ModuleType("reference")
+    package.__path__ = [str(folder)]
+    sys.modules["reference"] = package
+    return importlib.import_module("reference.jaxutils"), importlib.import_module("reference.ninjax")
+
+
+def floats(array):
+    return [float(v) for v in np.asarray(array, dtype=np.float32).reshape(-1)]
+
+
+def symlog_case(ju):
+    x = np.array([-1e4, -20.0, -1.0, -1e-3, 0.0, 1e-3, 0.5, 1.0, 20.0, 1e4], np.float32)
+    y = np.array([-9.2, -3.0, -1.0, -0.01, 0.0, 0.01, 0.7, 1.0, 3.0, 9.2], np.float32)
+    return {
+        "x": floats(x),
+        "symlog": floats(ju.symlog(jnp.asarray(x))),
+        "y": floats(y),
+        "symexp": floats(ju.symexp(jnp.asarray(y))),
+    }
+
+
+def two_hot_case(ju):
+    rng = np.random.default_rng(17)
+    bins, rows = 255, 8
+    logits = rng.normal(0.0, 2.0, (rows, bins)).astype(np.float32)
+    # Inside the bins, on a bin (0 and the ends), beyond both ends.
+    targets = np.array([-3.5e8, -1e4, -7.25, 0.0, 0.7, 12.0, 4.85e8, 1e9], np.float32)
+    dist = ju.DiscDist(jnp.asarray(logits), low=-20, high=20)
+    return {
+        "bins": bins,
+        "low": -20.0,
+        "high": 20.0,
+        "logits": [floats(row) for row in logits],
+        "targets": floats(targets),
+        "log_prob": floats(dist.log_prob(jnp.asarray(targets))),
+        "mean": floats(dist.mean()),
+    }
+
+
+def return_scale_case(ju, nj):
+    settings = {"impl": "perc_ema", "decay": 0.99, "max": 1.0, "perclo": 5.0, "perchi": 95.0}
+    rng = np.random.default_rng(5)
+    scales = [0.5, 40.0, 300.0, 2.0]
+    batches = [(rng.normal(10.0 * i, s, 97)).astype(np.float32) for i, s in enumerate(scales)]
+
+    def step(x):
+        moments = ju.Moments(**settings, name="retnorm")
+        return moments(x)
+
+    pure = nj.pure(step)
+    state = {}
+    offsets, invscales = [], []
+    for batch in batches:
+        (offset, invscale), state = pure(state, jax.random.PRNGKey(0), jnp.asarray(batch))
+        offsets.append(float(offset))
+        invscales.append(float(invscale))
+    return {
+        "settings": settings,
+        "batches": [floats(b) for b in batches],
+        "offset": offsets,
+        "invscale": invscales,
+    }
+
+
+def main():
+    if len(sys.argv) != 3:
+        sys.exit(__doc__)
+    checkout, out = sys.argv[1], pathlib.Path(sys.argv[2])
+    ju, nj = load_reference(checkout)
+    golden = {
+        "symlog": symlog_case(ju),
+        "two_hot": two_hot_case(ju),
+        "return_scale": return_scale_case(ju, nj),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "functions.json"
+    path.write_text(json.dumps(golden, indent=1) + "\n")
+    print(f"wrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,116 @@
+//! DreamerV3's learning core against the reference implementation's own
+//! numbers (indylab/DelayedDreamer, the paper's JAX fork): golden values in
+//! `tests/golden/dreamer/`, written by `scripts/golden/dreamer/generate.sh`
+//! from a checkout of the reference. So far: symlog and symexp, the
+//! two-hot heads, the return normaliser; the networks, losses and updates
+//! follow (issue 17).
+//!
+//! Tolerances: both sides compute in f32. Element-wise transforms agree to
+//! a few ulp (relative 1e-6); a two-hot log-likelihood or mean sums 255
+//! terms in another order and bins from another `linspace` (relative 1e-5);
+//! the return normaliser folds exact percentiles of the same inputs into an
+//! EMA (relative 1e-6).
+
+use burn::tensor::{Device, Tensor, TensorData};
+use delaylab::model::dist::{ReturnScale, TwoHot, symexp, symexp_f32, symlog, symlog_f32};
+use serde_json::Value;
+
+fn golden() -> Value {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/dreamer/functions.json");
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
+    serde_json::from_str(&text).expect("valid JSON")
+}
+
+fn floats(v: &Value) -> Vec<f32> {
+    v.as_array()
+        .expect("an array")
+        .iter()
+        .map(|x| x.as_f64().expect("a number") as f32)
+        .collect()
+}
+
+fn tensor1(values: &[f32]) -> Tensor<1> {
+    Tensor::from_data(TensorData::new(values.to_vec(), [values.len()]), &Device::flex())
+}
+
+fn values(t: Tensor<1>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("f32")
+}
+
+/// `got` agrees with `want` to `rel` of the larger magnitude (or `rel`
+/// absolutely, near zero).
+fn assert_close(what: &str, got: &[f32], want: &[f32], rel: f32) {
+    assert_eq!(got.len(), want.len(), "{what}: lengths");
+    for (i, (g, w)) in got.iter().zip(want).enumerate() {
+        let tolerance = rel * g.abs().max(w.abs()).max(1.0);
+        assert!(
+            (g - w).abs() <= tolerance,
+            "{what}[{i}]: {g} here, {w} in the reference"
+        );
+    }
+}
+
+#[test]
+fn symlog_and_symexp_match_the_reference() {
+    let g = golden();
+    let case = &g["symlog"];
+    let (x, y) = (floats(&case["x"]), floats(&case["y"]));
+    let want_log = floats(&case["symlog"]);
+    let want_exp = floats(&case["symexp"]);
+    assert_close("symlog", &values(symlog(tensor1(&x))), &want_log, 1e-6);
+    assert_close("symexp", &values(symexp(tensor1(&y))), &want_exp, 1e-6);
+    let scalar_log: Vec<f32> = x.iter().map(|&v| symlog_f32(v)).collect();
+    let scalar_exp: Vec<f32> = y.iter().map(|&v| symexp_f32(v)).collect();
+    assert_close("symlog_f32", &scalar_log, &want_log, 1e-6);
+    assert_close("symexp_f32", &scalar_exp, &want_exp, 1e-6);
+}
+
+#[test]
+fn two_hot_heads_match_the_reference_inside_on_and_beyond_the_bins() {
+    let g = golden();
+    let case = &g["two_hot"];
+    let bins = case["bins"].as_u64().unwrap() as usize;
+    let (low, high) = (
+        case["low"].as_f64().unwrap() as f32,
+        case["high"].as_f64().unwrap() as f32,
+    );
+    let two_hot = TwoHot::new(bins, low, high);
+    let rows: Vec<Vec<f32>> = case["logits"].as_array().unwrap().iter().map(floats).collect();
+    let n = rows.len();
+    let logits = Tensor::<2>::from_data(TensorData::new(rows.concat(), [n, bins]), &Device::flex());
+    let targets = floats(&case["targets"]);
+    assert_close(
+        "log_prob",
+        &values(two_hot.log_prob(logits.clone(), tensor1(&targets))),
+        &floats(&case["log_prob"]),
+        1e-5,
+    );
+    assert_close("mean", &values(two_hot.mean(logits)), &floats(&case["mean"]), 1e-5);
+}
+
+#[test]
+fn the_return_scale_follows_the_reference_normaliser() {
+    let g = golden();
+    let case = &g["return_scale"];
+    let settings = &case["settings"];
+    assert_eq!(settings["impl"], "perc_ema");
+    assert_eq!(
+        (settings["perclo"].as_f64(), settings["perchi"].as_f64()),
+        (Some(5.0), Some(95.0))
+    );
+    // The reference divides by max(1 / max, high - low) with max = 1: the
+    // same floor of 1 as ours. Its offset (the low EMA) cancels in the
+    // advantage, (ret - offset) / s - (value - offset) / s.
+    assert_eq!(settings["max"].as_f64(), Some(1.0));
+    let mut scale = ReturnScale {
+        decay: settings["decay"].as_f64().unwrap(),
+        ..ReturnScale::default()
+    };
+    let (mut lows, mut divisors) = (Vec::new(), Vec::new());
+    for batch in case["batches"].as_array().unwrap() {
+        divisors.push(scale.update(&floats(batch)));
+        lows.push(scale.low);
+    }
+    assert_close("offset (low EMA)", &lows, &floats(&case["offset"]), 1e-6);
+    assert_close("invscale (divisor)", &divisors, &floats(&case["invscale"]), 1e-6);
+}
