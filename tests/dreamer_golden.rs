@@ -2,17 +2,18 @@
 //! numbers (indylab/DelayedDreamer, the paper's JAX fork): golden values in
 //! `tests/golden/dreamer/`, written by `scripts/golden/dreamer/generate.sh`
 //! from a checkout of the reference. So far: symlog and symexp, the
-//! two-hot heads, the return normaliser; the networks, losses and updates
+//! two-hot heads, the return normaliser, the latents' unimix and the KL
+//! losses with free bits; the networks, the other losses and the updates
 //! follow (issue 17).
 //!
 //! Tolerances: both sides compute in f32. Element-wise transforms agree to
 //! a few ulp (relative 1e-6); a two-hot log-likelihood or mean sums 255
 //! terms in another order and bins from another `linspace` (relative 1e-5);
 //! the return normaliser folds exact percentiles of the same inputs into an
-//! EMA (relative 1e-6).
+//! EMA (relative 1e-6); a KL sums 20 log-ratios (relative 1e-5).
 
 use burn::tensor::{Device, Tensor, TensorData};
-use delaylab::model::dist::{ReturnScale, TwoHot, symexp, symexp_f32, symlog, symlog_f32};
+use delaylab::model::dist::{ReturnScale, TwoHot, balanced_kl, symexp, symexp_f32, symlog, symlog_f32, unimix_probs};
 use serde_json::Value;
 
 fn golden() -> Value {
@@ -113,4 +114,49 @@ fn the_return_scale_follows_the_reference_normaliser() {
     }
     assert_close("offset (low EMA)", &lows, &floats(&case["offset"]), 1e-6);
     assert_close("invscale (divisor)", &divisors, &floats(&case["invscale"]), 1e-6);
+}
+
+/// x W + b for rows `x` [N][in] and a layer as the reference exported it
+/// (kernel [in][out], bias [out]).
+fn linear(x: &Value, layer: &Value) -> Vec<f32> {
+    let kernel: Vec<Vec<f32>> = layer["kernel"].as_array().unwrap().iter().map(floats).collect();
+    let bias = floats(&layer["bias"]);
+    let mut out = Vec::new();
+    for row in x.as_array().unwrap().iter().map(floats) {
+        for (j, b) in bias.iter().enumerate() {
+            out.push(b + row.iter().zip(&kernel).map(|(v, k)| v * k[j]).sum::<f32>());
+        }
+    }
+    out
+}
+
+#[test]
+fn unimix_latents_and_the_kl_losses_with_free_bits_match_the_reference() {
+    let g = golden();
+    let case = &g["kl"];
+    let settings = &case["settings"];
+    let (stoch, classes) = (
+        settings["stoch"].as_u64().unwrap() as usize,
+        settings["classes"].as_u64().unwrap() as usize,
+    );
+    let (unimix, free) = (settings["unimix"].as_f64().unwrap(), settings["free"].as_f64().unwrap());
+    let probs = |x: &str, layer: &str| {
+        let logits = linear(&case[x], &case[layer]);
+        let n = logits.len() / (stoch * classes);
+        unimix_probs(
+            Tensor::<3>::from_data(TensorData::new(logits, [n, stoch, classes]), &Device::flex()),
+            unimix,
+        )
+    };
+    let (post, prior) = (probs("x_post", "post_layer"), probs("x_prior", "prior_layer"));
+    let logit = |p: &Tensor<3>| p.clone().log().into_data().try_to_vec::<f32>().unwrap();
+    // The reference keeps log(unimix probabilities) as the latents' logits.
+    assert_close("posterior logits", &logit(&post), &floats(&case["post_logit"]), 1e-5);
+    assert_close("prior logits", &logit(&prior), &floats(&case["prior_logit"]), 1e-5);
+    let (dynamics, representation, _) = balanced_kl(post, prior, free);
+    let (want_dyn, want_rep) = (floats(&case["dyn_loss"]), floats(&case["rep_loss"]));
+    // Some rows lie below the free bits, some above: the clamp is per row.
+    assert!(want_dyn.iter().any(|&v| v == free as f32) && want_dyn.iter().any(|&v| v > free as f32 + 0.5));
+    assert_close("dynamics loss", &values(dynamics), &want_dyn, 1e-5);
+    assert_close("representation loss", &values(representation), &want_rep, 1e-5);
 }

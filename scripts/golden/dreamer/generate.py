@@ -16,7 +16,12 @@ losses and the updates come next, with weights exported across):
   bins over [-20, 20] in symlog space): log-likelihood of targets inside,
   on and beyond the bins, and the mean;
 - the return normaliser (`Moments`, `perc_ema` with the paper's settings):
-  offset and inverse scale after each of several batches of returns.
+  offset and inverse scale after each of several batches of returns;
+- the RSSM's categorical statistics with unimix (`RSSM._stats`: a linear
+  layer, whose initial weights are exported, then the 1% uniform mix) and
+  the dynamics and representation KL losses with free bits
+  (`RSSM.dyn_loss`, `RSSM.rep_loss`), on rows from near-uniform (clamped at
+  the free bits) to sharp.
 """
 
 import importlib
@@ -32,6 +37,40 @@ import numpy as np
 jax.config.update("jax_platform_name", "cpu")
 
 
+def kl_case(nets, nj):
+    rng = np.random.default_rng(3)
+    # Row scales from near-uniform latents (KL below the free bits) to sharp.
+    scales = np.array([0.01, 0.05, 0.3, 1.0, 3.0, 10.0], np.float32)[:, None]
+    xs = [(rng.normal(0.0, 1.0, (6, 7)) * scales).astype(np.float32) for _ in range(2)]
+    settings = {"stoch": 4, "classes": 5, "unimix": 0.01, "free": 1.0}
+
+    def losses(x_post, x_prior):
+        rssm = nets.RSSM(
+            deter=8, stoch=settings["stoch"], classes=settings["classes"], unimix=settings["unimix"], name="rssm"
+        )
+        post = rssm._stats("obs_stats", x_post)
+        prior = rssm._stats("img_stats", x_prior)
+        free = settings["free"]
+        return post["logit"], prior["logit"], rssm.dyn_loss(post, prior, free=free), rssm.rep_loss(post, prior, free=free)
+
+    (post, prior, dyn, rep), state = nj.pure(losses)({}, jax.random.PRNGKey(1), *map(jnp.asarray, xs))
+    layer = lambda name: {
+        "kernel": [floats(row) for row in np.asarray(state[f"rssm/{name}/kernel"])],
+        "bias": floats(state[f"rssm/{name}/bias"]),
+    }
+    return {
+        "settings": settings,
+        "x_post": [floats(row) for row in xs[0]],
+        "x_prior": [floats(row) for row in xs[1]],
+        "post_layer": layer("obs_stats"),
+        "prior_layer": layer("img_stats"),
+        "post_logit": floats(post),
+        "prior_logit": floats(prior),
+        "dyn_loss": floats(dyn),
+        "rep_loss": floats(rep),
+    }
+
+
 def load_reference(checkout):
     folder = pathlib.Path(checkout) / "dreamerv3"
     if not (folder / "jaxutils.py").is_file():
@@ -39,7 +78,7 @@ def load_reference(checkout):
     package = types.ModuleType("reference")
     package.__path__ = [str(folder)]
     sys.modules["reference"] = package
-    return importlib.import_module("reference.jaxutils"), importlib.import_module("reference.ninjax")
+    return tuple(importlib.import_module(f"reference.{name}") for name in ("jaxutils", "ninjax", "nets"))
 
 
 def floats(array):
@@ -104,11 +143,12 @@ def main():
     if len(sys.argv) != 3:
         sys.exit(__doc__)
     checkout, out = sys.argv[1], pathlib.Path(sys.argv[2])
-    ju, nj = load_reference(checkout)
+    ju, nj, nets = load_reference(checkout)
     golden = {
         "symlog": symlog_case(ju),
         "two_hot": two_hot_case(ju),
         "return_scale": return_scale_case(ju, nj),
+        "kl": kl_case(nets, nj),
     }
     out.mkdir(parents=True, exist_ok=True)
     path = out / "functions.json"
