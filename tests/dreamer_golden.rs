@@ -156,7 +156,7 @@ fn unimix_latents_and_the_kl_losses_with_free_bits_match_the_reference() {
     let (dynamics, representation, _) = balanced_kl(post, prior, free);
     let (want_dyn, want_rep) = (floats(&case["dyn_loss"]), floats(&case["rep_loss"]));
     // Some rows lie below the free bits, some above: the clamp is per row.
-    assert!(want_dyn.iter().any(|&v| v == free as f32) && want_dyn.iter().any(|&v| v > free as f32 + 0.5));
+    assert!(want_dyn.contains(&(free as f32)) && want_dyn.iter().any(|&v| v > free as f32 + 0.5));
     assert_close("dynamics loss", &values(dynamics), &want_dyn, 1e-5);
     assert_close("representation loss", &values(representation), &want_rep, 1e-5);
 }
