@@ -2,9 +2,9 @@
 //! numbers (indylab/DelayedDreamer, the paper's JAX fork): golden values in
 //! `tests/golden/dreamer/`, written by `scripts/golden/dreamer/generate.sh`
 //! from a checkout of the reference. So far: symlog and symexp, the
-//! two-hot heads, the return normaliser, the latents' unimix and the KL
-//! losses with free bits; the networks, the other losses and the updates
-//! follow (issue 17).
+//! two-hot heads, the return normaliser, the latents' unimix, the KL
+//! losses with free bits and the lambda returns; the networks, the other
+//! losses and the updates follow (issue 17).
 //!
 //! Tolerances: both sides compute in f32. Element-wise transforms agree to
 //! a few ulp (relative 1e-6); a two-hot log-likelihood or mean sums 255
@@ -13,7 +13,9 @@
 //! EMA (relative 1e-6); a KL sums 20 log-ratios (relative 1e-5).
 
 use burn::tensor::{Device, Tensor, TensorData};
-use delaylab::model::dist::{ReturnScale, TwoHot, balanced_kl, symexp, symexp_f32, symlog, symlog_f32, unimix_probs};
+use delaylab::model::dist::{
+    ReturnScale, TwoHot, balanced_kl, lambda_returns, symexp, symexp_f32, symlog, symlog_f32, unimix_probs,
+};
 use serde_json::Value;
 
 fn golden() -> Value {
@@ -159,4 +161,27 @@ fn unimix_latents_and_the_kl_losses_with_free_bits_match_the_reference() {
     assert!(want_dyn.contains(&(free as f32)) && want_dyn.iter().any(|&v| v > free as f32 + 0.5));
     assert_close("dynamics loss", &values(dynamics), &want_dyn, 1e-5);
     assert_close("representation loss", &values(representation), &want_rep, 1e-5);
+}
+
+#[test]
+fn lambda_returns_match_the_reference() {
+    let g = golden();
+    let case = &g["lambda_returns"];
+    let settings = &case["settings"];
+    let rows = |key: &str| -> Vec<Vec<f32>> { case[key].as_array().unwrap().iter().map(floats).collect() };
+    let (reward, cont, value, want) = (rows("reward"), rows("cont"), rows("value"), rows("return"));
+    let (steps, batch) = (reward.len(), reward[0].len());
+    let tensor2 = |rows: &[Vec<f32>]| {
+        Tensor::<2>::from_data(TensorData::new(rows.concat(), [rows.len(), batch]), &Device::flex())
+    };
+    // The reference's discount is 1 - 1 / horizon, as the presets' gamma;
+    // cont[t] belongs to state t, and a reward to the step into state t + 1.
+    let gamma = 1.0 - 1.0 / settings["horizon"].as_f64().unwrap();
+    assert_eq!(gamma, delaylab::model::Preset::Small.config().gamma);
+    let lambda = settings["return_lambda"].as_f64().unwrap();
+    assert_eq!(lambda, delaylab::model::Preset::Small.config().lambda);
+    let got = lambda_returns(tensor2(&reward), tensor2(&cont[1..]), tensor2(&value), gamma, lambda);
+    assert_eq!(got.dims(), [steps, batch]);
+    let got = got.into_data().try_to_vec::<f32>().unwrap();
+    assert_close("lambda returns", &got, &want.concat(), 1e-5);
 }

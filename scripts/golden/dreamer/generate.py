@@ -6,7 +6,8 @@ DreamerV3), for tests/dreamer_golden.rs.
 
 The reference's modules are loaded from the checkout's `dreamerv3/` folder
 as a package of their own, without running its `__init__.py` (which pulls
-in the environments): only `jaxutils.py` and `ninjax.py` run. Nothing of the
+in the environments): `jaxutils.py`, `ninjax.py`, `nets.py` and `agent.py`
+(with the `embodied` package it imports). Nothing of the
 reference is copied; this script only calls it and writes what it returns.
 
 What is covered so far (issue 17 is under way; the networks, the RSSM, the
@@ -21,7 +22,9 @@ losses and the updates come next, with weights exported across):
   layer, whose initial weights are exported, then the 1% uniform mix) and
   the dynamics and representation KL losses with free bits
   (`RSSM.dyn_loss`, `RSSM.rep_loss`), on rows from near-uniform (clamped at
-  the free bits) to sharp.
+  the free bits) to sharp;
+- lambda returns (`VFunction.score`, called with the trajectory's rewards,
+  continues and values given, and the paper's horizon and lambda).
 """
 
 import importlib
@@ -29,6 +32,7 @@ import json
 import pathlib
 import sys
 import types
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -71,14 +75,44 @@ def kl_case(nets, nj):
     }
 
 
+def lambda_case(agent, nj):
+    rng = np.random.default_rng(11)
+    steps, batch = 6, 5
+    reward = rng.normal(0.0, 1.0, (steps, batch)).astype(np.float32)
+    # Terminal states among them: a zero continue cuts the return.
+    cont = (rng.uniform(size=(steps + 1, batch)) > 0.2).astype(np.float32)
+    value = rng.normal(0.0, 3.0, (steps + 1, batch)).astype(np.float32)
+    settings = {"horizon": 333, "return_lambda": 0.95}
+    # score() reads the rewards from rewfn, the values from net(traj).mean()
+    # and the discount from config; the rest of the critic is not needed.
+    critic = SimpleNamespace(
+        rewfn=lambda traj: jnp.asarray(reward),
+        net=lambda traj: SimpleNamespace(mean=lambda: jnp.asarray(value)),
+        config=SimpleNamespace(**settings),
+        # ninjax scopes a module's methods by its path.
+        _path="critic",
+    )
+    traj = {"action": jnp.zeros((steps + 1, batch, 1)), "cont": jnp.asarray(cont)}
+    (_, ret, _), _ = nj.pure(lambda: agent.VFunction.score(critic, traj))({}, jax.random.PRNGKey(0))
+    return {
+        "settings": settings,
+        "reward": [floats(r) for r in reward],
+        "cont": [floats(c) for c in cont],
+        "value": [floats(v) for v in value],
+        "return": [floats(r) for r in np.asarray(ret)],
+    }
+
+
 def load_reference(checkout):
     folder = pathlib.Path(checkout) / "dreamerv3"
     if not (folder / "jaxutils.py").is_file():
         sys.exit(f"{checkout}: no dreamerv3/jaxutils.py here; point at a DelayedDreamer checkout")
+    # agent.py imports the reference's `embodied` package as a top-level one.
+    sys.path.append(str(folder))
     package = types.ModuleType("reference")
     package.__path__ = [str(folder)]
     sys.modules["reference"] = package
-    return tuple(importlib.import_module(f"reference.{name}") for name in ("jaxutils", "ninjax", "nets"))
+    return tuple(importlib.import_module(f"reference.{name}") for name in ("jaxutils", "ninjax", "nets", "agent"))
 
 
 def floats(array):
@@ -143,12 +177,13 @@ def main():
     if len(sys.argv) != 3:
         sys.exit(__doc__)
     checkout, out = sys.argv[1], pathlib.Path(sys.argv[2])
-    ju, nj, nets = load_reference(checkout)
+    ju, nj, nets, agent = load_reference(checkout)
     golden = {
         "symlog": symlog_case(ju),
         "two_hot": two_hot_case(ju),
         "return_scale": return_scale_case(ju, nj),
         "kl": kl_case(nets, nj),
+        "lambda_returns": lambda_case(agent, nj),
     }
     out.mkdir(parents=True, exist_ok=True)
     path = out / "functions.json"
