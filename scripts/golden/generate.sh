@@ -14,21 +14,8 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 
 VENV=.deps/golden-venv
-REQ=scripts/golden/requirements.txt
-PYTHON=${PYTHON:-python3}
-
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "creating $VENV" >&2
-  "$PYTHON" -m venv "$VENV"
-fi
-
-stamp="$VENV/.golden-requirements.sha256"
-want=$(sha256sum "$REQ" | cut -d' ' -f1)
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  echo "installing $REQ into $VENV" >&2
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$REQ"
-  echo "$want" >"$stamp"
-fi
+source scripts/golden/venv.sh
+ensure_venv "$VENV" scripts/golden/requirements.txt
 
 # dm_control chooses an OpenGL backend at import; nothing here renders.
 export MUJOCO_GL=disable

@@ -40,7 +40,7 @@ impl Agent {
         let [b, t] = data.is_terminal.dims();
         let n = b * t;
         // Time-major, as the states: row s * B + i is step s of sequence i.
-        let time_major = |values: &[f32], width: usize| -> Vec<f32> {
+        fn time_major<T: Copy>(values: &[T], width: usize, b: usize, t: usize) -> Vec<T> {
             let mut out = Vec::with_capacity(values.len());
             for step in 0..t {
                 for seq in 0..b {
@@ -49,7 +49,7 @@ impl Agent {
                 }
             }
             out
-        };
+        }
         let device = self.device.clone();
         let tensor = |values: Vec<f32>, width: usize| -> Tensor<2> {
             let rows = values.len() / width.max(1);
@@ -67,10 +67,10 @@ impl Agent {
         let how = self.shape.strategy.imagination_start();
         let uses_actions = how != ImaginationStart::Posterior && batch.max_delay > 0;
         let next_width = batch.max_delay * action_dim;
-        let mut pending = uses_actions.then(|| tensor(time_major(&batch.action_next, next_width), next_width));
-        // Each start's own delay: the actions executed while it was under way.
-        let delays: Vec<f32> = batch.delay.iter().map(|&d| d as f32).collect();
-        let mut delays: Vec<usize> = time_major(&delays, 1).into_iter().map(|d| d as usize).collect();
+        let mut pending = uses_actions.then(|| tensor(time_major(&batch.action_next, next_width, b, t), next_width));
+        // Each start's own delay (the actions executed while it was under
+        // way), for a roll to the present.
+        let mut delays = (how == ImaginationStart::RolledPrior).then(|| time_major(&batch.delay, 1, b, t));
         if let Some(k) = self.config.imagination_starts.filter(|&k| k < n) {
             let picked: Vec<usize> = index::sample(&mut self.rng, n, k).into_iter().collect();
             let ids: Vec<i64> = picked.iter().map(|&i| i as i64).collect();
@@ -82,7 +82,7 @@ impl Agent {
             };
             continues = continues.select(0, rows.clone());
             pending = pending.map(|p| p.select(0, rows));
-            delays = picked.iter().map(|&i| delays[i]).collect();
+            delays = delays.map(|d| picked.iter().map(|&i| d[i]).collect());
         }
         let split = |pending: Tensor<2>, d: usize| -> Vec<Tensor<2>> {
             let rows = pending.dims()[0];
@@ -91,15 +91,16 @@ impl Agent {
                 .collect()
         };
         let actor_input = self.shape.actor_input();
-        let imagination = match (how, pending) {
-            (ImaginationStart::RolledPrior, Some(pending)) => {
+        let imagination = match (how, pending, delays) {
+            (ImaginationStart::RolledPrior, Some(pending), Some(delays)) => {
+                let delays: Vec<usize> = delays.iter().map(|&d| d as usize).collect();
                 let world_model = self.nets.world_model.clone().no_grad();
                 let longest = delays.iter().copied().max().unwrap_or(0);
                 let actions = split(pending, longest);
                 let rolled = world_model.rssm.roll_prior(start, &delays, |r| actions[r].clone());
                 Imagination::from_states(rolled.detach(), actor_input)
             }
-            (ImaginationStart::Ahead, Some(pending)) => Imagination {
+            (ImaginationStart::Ahead, Some(pending), _) => Imagination {
                 start,
                 pending: split(pending, self.train_delay.min(batch.max_delay)),
                 actor_input,

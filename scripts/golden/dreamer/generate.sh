@@ -20,20 +20,8 @@ reference=$(cd "$1" && pwd)
 cd "$(dirname "${BASH_SOURCE[0]}")/../../.."
 
 VENV=.deps/dreamer-golden-venv
-REQ=scripts/golden/dreamer/requirements.txt
-PYTHON=${PYTHON:-python3}
-
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "creating $VENV" >&2
-  "$PYTHON" -m venv "$VENV"
-fi
-stamp="$VENV/.requirements.sha256"
-want=$(sha256sum "$REQ" | cut -d' ' -f1)
-if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ]; then
-  echo "installing $REQ into $VENV" >&2
-  "$VENV/bin/python" -m pip install --quiet --disable-pip-version-check -r "$REQ"
-  echo "$want" >"$stamp"
-fi
+source scripts/golden/venv.sh
+ensure_venv "$VENV" scripts/golden/dreamer/requirements.txt
 
 if [ -d "$reference/.git" ]; then
   echo "reference at commit $(git -C "$reference" rev-parse HEAD)" >&2
