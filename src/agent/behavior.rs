@@ -73,7 +73,7 @@ pub fn behavior_update(
 }
 
 /// [`behavior_update`] with given draws for the actions and latents.
-fn behavior_update_with(
+pub fn behavior_update_with(
     config: &ModelConfig,
     nets: BehaviorNets<'_>,
     imagination: Imagination,
@@ -171,42 +171,82 @@ struct PartLoss {
     entropy: f32,
 }
 
+/// What a behaviour update reads off an imagined trajectory, time-major
+/// over its L + 1 states: the reward head's predictions r_t (row 0 unused),
+/// the continues c_t (c_0 = the start's, given; the continue head's mode
+/// after), the critic's values V(s_t), the lambda returns R_t [L, N] and
+/// the weights w_t = prod_{i <= t} (gamma c_i) / gamma [L + 1, N] (how much
+/// state t still counts; detached).
+pub struct Scores {
+    pub rewards: Tensor<2>,
+    pub continues: Tensor<2>,
+    pub values: Tensor<2>,
+    pub returns: Tensor<2>,
+    pub weight: Tensor<2>,
+}
+
+/// Scores `imagined` with the world model's heads and `critic`, as the
+/// reference's `VFunction.score` does. Gradients flow through the rewards,
+/// the values and the returns to the imagined states (not through the
+/// continues' mode).
+pub fn score(
+    config: &ModelConfig,
+    world_model: &WorldModel,
+    critic: &Critic,
+    imagined: &Imagined,
+    first_continue: Tensor<1>,
+) -> Scores {
+    let horizon = imagined.states.len() - 1;
+    let n = imagined.states[0].batch();
+    let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
+    let all = Tensor::cat(features, 0); // [(L + 1) N, F]
+    let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
+    let continues = world_model
+        .predict_continue(all.clone().detach())
+        .reshape([horizon + 1, n])
+        .greater_elem(0.5)
+        .float();
+    // The start state's continue is given (from the data, or the head).
+    let continues = Tensor::cat(
+        vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
+        0,
+    );
+    let values = critic.value(all).reshape([horizon + 1, n]);
+    let returns = lambda_returns(
+        rewards.clone().slice([1..horizon + 1, 0..n]),
+        continues.clone().slice([1..horizon + 1, 0..n]),
+        values.clone(),
+        config.gamma,
+        config.lambda,
+    ); // [L, N]
+    let discounts = continues.clone().mul_scalar(config.gamma);
+    let weight = discounts.cumprod(0).div_scalar(config.gamma).detach();
+    Scores {
+        rewards,
+        continues,
+        values,
+        returns,
+        weight,
+    }
+}
+
 impl Part {
     /// Imagines from the part's starts and computes their lambda returns.
     fn roll_out(self, config: &ModelConfig, shared: &SharedNets) -> Rollout {
-        let world_model = &shared.world_model;
-        let imagined = self.imagination.imagine(world_model, &self.actor, &self.noise);
-        // L imagined steps.
-        let horizon = imagined.states.len() - 1;
-        let n = imagined.states[0].batch();
+        let imagined = self.imagination.imagine(&shared.world_model, &self.actor, &self.noise);
         let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
-        let all = Tensor::cat(features.clone(), 0); // [(L + 1) N, F]
-        let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
-        // The continue head's mode carries no gradient.
-        let continues = world_model
-            .predict_continue(all.clone().detach())
-            .reshape([horizon + 1, n])
-            .greater_elem(0.5)
-            .float();
-        // The start state's continue is known from the data.
-        let continues = Tensor::cat(
-            vec![
-                self.first_continue.clone().reshape([1, n]),
-                continues.slice([1..horizon + 1, 0..n]),
-            ],
-            0,
+        let Scores {
+            values,
+            returns,
+            weight,
+            ..
+        } = score(
+            config,
+            &shared.world_model,
+            &shared.critic_on_actor_path,
+            &imagined,
+            self.first_continue.clone(),
         );
-        let values = shared.critic_on_actor_path.value(all).reshape([horizon + 1, n]);
-        let returns = lambda_returns(
-            rewards.slice([1..horizon + 1, 0..n]),
-            continues.clone().slice([1..horizon + 1, 0..n]),
-            values.clone(),
-            config.gamma,
-            config.lambda,
-        ); // [L, N]
-        // w_t = prod_{i <= t} (gamma c_i) / gamma: how much state t still counts.
-        let discounts = continues.mul_scalar(config.gamma);
-        let weight = discounts.cumprod(0).div_scalar(config.gamma).detach();
         let returns_cpu: Vec<f32> = returns
             .clone()
             .detach()
@@ -246,7 +286,9 @@ impl Rollout {
         let n = imagined.states[0].batch();
         let weight_h = weight.slice([0..horizon, 0..n]);
         // The advantage of the state in which each imagined action executes.
-        let baseline = values.slice([first..horizon, 0..n]).detach();
+        // As in the reference, the baseline is not detached: the actor's
+        // gradient is that of R_t - V(s_t), both through the dynamics.
+        let baseline = values.slice([first..horizon, 0..n]);
         let advantage = (returns.clone().slice([first..horizon, 0..n]) - baseline).div_scalar(divisor);
         let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [L - first, N]
         let actor_weight = weight_h.clone().slice([first..horizon, 0..n]);

@@ -38,6 +38,12 @@ pub struct ImaginationNoise {
 }
 
 impl ImaginationNoise {
+    /// Given draws: standard normals for the actions [decisions, N,
+    /// action_dim], uniforms for the latents [steps, N, stoch].
+    pub fn new(actions: Tensor<3>, latents: Tensor<3>) -> Self {
+        Self { actions, latents }
+    }
+
     /// Noise for `decisions` actions and `steps` prior steps of `batch`
     /// trajectories.
     pub fn draw(

@@ -23,10 +23,11 @@ use crate::env::{FrameShape, TaskRng, stream_seed};
 use crate::model::ModelConfig;
 use crate::model::dist::ReturnScale;
 use crate::model::optim::{clip_global_norm, ema_update};
-use crate::model::world_model::{SequenceBatch, WorldModel};
+use crate::model::world_model::{ObserveNoise, SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::Strategy;
-use behavior::{BehaviorNets, behavior_update};
+use behavior::{BehaviorNets, behavior_update_with};
+use imagine::ImaginationNoise;
 use nets::{Actor, ActorInput, Critic};
 
 /// The sub-stream of the run's seed that picks imagination starts.
@@ -232,6 +233,19 @@ pub fn update_parts(device: &Device) -> usize {
     }
 }
 
+/// Random draws for one update, for tests that feed another
+/// implementation's (the golden tests): what is `None` is drawn.
+#[derive(Clone, Debug, Default)]
+pub struct UpdateNoise {
+    /// The world model's latents, [T, B, 2 stoch].
+    pub observe: Option<ObserveNoise>,
+    /// The latents of Latent's roll of the starts to the present, one
+    /// [N, stoch] per step (time-major starts, as the posteriors).
+    pub roll: Option<Vec<Tensor<2>>>,
+    /// The imagination's actions and latents.
+    pub imagination: Option<ImaginationNoise>,
+}
+
 /// A DreamerV3 agent being trained.
 pub struct Agent {
     pub config: ModelConfig,
@@ -316,11 +330,21 @@ impl Agent {
 
     /// One update on a replayed batch: the world model on the sequences,
     /// then the actor and the critic on imagination from the posteriors
-    /// (all of them, or `imagination_starts` of them drawn at random). The
-    /// losses use the networks as they were before the update, as in the
-    /// reference, and nothing moves unless every loss and gradient norm is
-    /// finite.
+    /// (all of them, or `imagination_starts` of them drawn at random),
+    /// imagined with the world model after its step (as in the reference).
+    /// Nothing moves unless every loss and gradient norm is finite.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateMetrics, NonFinite> {
+        self.update_with(batch, UpdateNoise::default())
+    }
+
+    /// [`Agent::update`] with given random draws where `noise` has them
+    /// (the golden tests feed the reference's).
+    ///
+    /// As in the reference, the world model is stepped first and the
+    /// behaviour imagines with the stepped model, from the posteriors of
+    /// the model before the step; the stepped model and its optimiser are
+    /// kept aside until every check has passed.
+    pub fn update_with(&mut self, batch: &Batch, noise: UpdateNoise) -> Result<UpdateMetrics, NonFinite> {
         let update = self.updates + 1;
         let check = |quantity: &'static str, value: f32| {
             if value.is_finite() {
@@ -336,7 +360,13 @@ impl Agent {
         let config = self.config.clone();
         let config = &config;
         let data = self.sequence_batch(batch);
-        let (loss, grads, posts) = self.nets.world_model.loss_and_gradients(&data, self.update_parts);
+        let observe = noise
+            .observe
+            .unwrap_or_else(|| ObserveNoise::draw(&self.nets.world_model, &data));
+        let (loss, grads, posts) = self
+            .nets
+            .world_model
+            .loss_and_gradients_with(&data, self.update_parts, &observe);
         let scalar = |t: &Tensor<1>| t.clone().into_scalar::<f32>();
         let mut metrics = UpdateMetrics {
             world_model_loss: check("world-model loss", scalar(&loss.total))?,
@@ -353,20 +383,35 @@ impl Agent {
         let (wm_grads, norm) = clip_global_norm(&self.nets.world_model, grads, config.model_clip as f32);
         metrics.world_model_grad_norm = check("world-model gradient norm", norm)?;
 
-        let (imagination, first_continue) = self.imagination(&posts, &data, batch);
+        let mut world_model_optimizer = self.optimizers.world_model.clone();
+        let world_model = world_model_optimizer.step(config.model_lr, self.nets.world_model.clone(), wm_grads);
+
+        let (imagination, first_continue) = self.imagination(&world_model, &posts, &data, batch, noise.roll);
+        let imagination_noise = noise.imagination.unwrap_or_else(|| {
+            ImaginationNoise::draw(
+                &world_model,
+                config.horizon,
+                config.horizon + imagination.delay(),
+                imagination.batch(),
+                self.shape.action_dim,
+                &self.device,
+            )
+        });
         let nets = BehaviorNets {
-            world_model: &self.nets.world_model,
+            world_model: &world_model,
             actor: &self.nets.actor,
             critic: &self.nets.critic,
             slow_critic: &self.nets.slow_critic,
         };
-        let behavior = behavior_update(
+        let mut return_scale = self.return_scale.clone();
+        let behavior = behavior_update_with(
             config,
             nets,
             imagination,
             first_continue,
-            &mut self.return_scale,
+            &mut return_scale,
             self.update_parts,
+            imagination_noise,
         );
         metrics.actor_loss = check("actor loss", behavior.actor)?;
         metrics.critic_loss = check("critic loss", behavior.critic)?;
@@ -380,14 +425,21 @@ impl Agent {
         metrics.critic_grad_norm = check("critic gradient norm", norm)?;
 
         // Everything is finite: apply.
+        self.nets.world_model = world_model;
+        self.optimizers.world_model = world_model_optimizer;
+        self.return_scale = return_scale;
         let nets = &mut self.nets;
         let opt = &mut self.optimizers;
-        nets.world_model = opt
-            .world_model
-            .step(config.model_lr, nets.world_model.clone(), wm_grads);
         nets.actor = opt.actor.step(config.actor_critic_lr, nets.actor.clone(), actor_grads);
         nets.critic = opt.critic.step(config.critic_lr(), nets.critic.clone(), critic_grads);
-        nets.slow_critic = ema_update(nets.slow_critic.clone(), &nets.critic, config.slow_critic_mix as f32);
+        // The reference's slow critic is a full copy after the first update
+        // (its initial weights never count), then an EMA.
+        let mix = if self.updates == 0 {
+            1.0
+        } else {
+            config.slow_critic_mix as f32
+        };
+        nets.slow_critic = ema_update(nets.slow_critic.clone(), &nets.critic, mix);
         self.updates = update;
         Ok(metrics)
     }

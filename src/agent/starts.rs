@@ -9,7 +9,7 @@ use rand::seq::index;
 use super::Agent;
 use super::imagine::Imagination;
 use crate::model::rssm::LatentState;
-use crate::model::world_model::SequenceBatch;
+use crate::model::world_model::{SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::ImaginationStart;
 
@@ -23,11 +23,19 @@ impl Agent {
     ///   way (as many as its own delay).
     /// - [`ImaginationStart::Ahead`]: with the first `train_delay` executed
     ///   actions as the pending ones.
-    pub(super) fn imagination(
+    ///
+    /// `world_model` is the one imagination runs with (the stepped one);
+    /// `roll_draws` the latents' draws of the roll to the present, one
+    /// [N, stoch] per step (drawn when `None`). 1 - is_terminal is the
+    /// start's continue, except for a start rolled to the present: there,
+    /// as in the reference, the continue head's mode on the rolled state.
+    pub fn imagination(
         &mut self,
+        world_model: &WorldModel,
         posts: &[LatentState],
         data: &SequenceBatch,
         batch: &Batch,
+        roll_draws: Option<Vec<Tensor<2>>>,
     ) -> (Imagination, Tensor<1>) {
         let cat = |part: fn(&LatentState) -> Tensor<2>| Tensor::cat(posts.iter().map(part).collect(), 0);
         let cat3 = Tensor::cat(posts.iter().map(|p| p.probs.clone()).collect(), 0);
@@ -94,11 +102,24 @@ impl Agent {
         let imagination = match (how, pending, delays) {
             (ImaginationStart::RolledPrior, Some(pending), Some(delays)) => {
                 let delays: Vec<usize> = delays.iter().map(|&d| d as usize).collect();
-                let world_model = self.nets.world_model.clone().no_grad();
+                let world_model = world_model.clone().no_grad();
                 let longest = delays.iter().copied().max().unwrap_or(0);
                 let actions = split(pending, longest);
-                let rolled = world_model.rssm.roll_prior(start, &delays, |r| actions[r].clone());
-                Imagination::from_states(rolled.detach(), actor_input)
+                let rolled = match roll_draws {
+                    Some(draws) => {
+                        world_model
+                            .rssm
+                            .roll_prior_with(start, &delays, |r| actions[r].clone(), |r| draws[r].clone())
+                    }
+                    None => world_model.rssm.roll_prior(start, &delays, |r| actions[r].clone()),
+                }
+                .detach();
+                continues = world_model
+                    .predict_continue(rolled.features())
+                    .greater_elem(0.5)
+                    .float()
+                    .detach();
+                Imagination::from_states(rolled, actor_input)
             }
             (ImaginationStart::Ahead, Some(pending), _) => Imagination {
                 start,
@@ -128,7 +149,8 @@ mod tests {
         let batch = replay.sample(2, 5).unwrap();
         let data = agent.sequence_batch(&batch);
         let (_, posts) = agent.nets.world_model.loss(&data);
-        let (imagination, _) = agent.imagination(&posts, &data, &batch);
+        let world_model = agent.nets.world_model.clone();
+        let (imagination, _) = agent.imagination(&world_model, &posts, &data, &batch, None);
         assert!(imagination.pending.is_empty(), "Latent imagines from rolled states");
         let start = imagination.start;
         // Row s * B + i is step s of sequence i; one prior step with a_k.

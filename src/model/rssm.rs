@@ -234,14 +234,28 @@ impl Rssm {
         &self,
         start: LatentState,
         lengths: &[usize],
+        action: impl FnMut(usize) -> Tensor<2>,
+    ) -> LatentState {
+        let (b, device) = (lengths.len(), start.deter.device());
+        let draw = |_| Tensor::random([b, self.stoch], Distribution::Uniform(0.0, 1.0), &device);
+        self.roll_prior_with(start, lengths, action, draw)
+    }
+
+    /// [`Rssm::roll_prior`] with given uniform draws [B, stoch] for the z
+    /// of each step r (`draws(r)`).
+    pub fn roll_prior_with(
+        &self,
+        start: LatentState,
+        lengths: &[usize],
         mut action: impl FnMut(usize) -> Tensor<2>,
+        mut draws: impl FnMut(usize) -> Tensor<2>,
     ) -> LatentState {
         let b = lengths.len();
         let device = start.deter.device();
         let longest = lengths.iter().copied().max().unwrap_or(0);
         let mut state = start;
         for r in 0..longest {
-            let next = self.img_step(&state, action(r));
+            let next = self.img_step_with(&state, action(r), draws(r));
             let takes: Vec<f32> = lengths.iter().map(|&n| f32::from(u8::from(r < n))).collect();
             let mask = Tensor::from_data(TensorData::new(takes, [b, 1]), &device);
             state = state.blend(&next, &mask);
@@ -258,8 +272,13 @@ impl Rssm {
         LatentState { deter, stoch, probs }
     }
 
-    /// h_t and the prior's probabilities from m_{t-1} and a_{t-1}.
+    /// h_t and the prior's probabilities from m_{t-1} and a_{t-1}. Actions
+    /// are clipped to [-1, 1] first, as the reference's `action_clip` does:
+    /// each component scaled by sg(1 / max(1, |a|)), so that an imagined
+    /// action sampled beyond the bounds keeps its gradient.
     fn prior(&self, previous: &LatentState, action: Tensor<2>) -> (Tensor<2>, Tensor<3>) {
+        let scale = action.clone().detach().abs().clamp_min(1.0).recip();
+        let action = action * scale;
         let x = self
             .img_in
             .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));

@@ -1,30 +1,36 @@
 """Golden values of DreamerV3's learning core, computed by the reference
 implementation itself (indylab/DelayedDreamer, the paper's JAX fork of
-DreamerV3), for tests/dreamer_golden.rs.
+DreamerV3), for tests/dreamer_golden/.
 
     python generate.py REFERENCE_CHECKOUT OUT_DIR
 
 The reference's modules are loaded from the checkout's `dreamerv3/` folder
 as a package of their own, without running its `__init__.py` (which pulls
-in the environments): `jaxutils.py`, `ninjax.py`, `nets.py` and `agent.py`
+in the environments): `jaxutils.py`, `ninjax.py`, `nets.py`, `agent.py` and
+`behaviors.py`
 (with the `embodied` package it imports). Nothing of the
 reference is copied; this script only calls it and writes what it returns.
 
-What is covered so far (issue 17 is under way; the networks, the RSSM, the
-losses and the updates come next, with weights exported across):
-- symlog and symexp;
-- the two-hot distribution of the reward and critic heads (`DiscDist`, 255
-  bins over [-20, 20] in symlog space): log-likelihood of targets inside,
-  on and beyond the bins, and the mean;
-- the return normaliser (`Moments`, `perc_ema` with the paper's settings):
-  offset and inverse scale after each of several batches of returns;
-- the RSSM's categorical statistics with unimix (`RSSM._stats`: a linear
-  layer, whose initial weights are exported, then the 1% uniform mix) and
-  the dynamics and representation KL losses with free bits
-  (`RSSM.dyn_loss`, `RSSM.rep_loss`), on rows from near-uniform (clamped at
-  the free bits) to sharp;
-- lambda returns (`VFunction.score`, called with the trajectory's rewards,
-  continues and values given, and the paper's horizon and lambda).
+Two files:
+- functions.json, each function on inputs of its own:
+  - symlog and symexp;
+  - the two-hot distribution of the reward and critic heads (`DiscDist`,
+    255 bins over [-20, 20] in symlog space): log-likelihood of targets
+    inside, on and beyond the bins, and the mean;
+  - the return normaliser (`Moments`, `perc_ema` with the paper's
+    settings): offset and inverse scale after each of several batches;
+  - the RSSM's categorical statistics with unimix (`RSSM._stats`: a linear
+    layer, whose initial weights are exported, then the 1% uniform mix) and
+    the dynamics and representation KL losses with free bits, on rows from
+    near-uniform (clamped at the free bits) to sharp;
+  - lambda returns (`VFunction.score`, with the trajectory's rewards,
+    continues and values given, and the paper's horizon and lambda).
+- update.json (update_case.py): one small configuration's weights, three
+  batches, and for the undelayed agent, Extended at d = 3 and Latent at
+  d = 3 three full updates with the reference's random draws: the
+  networks' outputs, the RSSM's posteriors and priors, the loss terms, the
+  imagined trajectory and its scores, losses, gradient norms, the return
+  normaliser, and the parameters' changes after one and three updates.
 """
 
 import importlib
@@ -37,6 +43,8 @@ from types import SimpleNamespace
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+import update_case
 
 jax.config.update("jax_platform_name", "cpu")
 
@@ -112,7 +120,8 @@ def load_reference(checkout):
     package = types.ModuleType("reference")
     package.__path__ = [str(folder)]
     sys.modules["reference"] = package
-    return tuple(importlib.import_module(f"reference.{name}") for name in ("jaxutils", "ninjax", "nets", "agent"))
+    names = ("jaxutils", "ninjax", "nets", "agent", "behaviors")
+    return {name: importlib.import_module(f"reference.{name}") for name in names}
 
 
 def floats(array):
@@ -177,7 +186,8 @@ def main():
     if len(sys.argv) != 3:
         sys.exit(__doc__)
     checkout, out = sys.argv[1], pathlib.Path(sys.argv[2])
-    ju, nj, nets, agent = load_reference(checkout)
+    ref = load_reference(checkout)
+    ju, nj, nets, agent = (ref[name] for name in ("jaxutils", "ninjax", "nets", "agent"))
     golden = {
         "symlog": symlog_case(ju),
         "two_hot": two_hot_case(ju),
@@ -189,6 +199,11 @@ def main():
     path = out / "functions.json"
     path.write_text(json.dumps(golden, indent=1) + "\n")
     print(f"wrote {path}")
+    # After the functions: the model case patches the reference's samplers.
+    ref["embodied"] = importlib.import_module("embodied")
+    path = out / "update.json"
+    path.write_text(json.dumps(update_case.model_case(ref)) + "\n")
+    print(f"wrote {path} ({path.stat().st_size // 1024} KiB)")
 
 
 if __name__ == "__main__":

@@ -99,7 +99,7 @@ impl WorldModel {
     }
 
     /// [`WorldModel::loss_and_gradients`] with given draws for the latents.
-    pub(super) fn loss_and_gradients_with(
+    pub fn loss_and_gradients_with(
         &self,
         batch: &SequenceBatch,
         parts: usize,
@@ -137,7 +137,7 @@ impl WorldModel {
     }
 
     /// [`WorldModel::loss`] with given draws for the latents.
-    pub(super) fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
+    pub fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
         let [b, t, _] = batch.obs.dims();
         let n = b * t;
         let (posts, priors) = self.observe_with(batch, None, noise);

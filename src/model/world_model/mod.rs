@@ -82,10 +82,16 @@ impl Head {
 
 /// Uniform draws for the latents [`WorldModel::observe`] samples, [T, B,
 /// 2 stoch]: per step the prior's, then the posterior's.
-pub(super) struct ObserveNoise(Tensor<3>);
+#[derive(Clone, Debug)]
+pub struct ObserveNoise(Tensor<3>);
 
 impl ObserveNoise {
-    pub(super) fn draw(model: &WorldModel, batch: &SequenceBatch) -> Self {
+    /// Given draws [T, B, 2 stoch].
+    pub fn new(draws: Tensor<3>) -> Self {
+        Self(draws)
+    }
+
+    pub fn draw(model: &WorldModel, batch: &SequenceBatch) -> Self {
         let [b, t, _] = batch.obs.dims();
         let stoch = model.rssm.latent_shape().0;
         Self(Tensor::random(
@@ -270,7 +276,7 @@ impl WorldModel {
     }
 
     /// [`WorldModel::observe`] with given draws for the latents.
-    fn observe_with(
+    pub fn observe_with(
         &self,
         batch: &SequenceBatch,
         start: Option<LatentState>,

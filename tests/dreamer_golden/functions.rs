@@ -1,10 +1,4 @@
-//! DreamerV3's learning core against the reference implementation's own
-//! numbers (indylab/DelayedDreamer, the paper's JAX fork): golden values in
-//! `tests/golden/dreamer/`, written by `scripts/golden/dreamer/generate.sh`
-//! from a checkout of the reference. So far: symlog and symexp, the
-//! two-hot heads, the return normaliser, the latents' unimix, the KL
-//! losses with free bits and the lambda returns; the networks, the other
-//! losses and the updates follow (issue 17).
+//! The reference's functions on their own inputs (`functions.json`).
 //!
 //! Tolerances: both sides compute in f32. Element-wise transforms agree to
 //! a few ulp (relative 1e-6); a two-hot log-likelihood or mean sums 255
@@ -18,39 +12,10 @@ use delaylab::model::dist::{
 };
 use serde_json::Value;
 
+use crate::golden::{assert_close, floats, tensor1, values};
+
 fn golden() -> Value {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/golden/dreamer/functions.json");
-    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{path}: {e}"));
-    serde_json::from_str(&text).expect("valid JSON")
-}
-
-fn floats(v: &Value) -> Vec<f32> {
-    v.as_array()
-        .expect("an array")
-        .iter()
-        .map(|x| x.as_f64().expect("a number") as f32)
-        .collect()
-}
-
-fn tensor1(values: &[f32]) -> Tensor<1> {
-    Tensor::from_data(TensorData::new(values.to_vec(), [values.len()]), &Device::flex())
-}
-
-fn values(t: Tensor<1>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("f32")
-}
-
-/// `got` agrees with `want` to `rel` of the larger magnitude (or `rel`
-/// absolutely, near zero).
-fn assert_close(what: &str, got: &[f32], want: &[f32], rel: f32) {
-    assert_eq!(got.len(), want.len(), "{what}: lengths");
-    for (i, (g, w)) in got.iter().zip(want).enumerate() {
-        let tolerance = rel * g.abs().max(w.abs()).max(1.0);
-        assert!(
-            (g - w).abs() <= tolerance,
-            "{what}[{i}]: {g} here, {w} in the reference"
-        );
-    }
+    crate::golden::load("functions.json")
 }
 
 #[test]
