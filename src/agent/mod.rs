@@ -403,7 +403,7 @@ impl Agent {
             critic: &self.nets.critic,
             slow_critic: &self.nets.slow_critic,
         };
-        let mut return_scale = self.return_scale.clone();
+        let mut return_scale = self.return_scale;
         let behavior = behavior_update_with(
             config,
             nets,

@@ -57,7 +57,8 @@ macro_rules! model_fields {
             actor_entropy: f64, Real(0.0, 1e3, closed);
             /// Decay of the return scale's percentile EMA.
             return_ema_decay: f64, Real(0.0, 1.0, closed);
-            /// How far the slow critic moves towards the critic per update.
+            /// How far the slow critic moves towards the critic per update (after
+            /// the first, which copies it, as the reference does).
             slow_critic_mix: f64, Real(0.0, 1.0, open);
             /// World-model learning rate.
             model_lr: f64, Real(0.0, 1.0, open);

@@ -22,7 +22,7 @@ use crate::weights::{Case, EXTENDED, LATENT, UNDELAYED, Variant, index_map, para
 /// every step; f32 differences compound to about 1e-5 there.
 const TOLERANCE: f32 = 5e-5;
 
-fn reference_update<'a>(case: &'a Case, variant: Variant, k: usize) -> &'a Value {
+fn reference_update(case: &Case, variant: Variant, k: usize) -> &Value {
     &case.golden["variants"][variant.name]["updates"][k]
 }
 
