@@ -321,6 +321,14 @@ pub enum BenchCommand {
         /// the same run (default: the device's, one per CPU thread).
         #[arg(long, value_delimiter = ',', value_name = "N,...")]
         parts: Vec<usize>,
+        /// The size N of the N x N matrix product whose throughput (GFLOP/s,
+        /// on the same device and threads, before each configuration) the
+        /// update's is compared with.
+        #[arg(long, default_value_t = 1024, value_name = "N")]
+        gemm_size: usize,
+        /// A table, or one JSON object per line and configuration.
+        #[arg(long, value_enum, default_value_t = ListFormat::Table)]
+        format: ListFormat,
     },
     /// Frames per second of offscreen rendering (EGL; Mesa's software
     /// renderer on a machine without a GPU) for every DMC task.

@@ -21,8 +21,14 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             pixels,
             cnn_depth,
             parts,
+            gemm_size,
+            format,
         } => {
             anyhow::ensure!(parts.iter().all(|&p| p > 0), "--parts: each must be at least 1");
+            anyhow::ensure!(
+                (16..=8192).contains(&gemm_size),
+                "--gemm-size {gemm_size}: use 16 to 8192"
+            );
             let parts: Vec<Option<usize>> = if parts.is_empty() {
                 vec![None]
             } else {
@@ -47,11 +53,25 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     format!("--starts: expected `all` or a positive number, got `{n}`")
                 })?)),
             };
-            writeln!(
-                out,
-                "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12}",
-                "model", "device", "shape", "starts", "parts", "wm params", "s/update", "of it wm", "first (s)"
-            )?;
+            if format == ListFormat::Table {
+                writeln!(
+                    out,
+                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12} {:>9} {:>9} {:>9} {:>8}",
+                    "model",
+                    "device",
+                    "shape",
+                    "starts",
+                    "parts",
+                    "wm params",
+                    "s/update",
+                    "of it wm",
+                    "first (s)",
+                    "GFLOP",
+                    "GFLOP/s",
+                    "GEMM",
+                    "of GEMM"
+                )?;
+            }
             for preset in &presets {
                 let preset: delaylab::model::Preset =
                     preset.parse().map_err(anyhow::Error::msg).context("--presets")?;
@@ -74,6 +94,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 for device in &devices {
                     let device: delaylab::model::device::DeviceKind = device.parse().context("--devices")?;
                     for &parts in &parts {
+                        let gemm = bench::gemm_gflops(device, gemm_size, 5)?;
                         let cost = bench::update_cost(&bench::UpdateCase {
                             config: &config,
                             strategy,
@@ -85,22 +106,60 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                             frame,
                             parts,
                         })?;
-                        let starts = config
-                            .imagination_starts
-                            .map_or(batch * seq_len, |k| k.min(batch * seq_len));
-                        writeln!(
-                            out,
-                            "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3}",
-                            label,
-                            cost.device,
-                            format!("{batch}x{seq_len}+{}", strategy.imagined_steps(horizon, delay)),
-                            starts,
-                            cost.parts,
-                            cost.world_model_params,
-                            cost.seconds,
-                            cost.world_model_seconds,
-                            cost.first_seconds
-                        )?;
+                        let gflop = cost.flops.map(|f| f.total() / 1e9);
+                        let achieved = gflop.map(|g| g / cost.seconds);
+                        let fraction = achieved.map(|a| a / gemm);
+                        match format {
+                            ListFormat::Table => {
+                                let or_dash = |v: Option<f64>, digits: usize| {
+                                    v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
+                                };
+                                writeln!(
+                                    out,
+                                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3} {:>9} {:>9} {:>9.1} {:>8}",
+                                    label,
+                                    cost.device,
+                                    format!("{batch}x{seq_len}+{}", strategy.imagined_steps(horizon, delay)),
+                                    cost.starts,
+                                    cost.parts,
+                                    cost.world_model_params,
+                                    cost.seconds,
+                                    cost.world_model_seconds,
+                                    cost.first_seconds,
+                                    or_dash(gflop, 2),
+                                    or_dash(achieved, 1),
+                                    gemm,
+                                    fraction.map_or_else(|| "-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
+                                )?;
+                            }
+                            ListFormat::Json => {
+                                let line = serde_json::json!({
+                                    "preset": label,
+                                    "device": cost.device,
+                                    "strategy": strategy.name(),
+                                    "delay": delay,
+                                    "batch": batch,
+                                    "seq_len": seq_len,
+                                    "starts": cost.starts,
+                                    "horizon": horizon,
+                                    "imagined_steps": strategy.imagined_steps(horizon, delay),
+                                    "pixels": pixels,
+                                    "parts": cost.parts,
+                                    "world_model_params": cost.world_model_params,
+                                    "seconds_per_update": cost.seconds,
+                                    "updates_per_second": 1.0 / cost.seconds,
+                                    "world_model_seconds": cost.world_model_seconds,
+                                    "first_seconds": cost.first_seconds,
+                                    "gflop_per_update": gflop,
+                                    "flops_by_phase": cost.flops,
+                                    "gflops_per_second": achieved,
+                                    "gemm_size": gemm_size,
+                                    "gemm_gflops_per_second": gemm,
+                                    "gemm_fraction": fraction,
+                                });
+                                writeln!(out, "{line}")?;
+                            }
+                        }
                         out.flush()?;
                     }
                 }

@@ -43,3 +43,71 @@ fn bench_update_times_each_split_of_the_update() {
     let err = stderr_of_failure(&["bench", "update", "--presets", "tiny", "--parts", "0"]);
     assert!(err.contains("--parts"), "{err}");
 }
+
+#[test]
+fn bench_update_reports_flops_against_the_gemm_limit_as_json_lines() {
+    let args = [
+        "bench",
+        "update",
+        "--presets",
+        "tiny",
+        "--devices",
+        "flex",
+        "--batch",
+        "4",
+        "--seq-len",
+        "4",
+        "--horizon",
+        "2",
+        "--updates",
+        "1",
+        "--strategy",
+        "extended",
+        "--delay",
+        "2",
+        "--gemm-size",
+        "64",
+        "--format",
+        "json",
+    ];
+    let out = stdout_of(&args);
+    let lines: Vec<serde_json::Value> = out.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(lines.len(), 1, "{out}");
+    let line = &lines[0];
+    for key in [
+        "preset",
+        "strategy",
+        "delay",
+        "batch",
+        "seq_len",
+        "starts",
+        "horizon",
+        "seconds_per_update",
+        "updates_per_second",
+        "gflop_per_update",
+        "gflops_per_second",
+        "gemm_gflops_per_second",
+        "gemm_fraction",
+    ] {
+        assert!(!line[key].is_null(), "{key} missing: {out}");
+    }
+    assert_eq!(
+        (line["strategy"].as_str(), line["delay"].as_u64()),
+        (Some("extended"), Some(2))
+    );
+    assert_eq!(line["imagined_steps"].as_u64(), Some(4));
+    let (gflop, seconds) = (
+        line["gflop_per_update"].as_f64().unwrap(),
+        line["seconds_per_update"].as_f64().unwrap(),
+    );
+    let achieved = line["gflops_per_second"].as_f64().unwrap();
+    assert!(
+        gflop > 0.0 && (achieved - gflop / seconds).abs() <= 1e-9 * achieved.max(1.0),
+        "{out}"
+    );
+    let fraction = line["gemm_fraction"].as_f64().unwrap();
+    let gemm = line["gemm_gflops_per_second"].as_f64().unwrap();
+    assert!(gemm > 0.0 && (fraction - achieved / gemm).abs() <= 1e-9, "{out}");
+    let err = stderr_of_failure(&["bench", "update", "--gemm-size", "3"]);
+    assert!(err.contains("--gemm-size"), "{err}");
+}

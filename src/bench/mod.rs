@@ -1,5 +1,9 @@
 //! Benchmarks that print figures (never timed tests): what one environment
-//! step costs against the raw physics it runs.
+//! step costs against the raw physics it runs, what a training update
+//! costs against the FLOPs it does ([`flops`]) and the machine's own
+//! matrix-product throughput ([`gemm_gflops`]).
+
+pub mod flops;
 
 use std::time::{Duration, Instant};
 
@@ -240,6 +244,39 @@ pub struct UpdateCost {
     pub first_seconds: f64,
     /// The parts the update was split into.
     pub parts: usize,
+    /// The update's matrix-product FLOPs (vector inputs; `None` for
+    /// pictures, whose convolutions are not counted yet).
+    pub flops: Option<flops::UpdateFlops>,
+    /// Imagination starts.
+    pub starts: usize,
+}
+
+/// The f32 matrix-product throughput of `device` (without autodiff, on all
+/// of its threads) in GFLOP/s: the median of `reps` products of two
+/// `n` x `n` random matrices after one warm-up product, each waited for.
+/// The ceiling an update's achieved GFLOP/s is compared with, measured in
+/// the same process because these machines' speed varies by the day.
+pub fn gemm_gflops(
+    device: crate::model::device::DeviceKind,
+    n: usize,
+    reps: usize,
+) -> Result<f64, crate::model::device::DeviceError> {
+    use burn::tensor::{Distribution, Tensor};
+    let dev = device.training_device()?.inner();
+    let a = Tensor::<2>::random([n, n], Distribution::Uniform(-1.0, 1.0), &dev);
+    let b = Tensor::<2>::random([n, n], Distribution::Uniform(-1.0, 1.0), &dev);
+    let mut times = Vec::with_capacity(reps);
+    for rep in 0..reps.max(1) + 1 {
+        let start = Instant::now();
+        // Reading one number back waits for the product.
+        let _ = a.clone().matmul(b.clone()).slice([0..1, 0..1]).into_scalar::<f32>();
+        if rep > 0 {
+            times.push(start.elapsed().as_secs_f64());
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    let seconds = times[times.len() / 2];
+    Ok(2.0 * (n as f64).powi(3) / seconds / 1e9)
 }
 
 /// One case of [`update_cost`]: `strategy` trains at constant delay
@@ -346,7 +383,24 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         rest.sort_by(f64::total_cmp);
         rest[rest.len() / 2]
     };
+    let starts = agent.config.imagination_starts.map_or(steps, |k| k.min(steps));
+    let flops = frame.is_none().then(|| {
+        flops::update_flops(
+            &agent.config,
+            &flops::UpdateShape {
+                obs_dim,
+                action_dim,
+                batch,
+                seq_len,
+                starts,
+                strategy,
+                delay,
+            },
+        )
+    });
     Ok(UpdateCost {
+        flops,
+        starts,
         device: device.name().to_string(),
         batch,
         seq_len,
