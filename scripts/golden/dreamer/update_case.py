@@ -250,6 +250,20 @@ def batches(count):
     return out
 
 
+def spaces(embodied, sizes):
+    """The reference's observation and action spaces: a vector of
+    `obs_dim` values and `action_dim` actions in [-1, 1]."""
+    obs_space = {
+        "vector": embodied.Space(np.float32, (sizes["obs_dim"],)),
+        "reward": embodied.Space(np.float32),
+        "is_first": embodied.Space(bool),
+        "is_last": embodied.Space(bool),
+        "is_terminal": embodied.Space(bool),
+    }
+    act_space = {"action": embodied.Space(np.float32, (sizes["action_dim"],), -1, 1)}
+    return obs_space, act_space
+
+
 class Run:
     """One variant of the reference agent: its world model and behaviour,
     and the glue of `Agent.train` (preprocess, world-model update, starts
@@ -261,14 +275,7 @@ class Run:
         agent, behaviors = ref["agent"], ref["behaviors"]
         s = SETTINGS
         self.config = variant_config(embodied, agent, name)
-        obs_space = {
-            "vector": embodied.Space(np.float32, (s["obs_dim"],)),
-            "reward": embodied.Space(np.float32),
-            "is_first": embodied.Space(bool),
-            "is_last": embodied.Space(bool),
-            "is_terminal": embodied.Space(bool),
-        }
-        act_space = {"action": embodied.Space(np.float32, (s["action_dim"],), -1, 1)}
+        obs_space, act_space = spaces(embodied, s)
         self.wm = agent.WorldModel(obs_space, act_space, self.config, name="wm")
         behavior = getattr(behaviors, self.config.task_behavior)
         self.behavior = behavior(self.wm, act_space["action"], self.config, name="task_behavior")
@@ -509,14 +516,7 @@ def small_forward_case(ref):
         for part in key.split("."):
             node = node[part]
         assert node == s[want], (key, node, s[want])
-    obs_space = {
-        "vector": embodied.Space(np.float32, (s["obs_dim"],)),
-        "reward": embodied.Space(np.float32),
-        "is_first": embodied.Space(bool),
-        "is_last": embodied.Space(bool),
-        "is_terminal": embodied.Space(bool),
-    }
-    act_space = {"action": embodied.Space(np.float32, (s["action_dim"],), -1, 1)}
+    obs_space, act_space = spaces(embodied, s)
     wm = agent.WorldModel(obs_space, act_space, config, name="wm")
     b, t = s["batch"], s["seq_len"]
     rng = np.random.default_rng(21)
