@@ -26,7 +26,7 @@ use crate::model::optim::{clip_global_norm, ema_update};
 use crate::model::world_model::{ObserveNoise, SequenceBatch, WorldModel};
 use crate::replay::Batch;
 use crate::strategy::Strategy;
-use behavior::{BehaviorNets, behavior_update_with};
+use behavior::{BehaviorNets, behavior_update, behavior_update_with};
 use imagine::ImaginationNoise;
 use nets::{Actor, ActorInput, Critic};
 
@@ -387,16 +387,6 @@ impl Agent {
         let world_model = world_model_optimizer.step(config.model_lr, self.nets.world_model.clone(), wm_grads);
 
         let (imagination, first_continue) = self.imagination(&world_model, &posts, &data, batch, noise.roll);
-        let imagination_noise = noise.imagination.unwrap_or_else(|| {
-            ImaginationNoise::draw(
-                &world_model,
-                config.horizon,
-                config.horizon + imagination.delay(),
-                imagination.batch(),
-                self.shape.action_dim,
-                &self.device,
-            )
-        });
         let nets = BehaviorNets {
             world_model: &world_model,
             actor: &self.nets.actor,
@@ -404,15 +394,11 @@ impl Agent {
             slow_critic: &self.nets.slow_critic,
         };
         let mut return_scale = self.return_scale;
-        let behavior = behavior_update_with(
-            config,
-            nets,
-            imagination,
-            first_continue,
-            &mut return_scale,
-            self.update_parts,
-            imagination_noise,
-        );
+        let (scale, parts) = (&mut return_scale, self.update_parts);
+        let behavior = match noise.imagination {
+            Some(given) => behavior_update_with(config, nets, imagination, first_continue, scale, parts, given),
+            None => behavior_update(config, nets, imagination, first_continue, scale, parts),
+        };
         metrics.actor_loss = check("actor loss", behavior.actor)?;
         metrics.critic_loss = check("critic loss", behavior.critic)?;
         metrics.actor_entropy = check("actor entropy", behavior.entropy)?;

@@ -254,12 +254,7 @@ impl Case {
         let latents: Vec<f32> = rest
             .by_ref()
             .take(steps)
-            .flat_map(|u| {
-                self.time_major(&u.values, stoch, [n, stoch])
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .unwrap()
-            })
+            .flat_map(|u| reorder_rows(&u.values, stoch, b, t))
             .collect();
         assert_eq!(rest.count(), 0, "every latent draw is used");
         // The reference samples an action in every state it reaches (one
@@ -268,12 +263,7 @@ impl Case {
         assert!(normal.len() > horizon);
         let actions: Vec<f32> = normal[..horizon]
             .iter()
-            .flat_map(|z| {
-                self.time_major(&z.values, action_dim, [n, action_dim])
-                    .into_data()
-                    .try_to_vec::<f32>()
-                    .unwrap()
-            })
+            .flat_map(|z| reorder_rows(&z.values, action_dim, b, t))
             .collect();
         let d = &self.device;
         UpdateNoise {
