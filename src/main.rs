@@ -8,8 +8,10 @@ use clap::Parser;
 
 /// mimalloc, configured by `keep_freed_memory`: cheaper than glibc's allocator
 /// for an update's thousands of short-lived tensors (docs/performance.md).
+/// Counted, so that `bench update` can report allocations per update.
 #[global_allocator]
-static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+static ALLOCATOR: delaylab::bench::counters::CountingAllocator<mimalloc::MiMalloc> =
+    delaylab::bench::counters::CountingAllocator(mimalloc::MiMalloc);
 
 fn main() -> std::process::ExitCode {
     delaylab::keep_freed_memory();

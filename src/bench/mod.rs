@@ -3,6 +3,7 @@
 //! costs against the FLOPs it does ([`flops`]) and the machine's own
 //! matrix-product throughput ([`gemm_gflops`]).
 
+pub mod counters;
 pub mod flops;
 
 use std::time::{Duration, Instant};
@@ -249,6 +250,11 @@ pub struct UpdateCost {
     pub flops: Option<flops::UpdateFlops>,
     /// Imagination starts.
     pub starts: usize,
+    /// burn-autodiff tensors created per update (median): its forward
+    /// operations ([`counters`]).
+    pub autodiff_nodes: u64,
+    /// Heap allocations per update (median), when the binary counts them.
+    pub allocations: Option<u64>,
 }
 
 /// The f32 matrix-product throughput of `device` (without autodiff, on all
@@ -340,6 +346,7 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
     let steps = batch * seq_len;
     let mut times = Vec::new();
     let mut wm_times = Vec::new();
+    let (mut nodes, mut allocations) = (Vec::new(), Vec::new());
     for _ in 0..updates.max(1) + 1 {
         let data = Batch {
             batch,
@@ -371,11 +378,14 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         let _ = crate::model::optim::global_norm(&agent.nets.world_model, &grads);
         wm_times.push(start.elapsed().as_secs_f64());
 
-        let start = Instant::now();
+        let (start, counts) = (Instant::now(), counters::Counts::now());
         agent.update(&data).expect("random data gives finite losses");
         // Wait for the work to finish before stopping the clock.
         let _ = agent.nets.critic.clone().into_record();
         times.push(start.elapsed().as_secs_f64());
+        let (n, a) = counters::Counts::since(counts);
+        nodes.push(n);
+        allocations.push(a);
     }
     let first_seconds = times[0];
     let median_after_warmup = |all: &[f64]| {
@@ -410,7 +420,20 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         world_model_seconds: median_after_warmup(&wm_times),
         first_seconds,
         parts: agent.update_parts,
+        autodiff_nodes: median_count(&nodes),
+        allocations: allocations
+            .iter()
+            .copied()
+            .collect::<Option<Vec<u64>>>()
+            .map(|a| median_count(&a)),
     })
+}
+
+/// The median of the counts after the first (warm-up) one.
+fn median_count(all: &[u64]) -> u64 {
+    let mut rest = all.get(1..).unwrap_or(all).to_vec();
+    rest.sort_unstable();
+    rest.get(rest.len() / 2).copied().unwrap_or(0)
 }
 
 /// Median seconds per policy step of `strategy` at constant delay `delay`

@@ -56,7 +56,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             if format == ListFormat::Table {
                 writeln!(
                     out,
-                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12} {:>9} {:>9} {:>9} {:>8}",
+                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11} {:>10} {:>12} {:>9} {:>9} {:>9} {:>8} {:>12} {:>9} {:>9}",
                     "model",
                     "device",
                     "shape",
@@ -69,7 +69,10 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     "GFLOP",
                     "GFLOP/s",
                     "GEMM",
-                    "of GEMM"
+                    "of GEMM",
+                    "beyond GEMM",
+                    "nodes",
+                    "allocs"
                 )?;
             }
             for preset in &presets {
@@ -109,6 +112,8 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                         let gflop = cost.flops.map(|f| f.total() / 1e9);
                         let achieved = gflop.map(|g| g / cost.seconds);
                         let fraction = achieved.map(|a| a / gemm);
+                        // The time the products would not take at the GEMM's rate.
+                        let beyond_gemm = gflop.map(|g| cost.seconds - g / gemm);
                         match format {
                             ListFormat::Table => {
                                 let or_dash = |v: Option<f64>, digits: usize| {
@@ -116,7 +121,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                                 };
                                 writeln!(
                                     out,
-                                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3} {:>9} {:>9} {:>9.1} {:>8}",
+                                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3} {:>9} {:>9} {:>9.1} {:>8} {:>12} {:>9} {:>9}",
                                     label,
                                     cost.device,
                                     format!("{batch}x{seq_len}+{}", strategy.imagined_steps(horizon, delay)),
@@ -130,6 +135,9 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                                     or_dash(achieved, 1),
                                     gemm,
                                     fraction.map_or_else(|| "-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
+                                    or_dash(beyond_gemm, 3),
+                                    cost.autodiff_nodes,
+                                    cost.allocations.map_or_else(|| "-".to_string(), |a| a.to_string()),
                                 )?;
                             }
                             ListFormat::Json => {
@@ -156,6 +164,9 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                                     "gemm_size": gemm_size,
                                     "gemm_gflops_per_second": gemm,
                                     "gemm_fraction": fraction,
+                                    "seconds_beyond_gemm": beyond_gemm,
+                                    "autodiff_nodes_per_update": cost.autodiff_nodes,
+                                    "allocations_per_update": cost.allocations,
                                 });
                                 writeln!(out, "{line}")?;
                             }

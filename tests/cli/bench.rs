@@ -88,6 +88,9 @@ fn bench_update_reports_flops_against_the_gemm_limit_as_json_lines() {
         "gflops_per_second",
         "gemm_gflops_per_second",
         "gemm_fraction",
+        "seconds_beyond_gemm",
+        "autodiff_nodes_per_update",
+        "allocations_per_update",
     ] {
         assert!(!line[key].is_null(), "{key} missing: {out}");
     }
@@ -108,6 +111,13 @@ fn bench_update_reports_flops_against_the_gemm_limit_as_json_lines() {
     let fraction = line["gemm_fraction"].as_f64().unwrap();
     let gemm = line["gemm_gflops_per_second"].as_f64().unwrap();
     assert!(gemm > 0.0 && (fraction - achieved / gemm).abs() <= 1e-9, "{out}");
+    let beyond = line["seconds_beyond_gemm"].as_f64().unwrap();
+    assert!((beyond - (seconds - gflop / gemm)).abs() <= 1e-9, "{out}");
+    // An update is hundreds of operations, each at least one allocation (the
+    // binary counts them; a library user's allocator is not counted).
+    let nodes = line["autodiff_nodes_per_update"].as_u64().unwrap();
+    let allocations = line["allocations_per_update"].as_u64().unwrap();
+    assert!(nodes > 100 && allocations > nodes, "{out}");
     let err = stderr_of_failure(&["bench", "update", "--gemm-size", "3"]);
     assert!(err.contains("--gemm-size"), "{err}");
 }
