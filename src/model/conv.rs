@@ -4,7 +4,7 @@
 //! and SiLU; the decoder mirrors it with transposed convolutions. Pixels
 //! come in as bytes (0 to 255) and are read as x / 255 - 0.5.
 
-use crate::model::activation::silu;
+use crate::model::norm::norm_silu;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{LayerNorm, Linear, PaddingConfig2d};
@@ -40,7 +40,7 @@ fn kernel(shape: [usize; 4], fan_in: usize, fan_out: usize, rng: &mut TaskRng, d
 
 /// LayerNorm over the channel axis of [N, C, H, W], then SiLU.
 fn norm_act(norm: &LayerNorm, x: Tensor<4>) -> Tensor<4> {
-    silu(norm.forward(x.permute([0, 2, 3, 1])).permute([0, 3, 1, 2]))
+    norm_silu(x.permute([0, 2, 3, 1]), norm).permute([0, 3, 1, 2])
 }
 
 /// Pictures [N, H * W * C] (bytes as numbers) to embeddings [N, E].

@@ -137,21 +137,9 @@ pub fn straight_through_sample(probs: Tensor<2>) -> Tensor<2> {
 /// [0, 1): the class drawn is the first whose cumulative probability
 /// exceeds u (the inverse of the distribution function).
 pub fn straight_through_sample_with(probs: Tensor<2>, uniform: Tensor<2>) -> Tensor<2> {
-    let [n, classes] = probs.dims();
-    let index = probs
-        .clone()
-        .detach()
-        .cumsum(1)
-        .lower_equal(uniform.expand([n, classes]))
-        .int()
-        .sum_dim(1)
-        // The last cumulative probability can round below u.
-        .clamp_max(classes as i64 - 1)
-        .reshape([n]);
-    let one_hot = index.one_hot::<2>(classes).float();
-    // (p - sg(p)) is exactly zero, so the value stays exactly one-hot;
-    // (one_hot + p) - sg(p) would not, after rounding.
-    one_hot + (probs.clone() - probs.detach())
+    // One operation (`latent_ops`): the value is exactly one-hot, the
+    // gradient that of the probabilities.
+    super::latent_ops::straight_through_sample(probs, uniform)
 }
 
 /// KL(p || q) of categoricals given as probabilities [.., classes] (last

@@ -3,7 +3,7 @@
 //! and the reference initialisation (truncated normal in [-2, 2] with
 //! fan-average scaling; output layers may start at zero).
 
-use crate::model::activation::silu;
+use crate::model::norm::{NORM_EPSILON, norm_silu};
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -62,7 +62,7 @@ pub fn linear(fan_in: usize, fan_out: usize, bias: bool, outscale: f64, rng: &mu
 
 /// DreamerV3's LayerNorm: eps 1e-3, learned scale and shift.
 pub fn layer_norm(size: usize, device: &Device) -> LayerNorm {
-    LayerNormConfig::new(size).with_epsilon(1e-3).init(device)
+    LayerNormConfig::new(size).with_epsilon(NORM_EPSILON).init(device)
 }
 
 /// Linear (no bias) -> LayerNorm -> SiLU.
@@ -81,7 +81,7 @@ impl DenseLayer {
     }
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        silu(self.norm.forward(self.linear.forward(x)))
+        norm_silu(self.linear.forward(x), &self.norm)
     }
 }
 

@@ -3,7 +3,8 @@
 //! straight-through samples), a learned initial state, the prior
 //! (`img_step`) and the posterior (`obs_step`).
 
-use crate::model::activation::{sigmoid, tanh};
+use crate::model::latent_ops::clip_action;
+use crate::model::norm::norm_gru;
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
@@ -102,17 +103,8 @@ impl NormGru {
     }
 
     pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
-        let parts = self
-            .norm
-            .forward(self.gates.forward(Tensor::cat(vec![x, h.clone()], 1)));
-        let [reset, candidate, update]: [Tensor<2>; 3] = parts
-            .chunk(3, 1)
-            .try_into()
-            .expect("the gates split into three equal parts");
-        let reset = sigmoid(reset);
-        let candidate = tanh(reset * candidate);
-        let update = sigmoid(update.sub_scalar(1.0));
-        update.clone() * candidate + update.neg().add_scalar(1.0) * h
+        let gates = self.gates.forward(Tensor::cat(vec![x, h.clone()], 1));
+        norm_gru(gates, &self.norm, h)
     }
 }
 
@@ -277,8 +269,7 @@ impl Rssm {
     /// each component scaled by sg(1 / max(1, |a|)), so that an imagined
     /// action sampled beyond the bounds keeps its gradient.
     fn prior(&self, previous: &LatentState, action: Tensor<2>) -> (Tensor<2>, Tensor<3>) {
-        let scale = action.clone().detach().abs().clamp_min(1.0).recip();
-        let action = action * scale;
+        let action = clip_action(action);
         let x = self
             .img_in
             .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));
@@ -302,22 +293,30 @@ impl Rssm {
         let device = embed.device();
         let draw = || Tensor::random([b, self.stoch], Distribution::Uniform(0.0, 1.0), &device);
         let draws = [draw(), draw()];
-        self.obs_step_with(previous, action, embed, is_first, draws)
+        let starts = Some((is_first, &self.initial(b)));
+        self.obs_step_with(previous, action, embed, starts, draws)
     }
 
     /// [`Rssm::obs_step`] with given uniform draws [B, stoch] for the
-    /// prior's and the posterior's z.
+    /// prior's and the posterior's z, and the rows that start an episode
+    /// given as `Some((is_first, initial))` with `initial` =
+    /// `self.initial(B)` (computed once for a whole sequence), or `None`
+    /// when no row does (the same result, without the blend).
     pub fn obs_step_with(
         &self,
         previous: &LatentState,
         action: Tensor<2>,
         embed: Tensor<2>,
-        is_first: &Tensor<2>,
+        starts: Option<(&Tensor<2>, &LatentState)>,
         [prior_draws, post_draws]: [Tensor<2>; 2],
     ) -> (LatentState, LatentState) {
-        let b = previous.batch();
-        let previous = previous.clone().blend(&self.initial(b), is_first);
-        let action = action * is_first.clone().neg().add_scalar(1.0);
+        let (previous, action) = match starts {
+            Some((is_first, initial)) => (
+                previous.clone().blend(initial, is_first),
+                action * is_first.clone().neg().add_scalar(1.0),
+            ),
+            None => (previous.clone(), action),
+        };
         let prior = self.img_step_with(&previous, action, prior_draws);
         let x = self.obs_out.forward(Tensor::cat(vec![prior.deter.clone(), embed], 1));
         let probs = self.probs(self.post_logits.forward(x));

@@ -243,6 +243,14 @@ dispatch! {
     }
 }
 
+mod latent;
+mod norm;
+pub use latent::{action_scale, one_hot_sample_rows};
+pub use norm::{
+    norm_gru_backward_rows, norm_gru_rows, norm_gru_train_rows, norm_silu_backward_rows, norm_silu_rows,
+    norm_silu_train_rows,
+};
+
 #[cfg(test)]
 mod tests {
     use super::*;

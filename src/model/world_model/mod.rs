@@ -285,7 +285,18 @@ impl WorldModel {
         let [b, t, _] = batch.obs.dims();
         let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
         let embed = embed.reshape([b, t, self.embed_size]);
-        let mut state = start.unwrap_or_else(|| self.rssm.initial(b));
+        let initial = self.rssm.initial(b);
+        let mut state = start.unwrap_or_else(|| initial.clone());
+        // Which steps start an episode in some row: the others skip the
+        // blend with the initial state (it would change nothing).
+        let firsts: Vec<f32> = batch
+            .is_first
+            .clone()
+            .into_data()
+            .convert::<f32>()
+            .try_to_vec::<f32>()
+            .unwrap_or_default();
+        let starts_at = |step: usize| (0..b).any(|row| firsts.get(row * t + step).is_none_or(|&f| f != 0.0));
         let (mut posts, mut priors) = (Vec::with_capacity(t), Vec::with_capacity(t));
         for step in 0..t {
             let previous_action = if step == 0 {
@@ -302,9 +313,10 @@ impl WorldModel {
                 .slice([0..b, step..step + 1])
                 .reshape([b, self.embed_size]);
             let first = batch.is_first.clone().slice([0..b, step..step + 1]);
+            let starts = starts_at(step).then_some((&first, &initial));
             let (post, prior) = self
                 .rssm
-                .obs_step_with(&state, previous_action, e, &first, noise.step(step));
+                .obs_step_with(&state, previous_action, e, starts, noise.step(step));
             state = post.clone();
             posts.push(post);
             priors.push(prior);
