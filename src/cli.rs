@@ -167,7 +167,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "I")]
     pub run_index: Option<usize>,
     /// Where the networks compute: flex (default), ndarray, cuda or wgpu
-    /// (the last two need a build with the feature of that name).
+    /// (the other three need a build with the feature of that name).
     #[arg(long, default_value = "flex")]
     pub device: String,
     /// Do not save the replay buffer with checkpoints: they get smaller, and
@@ -281,7 +281,8 @@ pub enum BenchCommand {
     Update {
         #[arg(long, value_delimiter = ',', default_values_t = [String::from("tiny"), String::from("small")])]
         presets: Vec<String>,
-        #[arg(long, value_delimiter = ',', default_values_t = [String::from("flex"), String::from("ndarray")])]
+        /// Devices to time (default: flex, and ndarray when built with that feature).
+        #[arg(long, value_delimiter = ',', default_values_t = cpu_devices())]
         devices: Vec<String>,
         #[arg(long, default_value_t = 16)]
         batch: usize,
@@ -419,4 +420,13 @@ fn parse_param(text: &str) -> Result<(String, f64), String> {
         return Err(format!("`{text}`: the value must be finite"));
     }
     Ok((name.trim().to_string(), value))
+}
+
+/// The CPU devices this build has: flex, and ndarray with its feature.
+fn cpu_devices() -> Vec<String> {
+    let mut devices = vec![String::from("flex")];
+    if cfg!(feature = "ndarray") {
+        devices.push(String::from("ndarray"));
+    }
+    devices
 }

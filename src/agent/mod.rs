@@ -225,12 +225,12 @@ impl UpdateMetrics {
 /// outside the matrix products. A GPU backend runs one part.
 pub fn update_parts(device: &Device) -> usize {
     let device = device.clone().inner();
+    #[cfg(feature = "ndarray")]
     #[allow(deprecated)] // the ndarray backend is deprecated upstream but offered
-    if device == Device::flex() || device == Device::ndarray() {
-        rayon::current_num_threads()
-    } else {
-        1
-    }
+    let cpu = device == Device::flex() || device == Device::ndarray();
+    #[cfg(not(feature = "ndarray"))]
+    let cpu = device == Device::flex();
+    if cpu { rayon::current_num_threads() } else { 1 }
 }
 
 /// Random draws for one update, for tests that feed another

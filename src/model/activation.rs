@@ -14,13 +14,15 @@
 // burn marks its ndarray backend deprecated; delaylab keeps `--device ndarray`.
 #![allow(deprecated)]
 
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::ops::{ActivationOps, FloatTensorOps};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, Flex, NdArray, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Tensor};
 use burn_flex::{FlexTensor, Layout};
 use delaylab_kernels as kernels;
@@ -56,7 +58,7 @@ pub fn log_softmax<const D: usize>(x: Tensor<D>) -> Tensor<D> {
 /// kernels, autodiff wraps them with a backward pass that keeps the sigmoid.
 #[backend_extension(
     Flex,
-    NdArray,
+    NdArray: cfg(feature = "ndarray"),
     Cube: cfg(any(feature = "cuda", feature = "wgpu")),
     Autodiff,
 )]
@@ -153,6 +155,7 @@ mod burn_ops {
     }
 }
 
+#[cfg(feature = "ndarray")]
 impl FusedActivations for NdArray {}
 
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
@@ -412,6 +415,7 @@ mod tests {
         agrees_with_burn(Device::flex().autodiff());
     }
 
+    #[cfg(feature = "ndarray")]
     #[test]
     #[allow(deprecated)]
     fn fused_activations_match_burn_on_ndarray_with_autodiff() {

@@ -6,15 +6,15 @@ use std::str::FromStr;
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-/// The backends delaylab can run on. GPU backends exist when the crate is
-/// built with the matching cargo feature (`cuda`, `wgpu`).
+/// The backends delaylab can run on. All but flex exist when the crate is
+/// built with the matching cargo feature (`ndarray`, `cuda`, `wgpu`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum DeviceKind {
     /// burn's flex CPU backend: the default, the faster on CPUs here.
     #[default]
     Flex,
-    /// burn's ndarray CPU backend.
+    /// burn's ndarray CPU backend (feature `ndarray`).
     Ndarray,
     /// NVIDIA GPUs (feature `cuda`).
     Cuda,
@@ -44,8 +44,11 @@ impl DeviceKind {
     pub fn device(self) -> Result<Device, DeviceError> {
         match self {
             DeviceKind::Flex => Ok(Device::flex()),
+            #[cfg(feature = "ndarray")]
             #[allow(deprecated)]
             DeviceKind::Ndarray => Ok(Device::ndarray()),
+            #[cfg(not(feature = "ndarray"))]
+            DeviceKind::Ndarray => Err(DeviceError::NotBuilt("ndarray")),
             #[cfg(feature = "cuda")]
             DeviceKind::Cuda => Ok(Device::cuda(0)),
             #[cfg(not(feature = "cuda"))]
@@ -92,7 +95,7 @@ mod tests {
     #[test]
     fn cpu_devices_exist_and_gpu_ones_say_how_to_get_them() {
         assert!(DeviceKind::Flex.training_device().is_ok());
-        assert!(DeviceKind::Ndarray.device().is_ok());
+        assert_eq!(DeviceKind::Ndarray.device().is_ok(), cfg!(feature = "ndarray"));
         assert_eq!("ndarray".parse::<DeviceKind>().unwrap(), DeviceKind::Ndarray);
         assert!(
             "tpu"

@@ -12,12 +12,14 @@
 
 #![allow(deprecated)]
 
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, Flex, NdArray, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Slice, Tensor};
 use burn_flex::{FlexTensor, Layout};
 use delaylab_kernels as kernels;
@@ -43,7 +45,7 @@ pub fn clip_action(a: Tensor<2>) -> Tensor<2> {
 /// The operations behind this module's functions; see the module's text.
 #[backend_extension(
     Flex,
-    NdArray,
+    NdArray: cfg(feature = "ndarray"),
     Cube: cfg(any(feature = "cuda", feature = "wgpu")),
     Autodiff,
 )]
@@ -90,6 +92,7 @@ mod composed {
     }
 }
 
+#[cfg(feature = "ndarray")]
 impl LatentOps for NdArray {}
 
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
@@ -230,6 +233,7 @@ mod tests {
         agrees(Device::flex().autodiff());
     }
 
+    #[cfg(feature = "ndarray")]
     #[test]
     fn the_fused_sample_and_clip_equal_the_composed_ones_on_ndarray() {
         agrees(Device::ndarray().autodiff());

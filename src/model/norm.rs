@@ -17,12 +17,14 @@
 
 #![allow(deprecated)]
 
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, Flex, NdArray, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::LayerNorm;
 use burn::tensor::{DType, Tensor};
 use burn_flex::{FlexTensor, Layout};
@@ -74,7 +76,7 @@ fn scale_and_shift(norm: &LayerNorm) -> (Tensor<1>, Tensor<1>) {
 /// `*_backward` operation.
 #[backend_extension(
     Flex,
-    NdArray,
+    NdArray: cfg(feature = "ndarray"),
     Cube: cfg(any(feature = "cuda", feature = "wgpu")),
     Autodiff,
 )]
@@ -170,6 +172,7 @@ pub trait FusedNorms: Backend {
 /// dtypes other than f32.
 mod composed;
 
+#[cfg(feature = "ndarray")]
 impl FusedNorms for NdArray {}
 
 #[cfg(any(feature = "cuda", feature = "wgpu"))]

@@ -1,5 +1,7 @@
-//! The report's line charts as PNG images (plotters' bitmap backend), with
-//! the same layout and colours as the SVG ones. Text is drawn with the
+//! The report's line charts as PNG images (plotters' bitmap backend drawing
+//! into memory, encoded with the `png` crate the pixel observations use, so
+//! that plotters' own encoder and the `image` crate stay out of the build),
+//! with the same layout and colours as the SVG ones. Text is drawn with the
 //! bundled DejaVu Sans, so the images do not depend on system fonts.
 
 use std::path::Path;
@@ -48,47 +50,58 @@ pub fn line_chart_png(
         message: e.to_string(),
     };
     let ((x0, x1), (y0, y1)) = chart_ranges(series);
-    let root = BitMapBackend::new(path, (720, 440)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| fail(&e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FAMILY, 18))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| fail(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc(x_label)
-        .y_desc(y_label)
-        .label_style((FAMILY, 12))
-        .light_line_style(WHITE)
-        .x_labels(5)
-        .y_labels(5)
-        .draw()
-        .map_err(|e| fail(&e))?;
-    for (i, s) in series.iter().enumerate() {
-        let c = colour(COLOURS[i % COLOURS.len()]);
-        chart
-            .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
-            .map_err(|e| fail(&e))?
-            .label(s.label.clone())
-            .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
-        chart
-            .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))
+    let mut pixels = vec![0u8; WIDTH as usize * HEIGHT as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (WIDTH, HEIGHT)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| fail(&e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FAMILY, 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(64)
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| fail(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc(x_label)
+            .y_desc(y_label)
+            .label_style((FAMILY, 12))
+            .light_line_style(WHITE)
+            .x_labels(5)
+            .y_labels(5)
+            .draw()
+            .map_err(|e| fail(&e))?;
+        for (i, s) in series.iter().enumerate() {
+            let c = colour(COLOURS[i % COLOURS.len()]);
+            chart
+                .draw_series(LineSeries::new(s.points.iter().copied(), c.stroke_width(2)))
+                .map_err(|e| fail(&e))?
+                .label(s.label.clone())
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 12, y + 5)], c.filled()));
+            chart
+                .draw_series(s.points.iter().map(|&p| Circle::new(p, 3, c.filled())))
+                .map_err(|e| fail(&e))?;
+        }
+        chart
+            .configure_series_labels()
+            .label_font((FAMILY, 12))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|e| fail(&e))?;
+        root.present().map_err(|e| fail(&e))?;
     }
-    chart
-        .configure_series_labels()
-        .label_font((FAMILY, 12))
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperLeft)
-        .draw()
-        .map_err(|e| fail(&e))?;
-    root.present().map_err(|e| fail(&e))?;
-    Ok(())
+    let shape = crate::env::FrameShape {
+        height: HEIGHT as usize,
+        width: WIDTH as usize,
+    };
+    crate::env::pixels::write_png(path, &pixels, shape).map_err(|e| fail(&e))
 }
+
+/// The chart's size in pixels.
+const WIDTH: u32 = 720;
+const HEIGHT: u32 = 440;
 
 #[cfg(test)]
 mod tests {

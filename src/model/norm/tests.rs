@@ -84,6 +84,7 @@ fn norm_silu_matches_burn_on_flex_with_autodiff() {
     norm_silu_agrees_with_burn(Device::flex().autodiff());
 }
 
+#[cfg(feature = "ndarray")]
 #[test]
 fn norm_silu_matches_burn_on_ndarray_with_autodiff() {
     norm_silu_agrees_with_burn(Device::ndarray().autodiff());
@@ -94,6 +95,7 @@ fn norm_gru_matches_burn_on_flex_with_autodiff() {
     norm_gru_agrees_with_burn(Device::flex().autodiff());
 }
 
+#[cfg(feature = "ndarray")]
 #[test]
 fn norm_gru_matches_burn_on_ndarray_with_autodiff() {
     norm_gru_agrees_with_burn(Device::ndarray().autodiff());
