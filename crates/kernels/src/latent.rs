@@ -19,7 +19,11 @@ pub fn one_hot_sample_rows(probs: &[f32], uniform: &[f32], out: &mut [f32], row:
             }
         }
         for (k, (o, &pk)) in o.iter_mut().zip(p).enumerate() {
-            *o = f32::from(u8::from(k == index)) + (pk - pk);
+            // `pk - pk` is 0, or NaN for a NaN probability (on purpose).
+            #[allow(clippy::eq_op)]
+            {
+                *o = f32::from(u8::from(k == index)) + (pk - pk);
+            }
         }
     }
 }

@@ -1,5 +1,7 @@
-//! Vectorised element-wise math on f32 slices for delaylab's fused
-//! activations (`delaylab::model::activation`).
+//! Vectorised math on f32 slices for delaylab's fused operations: the
+//! activations (`delaylab::model::activation`), LayerNorm with SiLU or the
+//! GRU's gates (`norm`, for `delaylab::model::norm`) and the latents'
+//! samples (`latent`, for `delaylab::model::latent_ops`).
 //!
 //! Each loop body is plain arithmetic on one element, which the compiler
 //! vectorises; `dispatch!` compiles it once per instruction set (AVX-512,
@@ -7,6 +9,10 @@
 //! its own so that debug builds (the tests) optimise it like the other
 //! dependencies: unoptimised, these loops made a debug training step several
 //! times slower than burn's scalar code.
+
+// A kernel takes each of its inputs and outputs as a slice of its own.
+#![allow(clippy::too_many_arguments)]
+
 /// `exp(x)` within a few ulp where the result is a normal float up to
 /// 2^127; 0 below (no subnormals), infinity above (x > 88.376, where
 /// `f32::MAX` would allow up to 88.72: the activations never care).
