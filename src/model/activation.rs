@@ -48,6 +48,15 @@ pub fn softmax<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(<Dispatch as FusedActivations>::fused_softmax(x.into_dispatch()))
 }
 
+/// `(1 - mix) softmax(x) + mix / classes` over the last dimension (the
+/// latents' unimix), as one operation.
+pub fn unimix_softmax<const D: usize>(x: Tensor<D>, mix: f64) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as FusedActivations>::fused_unimix_softmax(
+        x.into_dispatch(),
+        mix,
+    ))
+}
+
 /// The log-softmax over the last dimension.
 pub fn log_softmax<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(<Dispatch as FusedActivations>::fused_log_softmax(x.into_dispatch()))
@@ -104,6 +113,11 @@ pub trait FusedActivations: Backend {
         burn_ops::log_softmax::<Self>(x)
     }
 
+    /// The unimix of softmax probabilities: `(1 - mix) s + mix / classes`.
+    fn fused_unimix_softmax(x: FloatTensor<Self>, mix: f64) -> FloatTensor<Self> {
+        burn_ops::unimix::<Self>(Self::fused_softmax(x), mix)
+    }
+
     /// The gradient of the log-softmax given its output `y`:
     /// `grad - exp(y) sum(grad)`.
     fn log_softmax_backward(y: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
@@ -141,6 +155,13 @@ mod burn_ops {
         let last = s.shape().num_dims() - 1;
         let dot = B::float_sum_dim(B::float_mul(grad.clone(), s.clone()), last);
         B::float_mul(s, B::float_sub(grad, dot))
+    }
+
+    /// `(1 - mix) s + mix / classes` for softmax probabilities `s`, in the
+    /// two scalar operations `unimix_probs` used before.
+    pub fn unimix<B: Backend>(s: FloatTensor<B>, mix: f64) -> FloatTensor<B> {
+        let classes = s.shape()[s.shape().num_dims() - 1] as f64;
+        B::float_add_scalar(B::float_mul_scalar(s, (1.0 - mix).into()), (mix / classes).into())
     }
 
     pub fn log_softmax<B: Backend>(x: FloatTensor<B>) -> FloatTensor<B> {
@@ -326,6 +347,32 @@ impl<B: Backend + FusedActivations, C: CheckpointStrategy> FusedActivations for 
     fn fused_log_softmax(x: FloatTensor<Self>) -> FloatTensor<Self> {
         keeping_output::<B, C>(x, B::fused_log_softmax, B::log_softmax_backward)
     }
+
+    fn fused_unimix_softmax(x: FloatTensor<Self>, mix: f64) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct UnimixBackward;
+
+        impl<B: Backend + FusedActivations> Backward<B, 1> for UnimixBackward {
+            /// The softmax before the mix, and the mix.
+            type State = (FloatTensor<B>, f64);
+
+            fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let (s, mix) = ops.state;
+                unary::<B, _>(ops.parents, ops.node, grads, |grad| {
+                    B::softmax_backward(s, B::float_mul_scalar(grad, (1.0 - mix).into()))
+                });
+            }
+        }
+
+        let (x, node) = x.into_parts();
+        match UnimixBackward.prepare::<C>([node]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let s = B::fused_softmax(x);
+                prep.finish((s.clone(), mix), burn_ops::unimix::<B>(s, mix))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_unimix_softmax(x, mix)),
+        }
+    }
 }
 
 /// An input gradient computed from an operation's output and its output
@@ -391,6 +438,15 @@ mod tests {
             ("log_softmax", log_softmax::<2>, |x: Tensor<2>| {
                 burn::tensor::activation::log_softmax(x, 1)
             }),
+            (
+                "unimix_softmax",
+                |x: Tensor<2>| unimix_softmax(x, 0.01),
+                |x: Tensor<2>| {
+                    burn::tensor::activation::softmax(x, 1)
+                        .mul_scalar(0.99)
+                        .add_scalar(0.01 / 40.0)
+                },
+            ),
         ] {
             let weights = inputs(&device).cos();
             let x = inputs(&device).require_grad();

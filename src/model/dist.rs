@@ -120,8 +120,8 @@ impl TwoHot {
 /// Mixes softmax probabilities with a uniform distribution:
 /// (1 - mix) softmax(logits) + mix / classes, over the last dimension.
 pub fn unimix_probs<const D: usize>(logits: Tensor<D>, mix: f64) -> Tensor<D> {
-    let classes = logits.dims()[D - 1] as f64;
-    softmax(logits).mul_scalar(1.0 - mix).add_scalar(mix / classes)
+    // One operation with its own backward pass (`activation`).
+    super::activation::unimix_softmax(logits, mix)
 }
 
 /// A one-hot sample of each categorical (probabilities over the last
