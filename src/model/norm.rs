@@ -19,6 +19,7 @@
 
 #[cfg(feature = "ndarray")]
 use burn::backend::NdArray;
+use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
@@ -371,6 +372,15 @@ impl FusedNorms for Flex {
     }
 }
 
+/// Hands each tracked parent its gradient.
+fn register<B: Backend, const N: usize>(grads: &mut Gradients, parents: [(Option<NodeId>, FloatTensor<B>); N]) {
+    for (node, grad) in parents {
+        if let Some(id) = node {
+            grads.register::<B>(id, grad);
+        }
+    }
+}
+
 impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, C> {
     fn norm_silu(
         x: FloatTensor<Self>,
@@ -386,15 +396,11 @@ impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, 
             type State = [FloatTensor<B>; 5];
 
             fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_x, node_gamma, node_beta] = ops.parents;
+                let [node_x, node_gamma, node_beta] = ops.parents.map(|p| p.map(|node| node.id));
                 let grad = grads.consume::<B>(&ops.node);
                 let [xhat, s, rstd, gamma, beta] = ops.state;
                 let (dx, dgamma, dbeta) = B::norm_silu_backward(xhat, s, rstd, gamma, beta, grad);
-                for (node, grad) in [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta)] {
-                    if let Some(node) = node {
-                        grads.register::<B>(node.id, grad);
-                    }
-                }
+                register::<B, 3>(grads, [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta)]);
             }
         }
 
@@ -428,15 +434,14 @@ impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, 
             type State = [FloatTensor<B>; 6];
 
             fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_x, node_gamma, node_beta, node_h] = ops.parents;
+                let [node_x, node_gamma, node_beta, node_h] = ops.parents.map(|p| p.map(|node| node.id));
                 let grad = grads.consume::<B>(&ops.node);
                 let [xhat, rstd, gates, gamma, beta, h] = ops.state;
                 let (dx, dh, dgamma, dbeta) = B::norm_gru_backward(xhat, rstd, gates, gamma, beta, h, grad);
-                for (node, grad) in [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta), (node_h, dh)] {
-                    if let Some(node) = node {
-                        grads.register::<B>(node.id, grad);
-                    }
-                }
+                register::<B, 4>(
+                    grads,
+                    [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta), (node_h, dh)],
+                );
             }
         }
 
