@@ -254,7 +254,11 @@ impl FusedActivations for Flex {
 
 /// `kernel` over an f32 tensor (made contiguous), or `otherwise` for
 /// other dtypes.
-fn map_f32(x: FlexTensor, kernel: fn(&[f32], &mut [f32]), otherwise: fn(FlexTensor) -> FlexTensor) -> FlexTensor {
+pub(super) fn map_f32(
+    x: FlexTensor,
+    kernel: fn(&[f32], &mut [f32]),
+    otherwise: fn(FlexTensor) -> FlexTensor,
+) -> FlexTensor {
     map_rows(x, |x, out, _| kernel(x, out), otherwise)
 }
 
@@ -299,7 +303,7 @@ fn f32_rows(x: &FlexTensor) -> Option<usize> {
 }
 
 /// A contiguous f32 flex tensor of `like`'s shape holding `values`.
-fn f32_tensor(values: Vec<f32>, like: &FlexTensor) -> FlexTensor {
+pub(super) fn f32_tensor(values: Vec<f32>, like: &FlexTensor) -> FlexTensor {
     FlexTensor::new(
         burn::tensor::Bytes::from_elems(values),
         Layout::contiguous(like.layout().shape().clone()),

@@ -21,8 +21,10 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind, unary};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Slice, Tensor};
-use burn_flex::{FlexTensor, Layout};
+use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
+
+use super::activation::{f32_tensor, map_f32};
 
 /// A one-hot sample of each row of `probs` [N, K] for uniform draws
 /// `uniform` [N, 1] in [0, 1) (the first class whose cumulative probability
@@ -111,23 +113,8 @@ impl LatentOps for Flex {
     }
 
     fn action_scale(a: FlexTensor) -> FlexTensor {
-        if a.dtype() != DType::F32 {
-            return composed::action_scale::<Flex>(a);
-        }
-        let a = a.to_contiguous();
-        let mut out = vec![0.0f32; a.layout().num_elements()];
-        kernels::action_scale(a.storage(), &mut out);
-        f32_tensor(out, &a)
+        map_f32(a, kernels::action_scale, composed::action_scale::<Flex>)
     }
-}
-
-/// A contiguous f32 flex tensor of `like`'s shape holding `values`.
-fn f32_tensor(values: Vec<f32>, like: &FlexTensor) -> FlexTensor {
-    FlexTensor::new(
-        burn::tensor::Bytes::from_elems(values),
-        Layout::contiguous(like.layout().shape().clone()),
-        DType::F32,
-    )
 }
 
 /// The backward step that multiplies the output gradient by a saved
