@@ -55,9 +55,10 @@ pub enum CliCommand {
         #[arg(long, default_value = "flex")]
         device: String,
     },
-    /// Gather finished runs into the paper's tables (raw and normalised) and
-    /// figures (learning curves, return against delay, return against the
-    /// masked fraction), as Markdown, CSV and SVG.
+    /// Gather finished runs into the paper's tables (raw, normalised, and
+    /// Welch's tests against Extended) and figures (learning curves per
+    /// delay, return against delay as grouped bars, return against the
+    /// masked fraction), as Markdown, CSV, SVG and PNG.
     Report {
         /// Run directories, or folders holding them (searched recursively).
         #[arg(required = true)]

@@ -5,7 +5,6 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use delaylab::delay::Observability;
 use delaylab::episode::{mean_std, random_returns};
 use delaylab::report;
 
@@ -59,47 +58,18 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     let mut figures = Vec::new();
     for (task, _) in &tasks {
         let slug = task.replace(['/', ' '], "-");
+        let drawn = [
+            report::figure::curves(&runs, task, &slug),
+            report::figure::delay_bars(&runs, task, &slug),
+            report::figure::masking(&runs, task, &slug),
+        ];
         // Each figure as SVG and as PNG; the Markdown shows the PNG.
-        let mut write_chart = |name: &str, title: String, x: &str, y: &str, series: &[report::Series]| {
-            let svg = out_dir.join(format!("{name}.svg"));
-            std::fs::write(&svg, report::line_chart(&title, x, y, series))
+        for figure in drawn.into_iter().flatten() {
+            let svg = out_dir.join(format!("{}.svg", figure.name));
+            std::fs::write(&svg, report::draw::svg(&figure)?)
                 .with_context(|| format!("cannot write {}", svg.display()))?;
-            report::png::line_chart_png(&out_dir.join(format!("{name}.png")), &title, x, y, series)?;
-            figures.push(format!("{name}.png"));
-            anyhow::Ok(())
-        };
-        let curves = report::curves(&runs, task);
-        if !curves.is_empty() {
-            write_chart(
-                &format!("curves-{slug}"),
-                format!("{task}: learning curves"),
-                "env steps",
-                "evaluation return",
-                &curves,
-            )?;
-        }
-        let by_delay = report::against(&runs, task, report::constant_delay);
-        if by_delay.iter().any(|s| s.points.len() > 1) {
-            write_chart(
-                &format!("delay-{slug}"),
-                format!("{task}: return against delay"),
-                "delay (steps)",
-                "final return",
-                &by_delay,
-            )?;
-        }
-        let by_rho = report::against(&runs, task, report::masked_fraction);
-        if runs
-            .iter()
-            .any(|r| r.meta.task == *task && matches!(r.meta.observability, Observability::VelocityMask { .. }))
-        {
-            write_chart(
-                &format!("masking-{slug}"),
-                format!("{task}: return against masked fraction"),
-                "rho",
-                "final return",
-                &by_rho,
-            )?;
+            report::draw::png(&out_dir.join(format!("{}.png", figure.name)), &figure)?;
+            figures.push(format!("{}.png", figure.name));
         }
     }
     if !figures.is_empty() {

@@ -106,7 +106,8 @@ fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> an
             e.mean_return, e.std_return, e.episodes
         )?;
     }
-    writeln!(out, "\ncheckpoint: {}", summary.checkpoint.display())?;
+    writeln!(out, "\ntime: {}", summary.time)?;
+    writeln!(out, "checkpoint: {}", summary.checkpoint.display())?;
     if summary.outcome == Outcome::Stopped {
         writeln!(
             out,

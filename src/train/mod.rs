@@ -25,6 +25,9 @@ pub mod lock;
 pub mod metrics;
 mod steps;
 pub mod tensorboard;
+pub mod time;
+
+pub use time::TimeSplit;
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -192,6 +195,8 @@ pub struct TrainSummary {
     pub env_steps: u64,
     pub updates: u64,
     pub wall_seconds: f64,
+    /// Where this session's time went.
+    pub time: TimeSplit,
     pub last_eval: Option<EvalRecord>,
     pub checkpoint: PathBuf,
 }
@@ -212,6 +217,8 @@ pub struct Trainer {
     prefill_until: u64,
     /// Updates owed but not yet made (fractional).
     update_credit: f64,
+    /// Where this session's time went.
+    time: TimeSplit,
     episode_returns: Vec<f64>,
     finished_returns: Vec<f64>,
     sums: MetricSums,
@@ -437,6 +444,7 @@ impl Trainer {
             prefill_rng,
             prefill_until,
             update_credit: 0.0,
+            time: TimeSplit::default(),
             sums: MetricSums::new(learner.metric_names()),
             log,
             options,
@@ -501,8 +509,11 @@ impl Trainer {
                 return Ok(self.summary(Outcome::Stopped));
             }
             let prefilling = self.meta.env_steps < self.prefill_until.max(self.meta.train.prefill);
+            let clock = Instant::now();
             self.collect(prefilling)?;
+            self.time.acting += clock.elapsed().as_secs_f64();
             if !prefilling {
+                let clock = Instant::now();
                 self.update_credit += updates_per_step * self.envs.len() as f64;
                 // A stop is honoured between updates too: at a high train
                 // ratio one agent step's updates can take minutes.
@@ -510,6 +521,7 @@ impl Trainer {
                     self.update_once()?;
                     self.update_credit -= 1.0;
                 }
+                self.time.updating += clock.elapsed().as_secs_f64();
             }
             let steps = self.meta.env_steps;
             let last = steps >= total;
@@ -517,7 +529,9 @@ impl Trainer {
             let due = self.meta.eval.every > 0 && steps >= next_eval;
             if (due || last) && self.meta.eval.episodes > 0 {
                 next_eval = next_multiple(steps, self.meta.eval.every);
+                let clock = Instant::now();
                 evaluated = Some(self.evaluate(observer)?);
+                self.time.evaluating += clock.elapsed().as_secs_f64();
             }
             if steps >= next_log || evaluated.is_some() || last {
                 next_log = next_multiple(steps, every_log);
@@ -525,7 +539,9 @@ impl Trainer {
             }
             if self.meta.train.checkpoint_every > 0 && steps >= next_checkpoint && steps < total {
                 next_checkpoint = next_multiple(steps, self.meta.train.checkpoint_every);
+                let clock = Instant::now();
                 self.save_checkpoint(observer)?;
+                self.time.saving += clock.elapsed().as_secs_f64();
             }
             progress = self.progress();
             progress.prefilling = prefilling;
@@ -542,6 +558,7 @@ impl Trainer {
             env_steps: self.meta.env_steps,
             updates: self.learner.updates(),
             wall_seconds: self.wall_seconds(),
+            time: self.time,
             last_eval: self.meta.evaluations.last().cloned(),
             checkpoint: self.checkpoint_dir(),
         }

@@ -54,6 +54,21 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
         markdown.contains("![curves-toy-pendulum.png](curves-toy-pendulum.png)"),
         "{markdown}"
     );
+    // The paper's shape: a row per strategy, a column per delay; then
+    // Extended's tests (here without Extended: against the first row, with
+    // one seed each, so no test can be made).
+    assert!(markdown.contains("| strategy | d = 0 | d = 2 |"), "{markdown}");
+    assert!(markdown.contains("| Memoryless | "), "{markdown}");
+    assert!(markdown.contains("Welch's two-sided t-test"), "{markdown}");
+    assert!(markdown.contains("| Latent | - | - |"), "{markdown}");
+    // Each strategy in its own colour in the figures.
+    let bars = std::fs::read_to_string(report_dir.join("delay-toy-pendulum.svg")).unwrap();
+    for strategy in ["Memoryless", "Latent"] {
+        assert!(
+            bars.contains(&format!("\n{strategy}\n")),
+            "{strategy} not in the legend"
+        );
+    }
     let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(err.contains("not a directory"), "{err}");
 }
@@ -439,9 +454,28 @@ fn a_report_over_runs_gathered_from_two_machines_is_the_report_over_one() {
         ]);
         let args: Vec<&str> = args.iter().map(String::as_str).collect();
         stdout_of(&args);
-        std::fs::read_to_string(out_dir.join("report.md")).unwrap()
+        // Every file the report wrote, byte for byte (runs.csv names the
+        // run folders, which differ between the two).
+        let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(&out_dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.file_name().unwrap() != "runs.csv")
+            .map(|p| {
+                (
+                    p.file_name().unwrap().to_string_lossy().to_string(),
+                    std::fs::read(&p).unwrap(),
+                )
+            })
+            .collect();
+        files.sort();
+        files
     };
     let one = report(&[&study_dir], "one");
     let two = report(&[&tmp.path().join("a"), &tmp.path().join("b")], "two");
+    let names: Vec<&str> = one.iter().map(|f| f.0.as_str()).collect();
+    assert!(
+        names.contains(&"report.md") && names.iter().any(|n| n.ends_with(".png")),
+        "{names:?}"
+    );
     assert_eq!(one, two);
 }

@@ -26,6 +26,17 @@ fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
     let out = stdout_of(&["train", path, "--quiet"]);
     assert!(out.contains("finished: 300 env steps"), "{out}");
     assert!(out.contains("evaluation return"), "{out}");
+    // Where the time went: the four shares, which add up to about 100 %.
+    let split = out
+        .lines()
+        .find_map(|l| l.strip_prefix("time: "))
+        .unwrap_or_else(|| panic!("{out}"));
+    let shares: Vec<f64> = split
+        .split(", ")
+        .map(|part| part.rsplit(' ').nth(1).unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(shares.len(), 4, "{split}");
+    assert!((shares.iter().sum::<f64>() - 100.0).abs() <= 2.0, "{split}");
     let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
     let run = run_dir.to_str().unwrap();
     // Starting it again is refused with the way out.

@@ -106,3 +106,56 @@ fn wgpu_agrees_with_flex_on_the_world_models_loss_and_gradients() {
     }
     eprintln!("flex {:?}\nwgpu {:?}", results[0], results[1]);
 }
+
+/// Acting on wgpu, for every strategy and baseline, each through its
+/// learner kind as training builds it: a first step, steps whose
+/// observation is d = 3 steps old (pending actions the strategy rolls
+/// through or reads), and a jump of two observations at once (as random
+/// delays bring). Acting samples from the backend's own random numbers, so
+/// the actions cannot be compared with flex's; what is checked is that
+/// every strategy's path runs on the device and gives actions of the right
+/// shape, finite and in [-1, 1].
+#[test]
+fn every_strategy_acts_on_wgpu() {
+    use delaylab::acting::{ActMode, PolicyInput};
+    use delaylab::learner;
+    use delaylab::train::{TrainOptions, Trainer};
+    let Some(wgpu) = wgpu_device() else {
+        eprintln!("skipped: no wgpu adapter could be opened (install mesa-vulkan-drivers for lavapipe)");
+        return;
+    };
+    let (delay, envs) = (3, 2);
+    for strategy in Strategy::ALL {
+        let tmp = tempfile::tempdir().unwrap();
+        let s = super::baseline_scenario(
+            tmp.path(),
+            &format!("{strategy:?}"),
+            &format!("Constant({delay})"),
+            "env_steps: 1000, prefill: 10, envs: 1, batch: 4, seq_len: 4, checkpoint_every: 0",
+        );
+        let trainer = Trainer::new(&s.runs[0], None, "w", TrainOptions::default()).unwrap();
+        let meta = trainer.meta().clone();
+        drop(trainer);
+        let learner = learner::kind_of(&meta).unwrap().create(&meta, &wgpu).unwrap();
+        let mut policy = learner.evaluation_policy(envs);
+        let (obs_dim, action_dim) = (meta.obs_dim, meta.action_dim);
+        let obs_time = |t: usize| if t == 6 { 5 } else { t.saturating_sub(delay) };
+        for t in 0..8 {
+            let k = obs_time(t);
+            let view = PolicyInput {
+                obs: (0..obs_dim).map(|i| 0.1 * i as f32 - 0.2 + 0.01 * t as f32).collect(),
+                obs_time: k,
+                episode_start: t == 0,
+                previous: vec![0.1; action_dim],
+                pending: vec![-0.3; (t - k) * action_dim],
+            };
+            let actions = policy.act(&vec![view; envs], ActMode::Sample);
+            assert_eq!(actions.len(), envs * action_dim, "{strategy:?} at t = {t}");
+            assert!(
+                actions.iter().all(|a| a.is_finite() && (-1.0..=1.0).contains(a)),
+                "{strategy:?} at t = {t}: {actions:?}"
+            );
+        }
+        eprintln!("{strategy:?} ({}): 8 act steps on wgpu", meta.learner);
+    }
+}

@@ -1,0 +1,447 @@
+//! Draws a [`Figure`] with plotters, once for both formats: SVG (plotters'
+//! SVG backend into a string) and PNG (its bitmap backend into memory,
+//! encoded with the `png` crate the pixel observations use, so that
+//! plotters' own encoder and the `image` crate stay out of the build).
+//! Text is measured with the bundled DejaVu Sans, so the layout does not
+//! depend on system fonts. Every style comes from [`super::style`].
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use plotters::style::{FontStyle, register_font};
+
+use super::figure::{Bars, Body, Figure, Panel, Spread, bar_range, line_ranges};
+use super::style::{self, Rgb};
+
+const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+const FAMILY: &str = "sans-serif";
+
+/// Why a figure could not be drawn or written.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct FigureError {
+    pub path: String,
+    pub message: String,
+}
+
+fn register() {
+    static ONCE: Once = Once::new();
+    ONCE.call_once(|| {
+        // The font is bundled and valid; registering it cannot fail.
+        let _ = register_font(FAMILY, FontStyle::Normal, FONT);
+    });
+}
+
+fn rgb(c: Rgb) -> RGBColor {
+    RGBColor(c.0, c.1, c.2)
+}
+
+/// The figure's size in pixels: panels in rows of up to
+/// [`style::MAX_COLUMNS`], or one chart, below the title and legend.
+pub fn size(figure: &Figure) -> (u32, u32) {
+    let head = style::TITLE_HEIGHT + style::LEGEND_HEIGHT;
+    match &figure.body {
+        // One panel is drawn at the size of a single chart.
+        Body::Lines { panels, .. } if panels.len() <= 1 => (style::CHART.0, head + style::CHART.1),
+        Body::Lines { panels, .. } => {
+            let (cols, rows) = grid(panels.len());
+            (style::PANEL.0 * cols as u32, head + style::PANEL.1 * rows as u32)
+        }
+        Body::Bars(_) => (style::CHART.0, head + style::CHART.1),
+    }
+}
+
+fn grid(panels: usize) -> (usize, usize) {
+    let cols = panels.clamp(1, style::MAX_COLUMNS);
+    (cols, panels.max(1).div_ceil(cols))
+}
+
+/// The figure as an SVG document.
+pub fn svg(figure: &Figure) -> Result<String, FigureError> {
+    register();
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, size(figure)).into_drawing_area();
+        draw(&root, figure).map_err(|message| error(&figure.name, "svg", message))?;
+        root.present().map_err(|e| error(&figure.name, "svg", e.to_string()))?;
+    }
+    Ok(text)
+}
+
+/// The figure as a PNG image at `path`.
+pub fn png(path: &Path, figure: &Figure) -> Result<(), FigureError> {
+    register();
+    let fail = |message: String| FigureError {
+        path: path.display().to_string(),
+        message,
+    };
+    let (width, height) = size(figure);
+    let mut pixels = vec![0u8; width as usize * height as usize * 3];
+    {
+        let root = BitMapBackend::with_buffer(&mut pixels, (width, height)).into_drawing_area();
+        draw(&root, figure).map_err(fail)?;
+        root.present().map_err(|e| fail(e.to_string()))?;
+    }
+    let shape = crate::env::FrameShape {
+        height: height as usize,
+        width: width as usize,
+    };
+    crate::env::pixels::write_png(path, &pixels, shape).map_err(|e| fail(e.to_string()))
+}
+
+fn error(name: &str, ext: &str, message: String) -> FigureError {
+    FigureError {
+        path: format!("{name}.{ext}"),
+        message,
+    }
+}
+
+type Drawn = Result<(), String>;
+
+fn text_style(size: u32, h: HPos, v: VPos) -> TextStyle<'static> {
+    TextStyle::from((FAMILY, size).into_font()).pos(Pos::new(h, v))
+}
+
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure) -> Drawn {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    root.fill(&WHITE).map_err(e)?;
+    let (width, _) = root.dim_in_pixel();
+    root.draw_text(
+        &figure.title,
+        &text_style(style::TITLE_SIZE, HPos::Center, VPos::Top),
+        (width as i32 / 2, 8),
+    )
+    .map_err(e)?;
+    legend(root, figure, width)?;
+    let (_, body) = root.split_vertically(style::TITLE_HEIGHT + style::LEGEND_HEIGHT);
+    match &figure.body {
+        Body::Lines { panels, spread } => lines(&body, figure, panels, *spread),
+        Body::Bars(bars) => bar_chart(root, &body, figure, bars),
+    }
+}
+
+/// A row of coloured squares and strategy names, centred under the title.
+fn legend<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure, width: u32) -> Drawn {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let font = TextStyle::from((FAMILY, style::TEXT_SIZE).into_font());
+    let (square, gap, spacing) = (12i32, 5i32, 18i32);
+    let items: Vec<(RGBColor, &str, i32)> = figure
+        .strategies()
+        .into_iter()
+        .map(|s| {
+            let w = root.estimate_text_size(s.title(), &font).map_or(60, |(w, _)| w as i32);
+            (rgb(style::colour(s)), s.title(), w)
+        })
+        .collect();
+    let total: i32 = items.iter().map(|(_, _, w)| square + gap + w + spacing).sum::<i32>() - spacing;
+    let mut x = (width as i32 - total).max(0) / 2;
+    let y = style::TITLE_HEIGHT as i32 + 4;
+    for (colour, name, w) in items {
+        root.draw(&Rectangle::new([(x, y), (x + square, y + square)], colour.filled()))
+            .map_err(e)?;
+        root.draw_text(
+            name,
+            &text_style(style::TEXT_SIZE, HPos::Left, VPos::Center),
+            (x + square + gap, y + square / 2),
+        )
+        .map_err(e)?;
+        x += square + gap + w + spacing;
+    }
+    Ok(())
+}
+
+fn lines<DB: DrawingBackend>(
+    body: &DrawingArea<DB, Shift>,
+    figure: &Figure,
+    panels: &[Panel],
+    spread: Spread,
+) -> Drawn {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let (cols, rows) = grid(panels.len());
+    let areas = body.split_evenly((rows, cols));
+    let ((x0, x1), (y0, y1)) = line_ranges(panels, spread);
+    let (xd, yd) = (style::tick_decimals(x1 - x0), style::tick_decimals(y1 - y0));
+    let (x_format, y_format) = (move |v: &f64| style::tick(*v, xd), move |v: &f64| style::tick(*v, yd));
+    for (area, panel) in areas.iter().zip(panels) {
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, (FAMILY, style::PANEL_TITLE_SIZE))
+            .margin(10)
+            .x_label_area_size(36)
+            .y_label_area_size(56)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(figure.x_label.as_str())
+            .y_desc(figure.y_label.as_str())
+            .label_style((FAMILY, style::TEXT_SIZE))
+            .max_light_lines(0)
+            .bold_line_style(RGBColor(225, 225, 225))
+            .x_labels(style::TICKS)
+            .y_labels(style::TICKS)
+            .x_label_formatter(&x_format)
+            .y_label_formatter(&y_format)
+            .draw()
+            .map_err(e)?;
+        let count = panel.series.len() as f64;
+        for (j, series) in panel.series.iter().enumerate() {
+            let c = rgb(style::colour(series.strategy));
+            // Whiskers at the same x are set a little apart, so that none
+            // hides another.
+            let dodge = match spread {
+                Spread::Band => 0.0,
+                Spread::Whiskers => (j as f64 - (count - 1.0) / 2.0) * (x1 - x0) * 0.006,
+            };
+            let moved: Vec<super::figure::Point> = series
+                .points
+                .iter()
+                .map(|p| super::figure::Point { x: p.x + dodge, ..*p })
+                .collect();
+            let points = &moved;
+            match spread {
+                Spread::Band if points.len() > 1 => {
+                    let mut outline: Vec<(f64, f64)> = points.iter().map(|p| (p.x, p.mean + p.se)).collect();
+                    outline.extend(points.iter().rev().map(|p| (p.x, p.mean - p.se)));
+                    chart
+                        .draw_series(std::iter::once(Polygon::new(
+                            outline,
+                            c.mix(style::BAND_OPACITY).filled(),
+                        )))
+                        .map_err(e)?;
+                }
+                Spread::Band => {}
+                Spread::Whiskers => {
+                    let cap = (x1 - x0) * 0.008;
+                    for p in points.iter().filter(|p| p.se > 0.0) {
+                        let (lo, hi) = (p.mean - p.se, p.mean + p.se);
+                        let whisker = [
+                            vec![(p.x, lo), (p.x, hi)],
+                            vec![(p.x - cap, lo), (p.x + cap, lo)],
+                            vec![(p.x - cap, hi), (p.x + cap, hi)],
+                        ];
+                        chart
+                            .draw_series(
+                                whisker
+                                    .into_iter()
+                                    .map(|path| PathElement::new(path, c.stroke_width(1))),
+                            )
+                            .map_err(e)?;
+                    }
+                }
+            }
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    points.iter().map(|p| (p.x, p.mean)).collect::<Vec<_>>(),
+                    c.stroke_width(2),
+                )))
+                .map_err(e)?;
+            chart
+                .draw_series(points.iter().map(|p| Circle::new((p.x, p.mean), 3, c.filled())))
+                .map_err(e)?;
+        }
+    }
+    Ok(())
+}
+
+/// Grouped bars: one group per category, one bar per strategy, each with
+/// its standard-error whisker; the categories' names under the groups.
+fn bar_chart<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    body: &DrawingArea<DB, Shift>,
+    figure: &Figure,
+    bars: &Bars,
+) -> Drawn {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let n = bars.categories.len();
+    let (y0, y1) = bar_range(bars);
+    let yd = style::tick_decimals(y1 - y0);
+    let y_format = move |v: &f64| style::tick(*v, yd);
+    let (x0, x1) = (-0.5, n as f64 - 0.5);
+    let mut chart = ChartBuilder::on(body)
+        .margin(12)
+        .x_label_area_size(46)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(e)?;
+    chart
+        .configure_mesh()
+        .disable_x_mesh()
+        .x_labels(0)
+        .x_desc(figure.x_label.as_str())
+        .y_desc(figure.y_label.as_str())
+        .label_style((FAMILY, style::TEXT_SIZE))
+        .max_light_lines(0)
+        .bold_line_style(RGBColor(225, 225, 225))
+        .y_labels(style::TICKS)
+        .y_label_formatter(&y_format)
+        .draw()
+        .map_err(e)?;
+    let group = 0.8;
+    let width = group / bars.bars.len().max(1) as f64;
+    for (j, (strategy, values)) in bars.bars.iter().enumerate() {
+        let c = rgb(style::colour(*strategy));
+        for (i, value) in values.iter().enumerate() {
+            let Some((mean, se)) = *value else { continue };
+            let left = i as f64 - group / 2.0 + j as f64 * width;
+            let right = left + width * 0.9;
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(left, 0.0), (right, mean)],
+                    c.filled(),
+                )))
+                .map_err(e)?;
+            if se > 0.0 {
+                let (mid, cap) = ((left + right) / 2.0, width * 0.2);
+                let whisker = [
+                    vec![(mid, mean - se), (mid, mean + se)],
+                    vec![(mid - cap, mean - se), (mid + cap, mean - se)],
+                    vec![(mid - cap, mean + se), (mid + cap, mean + se)],
+                ];
+                chart
+                    .draw_series(
+                        whisker
+                            .into_iter()
+                            .map(|path| PathElement::new(path, BLACK.stroke_width(1))),
+                    )
+                    .map_err(e)?;
+            }
+        }
+    }
+    if y0 < 0.0 && y1 > 0.0 {
+        chart
+            .draw_series(std::iter::once(PathElement::new(vec![(x0, 0.0), (x1, 0.0)], BLACK)))
+            .map_err(e)?;
+    }
+    for (i, label) in bars.categories.iter().enumerate() {
+        let (x, y) = chart.backend_coord(&(i as f64, y0));
+        root.draw_text(
+            label,
+            &text_style(style::TEXT_SIZE, HPos::Center, VPos::Top),
+            (x, y + 6),
+        )
+        .map_err(e)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::figure::{Point, Series};
+    use super::*;
+    use crate::strategy::Strategy;
+
+    fn point(x: f64, mean: f64) -> Point {
+        Point {
+            x,
+            mean,
+            se: 5.0,
+            seeds: 3,
+        }
+    }
+
+    fn curves(panels: usize) -> Figure {
+        Figure {
+            name: "curves-test".into(),
+            title: "test: learning curves".into(),
+            x_label: "agent steps".into(),
+            y_label: "evaluation return".into(),
+            body: Body::Lines {
+                panels: (0..panels)
+                    .map(|d| Panel {
+                        title: format!("d = {d}"),
+                        series: vec![
+                            Series {
+                                strategy: Strategy::Extended,
+                                points: vec![point(0.0, -900.0), point(2000.0, -400.0), point(4000.0, -200.0)],
+                            },
+                            Series {
+                                strategy: Strategy::DcAc,
+                                points: vec![point(0.0, -1000.0), point(4000.0, -600.0)],
+                            },
+                        ],
+                    })
+                    .collect(),
+                spread: Spread::Band,
+            },
+        }
+    }
+
+    fn pixel(png: &[u8], width: usize, x: usize, y: usize) -> [u8; 3] {
+        let decoder = ::png::Decoder::new(std::io::Cursor::new(png));
+        let mut reader = decoder.read_info().unwrap();
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        reader.next_frame(&mut buf).unwrap();
+        let i = (y * width + x) * 3;
+        [buf[i], buf[i + 1], buf[i + 2]]
+    }
+
+    #[test]
+    fn panels_are_laid_out_in_rows_of_three() {
+        let head = style::TITLE_HEIGHT + style::LEGEND_HEIGHT;
+        assert_eq!(size(&curves(1)), (style::CHART.0, head + style::CHART.1));
+        assert_eq!(size(&curves(2)), (2 * style::PANEL.0, head + style::PANEL.1));
+        assert_eq!(size(&curves(3)), (3 * style::PANEL.0, head + style::PANEL.1));
+        assert_eq!(size(&curves(4)), (3 * style::PANEL.0, head + 2 * style::PANEL.1));
+    }
+
+    #[test]
+    fn the_svg_has_the_panels_titles_integer_ticks_and_the_strategies_colours() {
+        let svg = svg(&curves(2)).unwrap();
+        assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
+        for text in ["d = 0", "d = 1", "Extended", "DC/AC", "2000", "agent steps"] {
+            // plotters writes each text on a line of its own.
+            assert!(svg.contains(&format!(">\n{text}\n</text>")), "{text} missing: {svg}");
+        }
+        assert!(!svg.contains("2000.0"), "ticks with decimals");
+        let hex = |c: Rgb| format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
+        for s in [Strategy::Extended, Strategy::DcAc] {
+            assert!(svg.contains(&hex(style::colour(s))), "{s:?}'s colour");
+        }
+        // The same figure twice: the same bytes.
+        assert_eq!(svg, super::svg(&curves(2)).unwrap());
+    }
+
+    #[test]
+    fn bars_are_drawn_in_the_strategies_colours() {
+        let figure = Figure {
+            name: "delay-test".into(),
+            title: "test: final return against delay".into(),
+            x_label: "delay (steps)".into(),
+            y_label: "final return".into(),
+            body: Body::Bars(Bars {
+                categories: vec!["2".into(), "10".into()],
+                bars: vec![
+                    (Strategy::Extended, vec![Some((800.0, 20.0)), Some((600.0, 30.0))]),
+                    (Strategy::Latent, vec![Some((700.0, 10.0)), None]),
+                ],
+            }),
+        };
+        let tmp = tempfile::tempdir().unwrap();
+        let path = tmp.path().join("bars.png");
+        png(&path, &figure).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let (width, height) = size(&figure);
+        // Count the pixels of each strategy's colour: both have bars.
+        let decoder = ::png::Decoder::new(std::io::Cursor::new(&bytes));
+        let mut reader = decoder.read_info().unwrap();
+        assert_eq!((reader.info().width, reader.info().height), (width, height));
+        let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+        reader.next_frame(&mut buf).unwrap();
+        for s in [Strategy::Extended, Strategy::Latent] {
+            let c = style::colour(s);
+            let count = buf.chunks(3).filter(|p| p == &[c.0, c.1, c.2]).count();
+            assert!(count > 1000, "{s:?}: {count} pixels");
+        }
+        // The top-left corner is the white background.
+        assert_eq!(pixel(&bytes, width as usize, 1, 1), [255, 255, 255]);
+    }
+
+    #[test]
+    fn an_unwritable_path_is_an_error_that_names_it() {
+        let err = png(Path::new("/nonexistent-dir/x.png"), &curves(1)).unwrap_err();
+        assert!(err.to_string().contains("/nonexistent-dir/x.png"), "{err}");
+    }
+}
