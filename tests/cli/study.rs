@@ -268,6 +268,30 @@ fn sigterm_to_a_parallel_study_saves_every_running_run() {
     }
 }
 
+/// Ctrl-C at a terminal reaches the study and its run processes at once
+/// (and the study closes the runs' input too): each run must still save
+/// where it stopped, and none may count as failed.
+#[test]
+fn ctrl_c_to_a_parallel_study_saves_every_running_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = ScenarioText::study("endless")
+        .set("strategies", "[Sac]")
+        .set("delays", "[Constant(0)]")
+        .set("seeds", "[1, 2]")
+        .set("baseline", SMALL_SAC)
+        .set("train", ENDLESS_TRAIN)
+        .out_dir(&tmp.path().join("runs"))
+        .write(tmp.path(), "endless.ron");
+    let (status, out, err) = signalled_group(&["study", path.to_str().unwrap(), "--jobs", "2"], 6, libc::SIGINT);
+    assert!(status.success(), "{status}: {out}\n{err}");
+    assert!(!err.contains("failed"), "{err}");
+    for index in 0..2 {
+        let run_dir = only_run_dir(&tmp.path().join("runs/endless"), &format!("{index:04}-"));
+        let meta = delaylab::checkpoint::read_meta(&run_dir.join("checkpoint")).unwrap();
+        assert!(meta.env_steps > 0, "run {index} saved where it stopped");
+    }
+}
+
 #[test]
 fn a_job_array_task_trains_the_run_its_index_names() {
     let tmp = tempfile::tempdir().unwrap();

@@ -168,16 +168,37 @@ pub const ENDLESS_TRAIN: &str =
 /// and returns how it exited (within two minutes) with its standard output
 /// and error.
 pub fn signalled(args: &[&str], seconds: u64, signal: i32) -> (std::process::ExitStatus, String, String) {
+    signal_and_wait(args, seconds, signal, false)
+}
+
+/// As [`signalled`], but `delaylab` runs in a process group of its own and
+/// the signal goes to the whole group, as a terminal sends Ctrl-C: its
+/// child processes receive it too.
+pub fn signalled_group(args: &[&str], seconds: u64, signal: i32) -> (std::process::ExitStatus, String, String) {
+    signal_and_wait(args, seconds, signal, true)
+}
+
+fn signal_and_wait(
+    args: &[&str],
+    seconds: u64,
+    signal: i32,
+    group: bool,
+) -> (std::process::ExitStatus, String, String) {
     use std::io::Read;
-    let mut child = std::process::Command::new(assert_cmd::cargo::cargo_bin("delaylab"))
+    use std::os::unix::process::CommandExt;
+    let mut command = std::process::Command::new(assert_cmd::cargo::cargo_bin("delaylab"));
+    command
         .args(args)
         .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+        .stderr(std::process::Stdio::piped());
+    if group {
+        command.process_group(0);
+    }
+    let mut child = command.spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_secs(seconds));
-    // SAFETY: kill(2) on the pid of a child this test owns.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+    let target = if group { -(child.id() as i32) } else { child.id() as i32 };
+    // SAFETY: kill(2) on the pid (or process group) of a child this test owns.
+    assert_eq!(unsafe { libc::kill(target, signal) }, 0);
     let started = std::time::Instant::now();
     let status = loop {
         if let Some(status) = child.try_wait().unwrap() {

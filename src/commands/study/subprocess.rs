@@ -197,12 +197,18 @@ pub fn run_child(
         return Ok(out.flush()?);
     };
     let stop = Arc::new(AtomicBool::new(false));
-    // Ctrl-C at a terminal reaches the whole process group, this child too.
+    // Ctrl-C at a terminal reaches the whole process group, this child too,
+    // and the parent closes standard input on it as well: the one Ctrl-C
+    // then stops the run twice over. Only a second signal quits at once, so
+    // signals are counted apart from the stop (which the closed input may
+    // have set first).
     let flag = stop.clone();
+    let signals = std::sync::atomic::AtomicUsize::new(0);
     ctrlc::set_handler(move || {
-        if flag.swap(true, Ordering::SeqCst) {
+        if signals.fetch_add(1, Ordering::SeqCst) > 0 {
             std::process::exit(130);
         }
+        flag.store(true, Ordering::SeqCst);
     })
     .context("cannot install the Ctrl-C handler")?;
     let flag = stop.clone();
