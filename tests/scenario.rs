@@ -43,7 +43,7 @@ fn file_name(path: &Path) -> String {
 }
 
 /// Every file in scenarios/ with the number of runs it expands to.
-const SHIPPED: [(&str, usize); 11] = [
+const SHIPPED: [(&str, usize); 17] = [
     ("baselines-pendulum.ron", 3 * 2 * 3),
     ("checkpoint-cartpole.ron", 1),
     ("checkpoint-pendulum.ron", 1),
@@ -51,8 +51,14 @@ const SHIPPED: [(&str, usize); 11] = [
     ("dmc-vision-table.ron", 6 * 4 * 4 * 5),
     ("gym-table.ron", 4 * 4 * 4 * 5),
     ("quickstart.ron", 1),
+    ("repro-dmc-cartpole-undelayed.ron", 3),
+    ("repro-dmc-cartpole.ron", 6 * 4 * 3),
     ("repro-pendulum-undelayed.ron", 3),
     ("repro-pendulum.ron", 4 * 2 * 3),
+    ("repro-random-delay-eval-d5.ron", 12 * 2),
+    ("repro-random-delay-eval.ron", 12 * 3),
+    ("repro-random-delay.ron", 4 * 3),
+    ("repro-velocity-mask.ron", 5 * 3 * 3),
     ("sac-pendulum.ron", 3),
     ("velocity-mask.ron", 6 * 4 * 3),
 ];

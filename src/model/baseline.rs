@@ -36,6 +36,13 @@ macro_rules! baseline_fields {
             target_entropy: Option<f64>, Real(-1e6, 1e6, closed), unset "minus the number of action components";
             /// The most transitions the replay keeps (the run's budget when smaller).
             replay_capacity: usize, Count(1, 1 << 26);
+            /// Transitions per update (DC/AC: segments), in place of the train
+            /// section's `batch`, which a study shares with its world-model
+            /// strategies, whose batch counts sequences.
+            batch: Option<usize>, Count(1, 1 << 20), unset "the train section's batch";
+            /// Transitions replayed per agent step, in place of the train
+            /// section's `train_ratio`.
+            train_ratio: Option<f64>, Real(0.0, 1e5, open), unset "the train section's train_ratio";
         }
     };
 }
@@ -54,7 +61,8 @@ impl BaselineConfig {
     /// initial temperature 1 (their code's, and Stable-Baselines3's).
     /// "dcac" is the same with the temperature fixed at 0.2: the default
     /// configuration of Bouteiller et al.'s code (rmst/rlrd, reward scale 5
-    /// with entropy scale 1), whose batch is 128 (`train.batch`).
+    /// with entropy scale 1), whose batch is 128 (`baseline.batch`, or
+    /// `train.batch` in a file of baselines only).
     pub fn preset(name: &str) -> Option<BaselineConfig> {
         match name {
             "sac" => Some(BaselineConfig {
@@ -69,6 +77,8 @@ impl BaselineConfig {
                 fixed_alpha: None,
                 target_entropy: None,
                 replay_capacity: 1_000_000,
+                batch: None,
+                train_ratio: None,
             }),
             "dcac" => Some(BaselineConfig {
                 fixed_alpha: Some(0.2),

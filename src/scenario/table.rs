@@ -187,21 +187,48 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
     let Some((run, job)) = jobs.first() else {
         return;
     };
-    let m = &job.model;
-    let t = &job.train;
+    let is_baseline = |t: &TrainJob| crate::strategy::Strategy::BASELINES.contains(&t.strategy);
+    let world_model = jobs.iter().find(|(_, t)| !is_baseline(t));
+    let baseline = jobs.iter().find(|(_, t)| is_baseline(t));
+    // The train line is the world-model runs' where there are any.
+    let t = &world_model.map_or(job, |(_, t)| t).train;
     let _ = writeln!(out, "\nSettings of every run:");
-    let _ = writeln!(
-        out,
-        "  model  {}: deter {}, units {}, layers {}, stoch {}, classes {}, cnn_depth {}, horizon {}",
-        m.preset,
-        m.config.deter,
-        m.config.units,
-        m.config.layers,
-        m.config.stoch,
-        m.config.classes,
-        m.config.cnn_depth,
-        m.config.horizon
-    );
+    if let Some((_, wm)) = world_model {
+        let m = &wm.model;
+        let _ = writeln!(
+            out,
+            "  model  {}: deter {}, units {}, layers {}, stoch {}, classes {}, cnn_depth {}, horizon {}",
+            m.preset,
+            m.config.deter,
+            m.config.units,
+            m.config.layers,
+            m.config.stoch,
+            m.config.classes,
+            m.config.cnn_depth,
+            m.config.horizon
+        );
+    }
+    if let Some((_, b)) = baseline {
+        let c = &b.baseline.config;
+        let _ = write!(
+            out,
+            "  baseline  {}: {} x {} units, gamma {}",
+            b.baseline.preset,
+            c.layers,
+            c.units,
+            trim_float(c.gamma)
+        );
+        if world_model.is_some() {
+            // Their batch and ratio, which may differ from the train line's.
+            let _ = write!(
+                out,
+                "; batch {} transitions, train ratio {}",
+                b.train.batch,
+                trim_float(b.train.train_ratio)
+            );
+        }
+        out.push('\n');
+    }
     let _ = writeln!(
         out,
         "  train  {} agent steps, train ratio {}, {} env{}, batch {} x {}, prefill {}, checkpoint {}",

@@ -32,9 +32,9 @@ pub fn template(kind: ScenarioKind) -> String {
 
 /// The baselines' section of the Train and Study templates.
 const BASELINE_SECTION: &str = r#"    // The model-free baselines' hyperparameters (Sac, SacAugmented, DcAc;
-    // the world-model strategies ignore them). Their batch is train.batch (SAC:
-    // 256) and train_ratio counts transitions (256 with batch 256: one
-    // update per step).
+    // the world-model strategies ignore them). Their batch is `batch` here,
+    // else train.batch (SAC: 256), and their train_ratio counts transitions
+    // (256 with batch 256: one update per step).
     baseline: (
         // "sac": Haarnoja et al. (2018), appendix table 1; "dcac": the same
         // with alpha fixed at 0.2 (Bouteiller et al.'s code).

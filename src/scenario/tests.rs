@@ -435,3 +435,47 @@ fn the_table_says_what_agnostic_trains_at() {
     assert_eq!(&cells[..5], ["1", "toy/pendulum", "agnostic", "3", "0"], "{table}");
     assert!(table.contains("Agnostic runs train without delay"), "{table}");
 }
+
+#[test]
+fn baselines_in_a_study_take_their_own_batch_and_ratio() {
+    let s = ok(r#"Study(
+        tasks: ["dmc/cartpole-balance"],
+        strategies: [Extended, Sac, DcAc],
+        delays: [Constant(2)],
+        baseline: (preset: "sac", batch: 256, train_ratio: 128),
+        train: (batch: 16, seq_len: 32, train_ratio: 256),
+    )"#);
+    let trains: Vec<(Strategy, usize, f64)> = s
+        .runs
+        .iter()
+        .map(|r| {
+            let job = train_job(r);
+            (job.strategy, job.train.batch, job.train.train_ratio)
+        })
+        .collect();
+    assert_eq!(
+        trains,
+        [
+            (Strategy::Extended, 16, 256.0),
+            (Strategy::Sac, 256, 128.0),
+            (Strategy::DcAc, 256, 128.0)
+        ]
+    );
+    // `scenario check` shows both: the world-model runs' train line and
+    // the baselines' own batch and ratio.
+    let shown = format_runs(&s);
+    assert!(shown.contains("batch 16 x 32"), "{shown}");
+    assert!(
+        shown.contains("baseline  sac: 2 x 256 units, gamma 0.99; batch 256 transitions, train ratio 128"),
+        "{shown}"
+    );
+    // Unset, the train section's.
+    let s = ok(r#"Study(tasks: ["toy/pendulum"], strategies: [Sac], delays: [Constant(2)], train: (batch: 64))"#);
+    assert_eq!(train_job(&s.runs[0]).train.batch, 64);
+    // Checked like every field.
+    assert_problem_at(
+        r#"Study(tasks: ["toy/pendulum"], delays: [Constant(2)], baseline: (batch: 0))"#,
+        "0))",
+        "baseline.batch is 0: it must be from 1",
+    );
+}

@@ -231,8 +231,13 @@ fn train_job(
     obs: Obs,
     model: ModelChoice,
     baseline: BaselineChoice,
-    train: TrainConfig,
+    mut train: TrainConfig,
 ) -> TrainJob {
+    // The baselines' own batch and ratio, where the file gives them.
+    if Strategy::BASELINES.contains(&strategy) {
+        train.batch = baseline.config.batch.unwrap_or(train.batch);
+        train.train_ratio = baseline.config.train_ratio.unwrap_or(train.train_ratio);
+    }
     TrainJob {
         task: task.to_string(),
         strategy,
