@@ -39,7 +39,7 @@ pub struct EvalRequest {
 }
 
 /// One evaluation's result.
-#[derive(Clone, Debug, serde::Serialize)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct EvalResult {
     pub checkpoint: std::path::PathBuf,
     pub task: String,

@@ -27,9 +27,10 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
                 .join(", ")
         )?;
     }
+    let evaluations = report::evals::find_evaluations(dirs)?;
     anyhow::ensure!(
-        !runs.is_empty(),
-        "no finished runs (checkpoint/meta.ron) under {}",
+        !runs.is_empty() || !evaluations.is_empty(),
+        "no finished runs (checkpoint/meta.ron) and no evaluations (eval.json) under {}",
         dirs.iter()
             .map(|d| d.display().to_string())
             .collect::<Vec<_>>()
@@ -48,7 +49,12 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
         }
     }
     std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
-    let mut markdown = report::markdown(&runs, &random);
+    let mut markdown = if runs.is_empty() {
+        "# Results\n".to_string()
+    } else {
+        report::markdown(&runs, &random)
+    };
+    markdown.push_str(&report::evals::markdown(&evaluations));
     if !random.is_empty() {
         markdown.push_str("\nRandom policy (mean return):\n\n");
         for (task, value) in &random {
@@ -85,8 +91,9 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     write!(out, "{markdown}")?;
     writeln!(
         out,
-        "\n{} runs; wrote {}, {} and {} figures in {}",
+        "\n{} runs, {} evaluations; wrote {}, {} and {} figures in {}",
         runs.len(),
+        evaluations.len(),
         md_path.display(),
         csv_path.display(),
         figures.len(),

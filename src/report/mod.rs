@@ -7,6 +7,7 @@
 //! PNG ([`draw`], every style in [`style`]).
 
 pub mod draw;
+pub mod evals;
 pub mod figure;
 pub mod stats;
 pub mod style;

@@ -71,6 +71,36 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
     }
     let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(err.contains("not a directory"), "{err}");
+
+    // Evaluations at other delays (an Eval grid's eval.json) join the report.
+    let memoryless = only_run_dir(&tmp.path().join("runs/s"), "0002-");
+    let eval_path = tmp.path().join("other-delays.ron");
+    std::fs::write(
+        &eval_path,
+        format!(
+            "Eval(name: \"other-delays\", checkpoints: [{:?}], delays: [Constant(1), Uniform(min: 0, max: 3)], \
+             eval: (episodes: 2, mode: Mean), out_dir: {:?})",
+            memoryless.display().to_string(),
+            tmp.path().join("runs").display().to_string()
+        ),
+    )
+    .unwrap();
+    stdout_of(&["eval", eval_path.to_str().unwrap()]);
+    let out = stdout_of(&[
+        "report",
+        tmp.path().join("runs").to_str().unwrap(),
+        "--out",
+        report_dir.to_str().unwrap(),
+        "--random-episodes",
+        "0",
+    ]);
+    assert!(out.contains("4 runs, 2 evaluations"), "{out}");
+    assert!(out.contains("## Evaluations at other delays"), "{out}");
+    assert!(
+        out.contains("| strategy | trained at | at d = 1 | at d = uniform 0..=3 |"),
+        "{out}"
+    );
+    assert!(out.contains("| Memoryless | 0 | "), "{out}");
 }
 
 /// A two-run study of tiny Latent agents on the pendulum, in `dir`.
