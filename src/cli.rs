@@ -320,6 +320,10 @@ pub struct RolloutArgs {
     /// Picture size with --obs pixels: N x N.
     #[arg(long, value_name = "N", default_value_t = 64)]
     pub size: usize,
+    /// With --obs pixels: `fast` (shadows and multisampling off) or `full`
+    /// (dm_control's default rendering, as the paper's agents saw it).
+    #[arg(long, value_name = "fast|full", default_value = "fast")]
+    pub quality: delaylab::env::RenderQuality,
     /// With --obs pixels, write each step's picture (in a delayed rollout the
     /// one the agent sees) to DIR/t00012.png.
     #[arg(long, value_name = "DIR")]

@@ -311,7 +311,8 @@ fn read_ppm(path: &Path) -> (usize, usize, Vec<u8>) {
 }
 
 /// Our frames against dm_control's, drawn by the same MuJoCo library with
-/// the same settings (camera 0, shadows and multisampling off). On the
+/// the same settings (camera 0; shadows and multisampling off for the fast
+/// quality, dm_control's defaults for the full one). On the
 /// same Mesa they agree byte for byte (so they do on the machine that made
 /// them: Mesa 22.3.6, llvmpipe); another GL driver rasterises geom edges
 /// and shades slightly differently, which moves a few percent of the
@@ -320,25 +321,63 @@ fn read_ppm(path: &Path) -> (usize, usize, Vec<u8>) {
 /// pixels off by more than 24 levels in some channel. A wrong camera or a
 /// missing texture changes most of the picture; shadows left on change
 /// pixels by up to 90 levels on these frames.
+/// Our frame of `task` in the state with positions `qpos` (at rest).
+fn frame_of(task: &str, qpos: &[f64], shape: delaylab::env::FrameShape) -> Vec<u8> {
+    use delaylab::env::PixelObs;
+    let mut inner = env::make(task).unwrap();
+    inner.reset(Some(0));
+    let mut env = PixelObs::new(inner, 0, shape).unwrap();
+    env.reset(Some(0));
+    let state = PhysicsState {
+        qpos: qpos.to_vec(),
+        qvel: vec![0.0; qpos.len()],
+    };
+    env.set_physics_state(&state).unwrap();
+    env.frame().to_vec()
+}
+
+/// The two qualities are two pictures: full quality's shadows and smoothed
+/// edges move the mean by more than a level on these frames.
 #[test]
-fn camera_frames_match_dm_control() {
-    use delaylab::env::{FrameShape, PixelObs};
+fn full_quality_frames_differ_from_fast_ones() {
+    use delaylab::env::{FrameShape, RenderQuality};
     if let Err(why) = delaylab::env::pixels::availability() {
         eprintln!("skipped: no offscreen rendering here ({why})");
         return;
     }
-    for (task, qpos, file) in FRAMES {
-        let (height, width, golden) = read_ppm(&golden_dir().join("frames").join(file));
-        let mut inner = env::make(task).unwrap();
-        inner.reset(Some(0));
-        let mut env = PixelObs::new(inner, 0, FrameShape { height, width }).unwrap();
-        env.reset(Some(0));
-        let state = PhysicsState {
-            qpos: qpos.to_vec(),
-            qvel: vec![0.0; qpos.len()],
+    for (task, qpos, _) in FRAMES {
+        let [fast, full] = RenderQuality::ALL.map(|q| frame_of(task, qpos, FrameShape::square(64).with_quality(q)));
+        let mean = fast
+            .iter()
+            .zip(&full)
+            .map(|(&a, &b)| f64::from(a.abs_diff(b)))
+            .sum::<f64>()
+            / fast.len() as f64;
+        eprintln!("{task}: fast and full differ by {mean:.3} levels on average");
+        assert!(
+            mean > 0.5,
+            "{task}: fast and full frames differ by only {mean:.3} levels"
+        );
+    }
+}
+
+#[test]
+fn camera_frames_match_dm_control() {
+    use delaylab::env::{FrameShape, RenderQuality};
+    if let Err(why) = delaylab::env::pixels::availability() {
+        eprintln!("skipped: no offscreen rendering here ({why})");
+        return;
+    }
+    for ((task, qpos, file), quality) in FRAMES.iter().flat_map(|f| RenderQuality::ALL.map(|q| (f, q))) {
+        // dm_control's default rendering (shadows, multisampling) in the
+        // `-full` files.
+        let file = match quality {
+            RenderQuality::Fast => file.to_string(),
+            RenderQuality::Full => file.replace(".ppm", "-full.ppm"),
         };
-        env.set_physics_state(&state).unwrap();
-        let ours = env.frame();
+        let (height, width, golden) = read_ppm(&golden_dir().join("frames").join(&file));
+        let ours = frame_of(task, qpos, FrameShape { height, width, quality });
+        let task = format!("{task} ({})", quality.name());
         assert_eq!(ours.len(), golden.len(), "{task}");
         let mean = ours
             .iter()

@@ -118,7 +118,14 @@ fn the_paper_tables_have_the_papers_settings() {
     let vision = load("scenarios/dmc-vision-table.ron");
     for t in train_jobs(&vision) {
         assert_eq!(t.train.env_steps * t.train.action_repeat as u64, 1_000_000);
-        assert_eq!(t.obs, Obs::Pixels { size: 64 });
+        // The frames the paper's agents saw: dm_control's default rendering.
+        assert_eq!(
+            t.obs,
+            Obs::Pixels {
+                size: 64,
+                quality: delaylab::env::RenderQuality::Full
+            }
+        );
     }
 
     let mask = load("scenarios/velocity-mask.ron");

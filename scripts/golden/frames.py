@@ -1,10 +1,12 @@
 """Golden camera frames rendered by the Python reference (dm_control).
 
 For dm_control suite cartpole-balance and cheetah-run this loads the suite
-environment, turns shadows and multisampling off (vis.quality.shadowsize = 0,
-vis.quality.offsamples = 0, before the first render, as the Rust side renders),
-sets a fixed state (qpos below, qvel = 0) inside physics.reset_context() and
-renders camera 0 at 64x64. Each frame is written as binary PPM (P6, header
+environment, sets a fixed state (qpos below, qvel = 0) inside
+physics.reset_context() and renders camera 0 at 64x64, at two qualities:
+"fast", with shadows and multisampling off (vis.quality.shadowsize = 0,
+vis.quality.offsamples = 0, before the first render, as delaylab's default
+renders), and "full", dm_control's default settings untouched (files ending
+in -full.ppm). Each frame is written as binary PPM (P6, header
 "P6\\n64 64\\n255\\n", RGB, top row first) to tests/golden/frames/, and the
 states, camera and library versions go to tests/golden/frames/states.json.
 Each frame is rendered twice (the state set again in between) and must be
@@ -72,17 +74,21 @@ def main():
             "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
         },
         "render": {"height": SIZE, "width": SIZE, "camera_id": CAMERA_ID,
-                   "shadowsize": 0, "offsamples": 0,
+                   "qualities": {"fast": {"shadowsize": 0, "offsamples": 0},
+                                 "full": "the model's own vis.quality (dm_control's default)"},
                    "format": "PPM P6, RGB uint8, top row first"},
         "frames": [],
     }
     ok = True
-    for domain, task, q in TASKS:
+    for (domain, task, q), quality in [(t, quality) for t in TASKS for quality in ("fast", "full")]:
+        # A fresh environment per quality: the settings are read when the
+        # first render makes the context.
         env = suite.load(domain, task)
         physics = env.physics
         model = physics.model
-        model.vis.quality.shadowsize = 0
-        model.vis.quality.offsamples = 0
+        if quality == "fast":
+            model.vis.quality.shadowsize = 0
+            model.vis.quality.offsamples = 0
         nq, nv = int(model.nq), int(model.nv)
         qpos = (list(q) + [0.0] * nq)[:nq]
         if len(q) != nq:
@@ -94,7 +100,7 @@ def main():
         deterministic = img.tobytes() == again.tobytes()
         ok &= deterministic
 
-        name = f"dmc-{domain}-{task}-{SIZE}.ppm"
+        name = f"dmc-{domain}-{task}-{SIZE}.ppm" if quality == "fast" else f"dmc-{domain}-{task}-{SIZE}-full.ppm"
         data = f"P6\n{SIZE} {SIZE}\n255\n".encode() + img.tobytes()
         (OUT / name).write_bytes(data)
 
@@ -105,7 +111,9 @@ def main():
               f"pixels={len(img.tobytes())} distinct_colours={colours} mean_rgb={mean} "
               f"deterministic={deterministic}")
         record["frames"].append({
-            "file": name, "task": f"dmc/{domain}-{task}",
+            "file": name, "task": f"dmc/{domain}-{task}", "quality": quality,
+            "shadowsize": int(model.vis.quality.shadowsize),
+            "offsamples": int(model.vis.quality.offsamples),
             "domain": domain, "task_name": task,
             "nq": nq, "nv": nv, "qpos": qpos, "qvel": [0.0] * nv,
             "camera_id": CAMERA_ID, "camera_name": cam,

@@ -488,6 +488,7 @@ pub fn act_latency(
 pub struct RenderCost {
     pub task: String,
     pub size: usize,
+    pub quality: crate::env::RenderQuality,
     /// Pictures drawn per second (scene update, drawing and read-back).
     pub frames_per_second: f64,
     /// Control steps per second of the task observed through the camera
@@ -495,11 +496,17 @@ pub struct RenderCost {
     pub steps_per_second: f64,
 }
 
-/// Times `frames` pictures of `task` at `size` x `size`: drawing alone
-/// (the same state redrawn) and stepping with a picture per step.
-pub fn render_cost(task: &str, size: usize, frames: usize) -> Result<RenderCost, EnvError> {
+/// Times `frames` pictures of `task` at `size` x `size` and `quality`:
+/// drawing alone (the same state redrawn) and stepping with a picture per
+/// step.
+pub fn render_cost(
+    task: &str,
+    size: usize,
+    quality: crate::env::RenderQuality,
+    frames: usize,
+) -> Result<RenderCost, EnvError> {
     use crate::env::{FrameShape, PixelObs, pixels};
-    let shape = FrameShape::square(size);
+    let shape = FrameShape::square(size).with_quality(quality);
     let mut env = env::make(task)?;
     env.reset(Some(0));
     let mut env = PixelObs::new(env, 0, shape)?;
@@ -528,6 +535,7 @@ pub fn render_cost(task: &str, size: usize, frames: usize) -> Result<RenderCost,
     Ok(RenderCost {
         task: task.to_string(),
         size,
+        quality,
         frames_per_second,
         steps_per_second,
     })

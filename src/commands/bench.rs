@@ -202,18 +202,30 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             } else {
                 tasks
             };
-            writeln!(out, "{:<24} {:>8} {:>12} {:>14}", "task", "size", "frames/s", "steps/s")?;
+            // Both qualities of each task, one after the other: the full
+            // quality's cost per frame as a multiple of the fast one's.
+            writeln!(
+                out,
+                "{:<24} {:>8} {:>8} {:>12} {:>14} {:>14}",
+                "task", "size", "quality", "frames/s", "steps/s", "cost vs fast"
+            )?;
             for task in &tasks {
-                let cost = bench::render_cost(task, size, frames)?;
-                writeln!(
-                    out,
-                    "{:<24} {:>8} {:>12.0} {:>14.0}",
-                    task,
-                    format!("{size}x{size}"),
-                    cost.frames_per_second,
-                    cost.steps_per_second
-                )?;
-                out.flush()?;
+                let mut fast_fps = None;
+                for quality in delaylab::env::RenderQuality::ALL {
+                    let cost = bench::render_cost(task, size, quality, frames)?;
+                    let base = *fast_fps.get_or_insert(cost.frames_per_second);
+                    writeln!(
+                        out,
+                        "{:<24} {:>8} {:>8} {:>12.0} {:>14.0} {:>13.1}x",
+                        task,
+                        format!("{size}x{size}"),
+                        quality.name(),
+                        cost.frames_per_second,
+                        cost.steps_per_second,
+                        base / cost.frames_per_second
+                    )?;
+                    out.flush()?;
+                }
             }
             Ok(())
         }

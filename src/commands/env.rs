@@ -138,7 +138,8 @@ fn make_env(args: &RolloutArgs) -> anyhow::Result<Box<dyn Env>> {
         }
         ObsKind::Pixels => {
             anyhow::ensure!(args.size > 0, "--size must be at least 1");
-            Box::new(PixelObs::new(env, 0, FrameShape::square(args.size)).context("--obs pixels")?)
+            let shape = FrameShape::square(args.size).with_quality(args.quality);
+            Box::new(PixelObs::new(env, 0, shape).context("--obs pixels")?)
         }
     })
 }

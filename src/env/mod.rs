@@ -19,7 +19,7 @@ pub mod toy;
 pub mod wrappers;
 
 pub use mask::{MaskError, MaskMode, VelocityMask};
-pub use pixels::{FrameShape, PixelObs};
+pub use pixels::{FrameShape, PixelObs, RenderQuality};
 pub use registry::{TaskParams, make, make_with, task_names};
 pub use repeat::ActionRepeat;
 pub use sim::{MjSim, PhysicsState, Segment};

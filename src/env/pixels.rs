@@ -21,20 +21,64 @@ pub const CHANNELS: usize = 3;
 /// What Debian and Ubuntu call the libraries the software renderer needs.
 pub const EGL_PACKAGES: &str = "libegl1 libegl-mesa0 libgl1-mesa-dri";
 
-/// The size of a frame.
+/// How a frame is rendered.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum RenderQuality {
+    /// Shadows and multisampling off: with Mesa's software renderer 5 to 12
+    /// times faster at 64 x 64 (docs/performance.md, "Rendering"), and at
+    /// that size within 1.5 levels of the full picture on average.
+    #[default]
+    Fast,
+    /// The model's own shadows and multisampling, as dm_control renders by
+    /// default: the frames the paper's agents saw.
+    Full,
+}
+
+impl RenderQuality {
+    pub const ALL: [RenderQuality; 2] = [RenderQuality::Fast, RenderQuality::Full];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            RenderQuality::Fast => "fast",
+            RenderQuality::Full => "full",
+        }
+    }
+}
+
+impl std::str::FromStr for RenderQuality {
+    type Err = String;
+    fn from_str(text: &str) -> Result<Self, String> {
+        RenderQuality::ALL
+            .into_iter()
+            .find(|q| q.name() == text)
+            .ok_or_else(|| format!("unknown render quality `{text}`: expected fast or full"))
+    }
+}
+
+/// The size of a frame, and how it is rendered.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FrameShape {
     pub height: usize,
     pub width: usize,
+    /// Absent in checkpoints from before the option: fast, as they were
+    /// rendered.
+    #[serde(default)]
+    pub quality: RenderQuality,
 }
 
 impl FrameShape {
+    /// A square frame, rendered fast.
     pub fn square(size: usize) -> Self {
         Self {
             height: size,
             width: size,
+            quality: RenderQuality::Fast,
         }
+    }
+
+    pub fn with_quality(self, quality: RenderQuality) -> Self {
+        Self { quality, ..self }
     }
 
     /// Bytes of one frame.
@@ -143,10 +187,11 @@ pub fn render(
     })
 }
 
-/// Prepares a model for fast software rendering and checks that it can be
-/// drawn at `shape` from `camera`. Shadows and multisampling are turned
-/// off: with Mesa's software renderer that is about 12 times faster at
-/// 64 x 64, and at that size they change little.
+/// Prepares a model for rendering at `shape`'s quality and checks that it
+/// can be drawn at `shape` from `camera`. For [`RenderQuality::Fast`],
+/// shadows and multisampling are turned off: with Mesa's software renderer
+/// that is about 12 times faster at 64 x 64, and at that size they change
+/// little; [`RenderQuality::Full`] keeps the model's own settings.
 pub fn prepare(task: &str, sim: &mut MjSim, camera: usize, shape: FrameShape) -> Result<(), RenderError> {
     let cameras = sim.model().ffi().ncam as usize;
     if camera >= cameras {
@@ -167,9 +212,11 @@ pub fn prepare(task: &str, sim: &mut MjSim, camera: usize, shape: FrameShape) ->
             buffer_width,
         });
     }
-    let quality = &mut sim.model_mut().vis_mut().quality;
-    quality.shadowsize = 0;
-    quality.offsamples = 0;
+    if shape.quality == RenderQuality::Fast {
+        let quality = &mut sim.model_mut().vis_mut().quality;
+        quality.shadowsize = 0;
+        quality.offsamples = 0;
+    }
     Ok(())
 }
 
@@ -278,6 +325,17 @@ pub fn availability() -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_frame_without_a_quality_reads_as_fast_and_qualities_parse_by_name() {
+        let old: FrameShape = ron::from_str("(height: 64, width: 64)").unwrap();
+        assert_eq!(old, FrameShape::square(64));
+        let full: FrameShape = ron::from_str("(height: 8, width: 8, quality: Full)").unwrap();
+        assert_eq!(full.quality, RenderQuality::Full);
+        assert_eq!("full".parse::<RenderQuality>(), Ok(RenderQuality::Full));
+        let err = "pretty".parse::<RenderQuality>().unwrap_err();
+        assert!(err.contains("pretty") && err.contains("fast or full"), "{err}");
+    }
 
     /// Runs `body` when this machine renders; otherwise says why it skips.
     fn with_renderer(body: impl FnOnce()) {

@@ -88,6 +88,7 @@ pub fn png(path: &Path, figure: &Figure) -> Result<(), FigureError> {
     let shape = crate::env::FrameShape {
         height: height as usize,
         width: width as usize,
+        quality: crate::env::RenderQuality::Fast,
     };
     crate::env::pixels::write_png(path, &pixels, shape).map_err(|e| fail(e.to_string()))
 }

@@ -231,7 +231,7 @@ mod tests {
         let results = vec![result(Strategy::Latent, "5", "uniform 0..=10", 400.0, "x")];
         std::fs::write(dir.join(EVAL_FILE), serde_json::to_string(&results).unwrap()).unwrap();
         assert_eq!(find_evaluations(&[tmp.path().to_path_buf()]).unwrap(), results);
-        std::fs::write(dir.join(EVAL_FILE), "[{").unwrap();
+        std::fs::write(dir.join(EVAL_FILE), "[1, 2").unwrap();
         let err = find_evaluations(&[tmp.path().to_path_buf()]).unwrap_err().to_string();
         assert!(
             err.contains("eval.json") && err.contains("not an evaluation list"),

@@ -111,6 +111,10 @@ pub enum Obs {
     Pixels {
         #[serde(default = "default_pixels")]
         size: u32,
+        /// Fast (the default: shadows and multisampling off) or Full
+        /// (dm_control's default rendering, as the paper's agents saw).
+        #[serde(default)]
+        quality: crate::env::RenderQuality,
     },
 }
 
@@ -119,7 +123,7 @@ impl Obs {
     pub fn frame(&self) -> Option<crate::env::FrameShape> {
         match *self {
             Obs::Proprio => None,
-            Obs::Pixels { size } => Some(crate::env::FrameShape::square(size as usize)),
+            Obs::Pixels { size, quality } => Some(crate::env::FrameShape::square(size as usize).with_quality(quality)),
         }
     }
 }

@@ -256,7 +256,7 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
         "  obs    {}",
         match job.obs {
             Obs::Proprio => "proprio (the task's vector)".to_string(),
-            Obs::Pixels { size } => format!("pixels {size} x {size}"),
+            Obs::Pixels { size, quality } => format!("pixels {size} x {size}, rendered {}", quality.name()),
         }
     );
     let extended: Vec<usize> = jobs

@@ -118,7 +118,8 @@ Study(
     // components (optional: mode: Drop or Zero, seed: S choosing which).
     observability: [Full],
     seeds: [0],
-    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only).
+    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only;
+    // quality: Fast, the default, or Full: dm_control's shadows and multisampling).
     obs: Proprio,
     model: (
         // "tiny", "small", "medium" or "large" (DreamerV3's small, medium,
@@ -158,7 +159,8 @@ Train(
     // Full, or VelocityMask(rho: R) (optional: mode: Drop or Zero, seed: S).
     observability: Full,
     seed: 0,
-    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only).
+    // Proprio (the task's vector) or Pixels(size: 64) (dmc/ tasks only;
+    // quality: Fast, the default, or Full: dm_control's shadows and multisampling).
     obs: Proprio,
     model: (
         // "tiny", "small", "medium" or "large"; any size below overrides it.

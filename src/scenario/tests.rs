@@ -479,3 +479,21 @@ fn baselines_in_a_study_take_their_own_batch_and_ratio() {
         "baseline.batch is 0: it must be from 1",
     );
 }
+
+#[test]
+fn pixel_observations_take_a_render_quality() {
+    use crate::env::{FrameShape, RenderQuality};
+    let text =
+        |obs: &str| format!(r#"Train(task: "dmc/cartpole-balance", strategy: Latent, delay: Constant(2), obs: {obs})"#);
+    let fast = ok(&text("Pixels(size: 64)"));
+    assert_eq!(train_job(&fast.runs[0]).obs.frame(), Some(FrameShape::square(64)));
+    let full = ok(&text("Pixels(size: 32, quality: Full)"));
+    let job = train_job(&full.runs[0]);
+    assert_eq!(
+        job.obs.frame(),
+        Some(FrameShape::square(32).with_quality(RenderQuality::Full))
+    );
+    assert!(format_runs(&full).contains("pixels 32 x 32, rendered full"));
+    let (_, _, message) = problem(&text("Pixels(size: 64, quality: Pretty)"));
+    assert!(message.contains("Pretty") && message.contains("Fast"), "{message}");
+}

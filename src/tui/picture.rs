@@ -27,7 +27,7 @@ impl Widget for Picture<'_> {
     fn render(self, area: Rect, buf: &mut Buffer) {
         let inner = self.block.inner(area);
         self.block.render(area, buf);
-        let FrameShape { height, width } = self.shape;
+        let FrameShape { height, width, .. } = self.shape;
         if self.pixels.len() != self.shape.len() || height == 0 || width == 0 || inner.is_empty() {
             return;
         }
@@ -63,7 +63,7 @@ mod tests {
     fn each_cell_holds_the_pixel_above_and_the_pixel_below() {
         // 2 x 2: red, green on top; blue, white below.
         let pixels = [255, 0, 0, 0, 255, 0, 0, 0, 255, 255, 255, 255];
-        let shape = FrameShape { height: 2, width: 2 };
+        let shape = FrameShape::square(2);
         let mut buf = Buffer::empty(Rect::new(0, 0, 2, 1));
         Picture {
             pixels: &pixels,

@@ -150,7 +150,7 @@ impl Checker<'_> {
     }
 
     pub(super) fn obs(&mut self, obs: &Obs, tasks: &[String], observabilities: &[Observability]) {
-        let Obs::Pixels { size } = *obs else {
+        let Obs::Pixels { size, .. } = *obs else {
             return;
         };
         let at = root().field("obs");
