@@ -116,6 +116,7 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
             });
         }
         significance(&mut out, &table);
+        compute(&mut out, runs, &task);
     }
     out.push_str("\n## Every cell\n\n");
     out.push_str(
@@ -134,6 +135,29 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
         );
     }
     out
+}
+
+/// What the task's runs cost: their training wall time, in total and per
+/// strategy (each run's own clock, so runs trained side by side add up).
+fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
+    let mut by: BTreeMap<(usize, Strategy), (usize, f64)> = BTreeMap::new();
+    for r in runs.iter().filter(|r| r.meta.task == task) {
+        let entry = by.entry((order(r.meta.strategy), r.meta.strategy)).or_default();
+        entry.0 += 1;
+        entry.1 += r.meta.wall_seconds;
+    }
+    let total: f64 = by.values().map(|v| v.1).sum();
+    let count: usize = by.values().map(|v| v.0).sum();
+    let parts: Vec<String> = by
+        .iter()
+        .map(|((_, s), (n, secs))| format!("{} {:.1} h ({n} runs)", s.title(), secs / 3600.0))
+        .collect();
+    let _ = writeln!(
+        out,
+        "\nTraining wall time, summed over the {count} runs' own clocks: {:.1} hours; {}.",
+        total / 3600.0,
+        parts.join(", ")
+    );
 }
 
 /// Welch's t-test of the reference strategy (Extended where it ran, else

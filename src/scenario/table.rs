@@ -270,7 +270,17 @@ fn format_train_runs(scenario: &Scenario, out: &mut String) {
         } else {
             format!("{lo} to {hi}, each run's largest delay")
         };
-        let _ = writeln!(out, "  Extended's actor takes pending actions padded to {pad}");
+        let mut readers: Vec<&str> = Vec::new();
+        for (_, t) in jobs.iter().filter(|(_, t)| t.strategy.actor_reads_pending()) {
+            if !readers.contains(&t.strategy.title()) {
+                readers.push(t.strategy.title());
+            }
+        }
+        let _ = writeln!(
+            out,
+            "  the actors that read pending actions ({}) take them padded to {pad}",
+            readers.join(", ")
+        );
     }
     let _ = writeln!(
         out,

@@ -61,6 +61,10 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
     assert!(markdown.contains("| Memoryless | "), "{markdown}");
     assert!(markdown.contains("Welch's two-sided t-test"), "{markdown}");
     assert!(markdown.contains("| Latent | - | - |"), "{markdown}");
+    assert!(
+        markdown.contains("Training wall time, summed over the 4 runs' own clocks: "),
+        "{markdown}"
+    );
     // Each strategy in its own colour in the figures.
     let bars = std::fs::read_to_string(report_dir.join("delay-toy-pendulum.svg")).unwrap();
     for strategy in ["Memoryless", "Latent"] {
