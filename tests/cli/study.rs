@@ -326,6 +326,41 @@ fn ctrl_c_to_a_parallel_study_saves_every_running_run() {
     }
 }
 
+/// A rebuild in the middle of a study replaces the binary's file: the runs
+/// it starts afterwards must still start (from the running build), not
+/// fail one after another.
+#[cfg(target_os = "linux")]
+#[test]
+fn a_study_goes_on_when_its_binary_file_is_replaced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let copy = tmp.path().join("delaylab-copy");
+    std::fs::copy(assert_cmd::cargo::cargo_bin("delaylab"), &copy).unwrap();
+    let path = ScenarioText::study("swap")
+        .set("strategies", "[Latent]")
+        .set("delays", "[Constant(2)]")
+        .set("seeds", "[1, 2, 3, 4]")
+        .set("train", &study_train(200))
+        .set("eval", "(episodes: 2, every: 100)")
+        .out_dir(&tmp.path().join("runs"))
+        .write(tmp.path(), "swap.ron");
+    let child = std::process::Command::new(&copy)
+        .args(["study", path.to_str().unwrap(), "--jobs", "2"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The first two runs have started; the next two start after this.
+    std::thread::sleep(std::time::Duration::from_millis(500));
+    std::fs::remove_file(&copy).unwrap();
+    let output = child.wait_with_output().unwrap();
+    let (out, err) = (
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr),
+    );
+    assert!(output.status.success(), "{out}\n{err}");
+    assert_eq!(out.matches("200 env steps").count(), 4, "{out}");
+}
+
 #[test]
 fn a_job_array_task_trains_the_run_its_index_names() {
     let tmp = tempfile::tempdir().unwrap();

@@ -122,8 +122,7 @@ pub fn train_in_child(
     stop: &AtomicBool,
     observer: &mut dyn ChildObserver,
 ) -> anyhow::Result<super::Ended> {
-    let program = std::env::current_exe().context("cannot find this program to start the run's process")?;
-    let mut command = Command::new(program);
+    let mut command = Command::new(this_program()?);
     command.arg("study").arg(&args.scenario).args([
         "--run-index",
         &run.index.to_string(),
@@ -179,6 +178,19 @@ pub fn train_in_child(
             anyhow::bail!("its process ended ({status}){separator}{errors}")
         }
     }
+}
+
+/// The program a run's process starts: this very build. On Linux that is
+/// `/proc/self/exe`, the running binary even when its file has been
+/// replaced (a rebuild in the middle of a study) or deleted since: the
+/// child then is the parent's build, as a run trained in the parent's
+/// process would be. Elsewhere, the file this program was started from.
+fn this_program() -> anyhow::Result<std::path::PathBuf> {
+    let proc_exe = std::path::Path::new("/proc/self/exe");
+    if cfg!(target_os = "linux") && proc_exe.exists() {
+        return Ok(proc_exe.to_path_buf());
+    }
+    std::env::current_exe().context("cannot find this program to start the run's process")
 }
 
 /// The child's side: trains `run` (None: it is finished already), reporting
