@@ -258,10 +258,17 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
                             overall.inc(1);
                         }
                         Ok(Ended::Stopped) => return,
-                        Err(e) => failures
-                            .lock()
-                            .expect("not poisoned")
-                            .push(format!("run {}: {e:#}", run.index)),
+                        Err(e) => {
+                            failures
+                                .lock()
+                                .expect("not poisoned")
+                                .push(format!("run {}: {e:#}", run.index));
+                            if e.downcast_ref::<subprocess::CannotStart>().is_some() {
+                                // Every later run would fail alike: take no more.
+                                stop.store(true, Ordering::SeqCst);
+                                return;
+                            }
+                        }
                     }
                 }
             });

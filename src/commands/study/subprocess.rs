@@ -140,7 +140,7 @@ pub fn train_in_child(
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
-    let mut child = command.spawn().context("cannot start the run's process")?;
+    let mut child = command.spawn().map_err(CannotStart)?;
     let id = child.id();
     children.add(id, child.stdin.take().expect("stdin is piped"));
     // A Ctrl-C that came between the spawn and the add found nothing to close.
@@ -179,6 +179,12 @@ pub fn train_in_child(
         }
     }
 }
+
+/// A run's process could not be started: no later run could be either, so
+/// the study stops taking runs (the running ones go on).
+#[derive(Debug, thiserror::Error)]
+#[error("cannot start the run's process: {0}")]
+pub struct CannotStart(std::io::Error);
 
 /// The program a run's process starts: this very build. On Linux that is
 /// `/proc/self/exe`, the running binary even when its file has been
