@@ -170,6 +170,8 @@ fn lines<DB: DrawingBackend>(
         let mut chart = ChartBuilder::on(area)
             .caption(&panel.title, (FAMILY, style::PANEL_TITLE_SIZE))
             .margin(10)
+            // Room for the last x tick's label, centred on the axis' end.
+            .margin_right(26)
             .x_label_area_size(36)
             .y_label_area_size(56)
             .build_cartesian_2d(x0..x1, y0..y1)
