@@ -336,6 +336,11 @@ fn frame_of(task: &str, qpos: &[f64], shape: delaylab::env::FrameShape) -> Vec<u
     env.frame().to_vec()
 }
 
+/// The mean absolute difference of two frames, in levels of 255.
+fn mean_difference(a: &[u8], b: &[u8]) -> f64 {
+    a.iter().zip(b).map(|(&x, &y)| f64::from(x.abs_diff(y))).sum::<f64>() / a.len() as f64
+}
+
 /// The two qualities are two pictures: full quality's shadows and smoothed
 /// edges move the mean by more than a level on these frames.
 #[test]
@@ -347,12 +352,7 @@ fn full_quality_frames_differ_from_fast_ones() {
     }
     for (task, qpos, _) in FRAMES {
         let [fast, full] = RenderQuality::ALL.map(|q| frame_of(task, qpos, FrameShape::square(64).with_quality(q)));
-        let mean = fast
-            .iter()
-            .zip(&full)
-            .map(|(&a, &b)| f64::from(a.abs_diff(b)))
-            .sum::<f64>()
-            / fast.len() as f64;
+        let mean = mean_difference(&fast, &full);
         eprintln!("{task}: fast and full differ by {mean:.3} levels on average");
         assert!(
             mean > 0.5,
@@ -379,12 +379,7 @@ fn camera_frames_match_dm_control() {
         let ours = frame_of(task, qpos, FrameShape { height, width, quality });
         let task = format!("{task} ({})", quality.name());
         assert_eq!(ours.len(), golden.len(), "{task}");
-        let mean = ours
-            .iter()
-            .zip(&golden)
-            .map(|(&a, &b)| f64::from(a.abs_diff(b)))
-            .sum::<f64>()
-            / golden.len() as f64;
+        let mean = mean_difference(&ours, &golden);
         let far = ours
             .chunks(3)
             .zip(golden.chunks(3))

@@ -281,25 +281,35 @@ fn a_study_edited_after_training_says_what_changed_and_counts_nothing_unless_tol
     assert!(out.contains("2 finished, 0 to train"), "{out}");
 }
 
-#[test]
-fn sigterm_to_a_parallel_study_saves_every_running_run() {
-    let tmp = tempfile::tempdir().unwrap();
-    let path = ScenarioText::study("endless")
+/// Two SAC runs too long to finish, under `dir/runs`.
+fn endless_study(dir: &std::path::Path) -> std::path::PathBuf {
+    ScenarioText::study("endless")
         .set("strategies", "[Sac]")
         .set("delays", "[Constant(0)]")
         .set("seeds", "[1, 2]")
         .set("baseline", SMALL_SAC)
         .set("train", ENDLESS_TRAIN)
-        .out_dir(&tmp.path().join("runs"))
-        .write(tmp.path(), "endless.ron");
-    let (status, out, err) = signalled(&["study", path.to_str().unwrap(), "--jobs", "2"], 6, libc::SIGTERM);
-    assert!(status.success(), "{status}: {out}\n{err}");
-    assert!(out.contains("stopped; rerun the same command to continue"), "{out}");
+        .out_dir(&dir.join("runs"))
+        .write(dir, "endless.ron")
+}
+
+/// Both runs of [`endless_study`] saved a checkpoint where they stopped.
+fn both_runs_saved(dir: &std::path::Path) {
     for index in 0..2 {
-        let run_dir = only_run_dir(&tmp.path().join("runs/endless"), &format!("{index:04}-"));
+        let run_dir = only_run_dir(&dir.join("runs/endless"), &format!("{index:04}-"));
         let meta = delaylab::checkpoint::read_meta(&run_dir.join("checkpoint")).unwrap();
         assert!(meta.env_steps > 0, "run {index} saved where it stopped");
     }
+}
+
+#[test]
+fn sigterm_to_a_parallel_study_saves_every_running_run() {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = endless_study(tmp.path());
+    let (status, out, err) = signalled(&["study", path.to_str().unwrap(), "--jobs", "2"], 6, libc::SIGTERM);
+    assert!(status.success(), "{status}: {out}\n{err}");
+    assert!(out.contains("stopped; rerun the same command to continue"), "{out}");
+    both_runs_saved(tmp.path());
 }
 
 /// Ctrl-C at a terminal reaches the study and its run processes at once
@@ -308,22 +318,11 @@ fn sigterm_to_a_parallel_study_saves_every_running_run() {
 #[test]
 fn ctrl_c_to_a_parallel_study_saves_every_running_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let path = ScenarioText::study("endless")
-        .set("strategies", "[Sac]")
-        .set("delays", "[Constant(0)]")
-        .set("seeds", "[1, 2]")
-        .set("baseline", SMALL_SAC)
-        .set("train", ENDLESS_TRAIN)
-        .out_dir(&tmp.path().join("runs"))
-        .write(tmp.path(), "endless.ron");
+    let path = endless_study(tmp.path());
     let (status, out, err) = signalled_group(&["study", path.to_str().unwrap(), "--jobs", "2"], 6, libc::SIGINT);
     assert!(status.success(), "{status}: {out}\n{err}");
     assert!(!err.contains("failed"), "{err}");
-    for index in 0..2 {
-        let run_dir = only_run_dir(&tmp.path().join("runs/endless"), &format!("{index:04}-"));
-        let meta = delaylab::checkpoint::read_meta(&run_dir.join("checkpoint")).unwrap();
-        assert!(meta.env_steps > 0, "run {index} saved where it stopped");
-    }
+    both_runs_saved(tmp.path());
 }
 
 /// A rebuild in the middle of a study replaces the binary's file: the runs
