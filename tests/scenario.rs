@@ -58,7 +58,7 @@ const SHIPPED: [(&str, usize); 17] = [
     ("repro-random-delay-eval-d5.ron", 12 * 2),
     ("repro-random-delay-eval.ron", 12 * 3),
     ("repro-random-delay.ron", 4 * 3),
-    ("repro-velocity-mask.ron", 5 * 3 * 3),
+    ("repro-velocity-mask.ron", 5 * 2 * 3),
     ("sac-pendulum.ron", 3),
     ("velocity-mask.ron", 6 * 4 * 3),
 ];
