@@ -304,10 +304,9 @@ impl Rollout {
         let target = returns.detach().reshape([horizon * n]);
         let slow_target = shared.slow_critic.value(critic_features).detach();
         let w = weight_h.reshape([horizon * n]);
-        let critic_loss = (w
-            * (two_hot.log_prob(logits.clone(), target).neg() + two_hot.log_prob(logits, slow_target).neg()))
-        .mean()
-        .mul_scalar(part.share);
+        let critic_loss = (w * two_hot.log_prob_of_both(logits, target, slow_target).neg())
+            .mean()
+            .mul_scalar(part.share);
         let actor_value = actor_loss.clone().into_scalar::<f32>();
         let critic_value = critic_loss.clone().into_scalar::<f32>();
         let entropy_value = entropy.detach().mean().into_scalar::<f32>() * part.share;

@@ -67,38 +67,66 @@ impl TwoHot {
         Tensor::from_data(TensorData::new(self.bins.clone(), [self.bins.len()]), device)
     }
 
+    /// The two bins around each value of `xs` (in symlog space) and their
+    /// weights, as the reference's two-hot encoding places them: `below`
+    /// is the last bin at or under x and `above` the first bin over it
+    /// (both clamped to the bins), the weight splits between them in
+    /// proportion to closeness, and where the two coincide (x on or beyond
+    /// an outer bin) each gets 1/2, so that the bin gets it all. A NaN
+    /// gives NaN weights. Returns, row by row, `[below, above]` and their
+    /// weights.
+    fn neighbours(&self, xs: &[f32]) -> (Vec<i64>, Vec<f32>) {
+        let k = self.bins.len();
+        let mut index = Vec::with_capacity(2 * xs.len());
+        let mut weight = Vec::with_capacity(2 * xs.len());
+        for &x in xs {
+            // Bins at or under x; NaN compares false, as in the reference.
+            let at_or_under = self.bins.partition_point(|&b| b <= x);
+            let over = if x.is_nan() { 0 } else { k - at_or_under };
+            let below = at_or_under.saturating_sub(1).min(k - 1);
+            let above = (k - over).min(k - 1);
+            let (to_below, to_above) = if below == above {
+                (1.0, 1.0)
+            } else {
+                ((self.bins[below] - x).abs(), (self.bins[above] - x).abs())
+            };
+            let total = to_below + to_above;
+            index.extend([below as i64, above as i64]);
+            weight.extend([to_above / total, to_below / total]);
+        }
+        (index, weight)
+    }
+
+    /// [`Self::neighbours`] of a tensor's values, which are read back to
+    /// the host (a synchronisation on a GPU backend): the indices [N, 2]
+    /// and the weights [N, 2] on `x`'s device.
+    fn neighbours_of(&self, x: Tensor<1>) -> (Tensor<2, Int>, Tensor<2>) {
+        let device = x.device();
+        let n = x.dims()[0];
+        let xs = host_values(x.detach());
+        let (index, weight) = self.neighbours(&xs);
+        (
+            Tensor::from_data(TensorData::new(index, [n, 2]), &device),
+            Tensor::from_data(TensorData::new(weight, [n, 2]), &device),
+        )
+    }
+
     /// Two-hot targets [N, bins] of values `x` [N] that are already in
     /// symlog space: the weight splits between the two bins around x in
     /// proportion to closeness; beyond the outer bins it all goes to the
     /// outer bin.
     pub fn encode(&self, x: Tensor<1>) -> Tensor<2> {
-        let device = x.device();
         let k = self.bins.len();
         let n = x.dims()[0];
-        let bins = self.bins_tensor(&device);
-        let xe = x.clone().unsqueeze_dim::<2>(1).expand([n, k]);
-        let be = bins.clone().unsqueeze_dim::<2>(0).expand([n, k]);
-        let below: Tensor<1, Int> = be
-            .clone()
-            .lower_equal(xe.clone())
-            .int()
-            .sum_dim(1)
-            .reshape([n])
-            .sub_scalar(1)
-            .clamp(0, k as i64 - 1);
-        let above: Tensor<1, Int> =
-            (be.greater(xe).int().sum_dim(1).reshape([n]).neg().add_scalar(k as i64)).clamp(0, k as i64 - 1);
-        let equal = below.clone().equal(above.clone()).float();
-        let bin_below = bins.clone().select(0, below.clone());
-        let bin_above = bins.select(0, above.clone());
-        // Where both indices coincide the distances are set to 1 (weights 1/2 each on the same bin).
-        let not_equal = equal.clone().neg().add_scalar(1.0);
-        let to_below = (bin_below - x.clone()).abs() * not_equal.clone() + equal.clone();
-        let to_above = (bin_above - x).abs() * not_equal + equal;
-        let total = to_below.clone() + to_above.clone();
-        let weight_below = (to_above / total.clone()).unsqueeze_dim::<2>(1);
-        let weight_above = (to_below / total).unsqueeze_dim::<2>(1);
-        below.one_hot::<2>(k).float() * weight_below + above.one_hot::<2>(k).float() * weight_above
+        let device = x.device();
+        let xs = host_values(x);
+        let (index, weight) = self.neighbours(&xs);
+        let mut dense = vec![0.0f32; n * k];
+        for (row, (i, w)) in index.chunks(2).zip(weight.chunks(2)).enumerate() {
+            dense[row * k + i[0] as usize] += w[0];
+            dense[row * k + i[1] as usize] += w[1];
+        }
+        Tensor::from_data(TensorData::new(dense, [n, k]), &device)
     }
 
     /// The prediction of logits [N, bins]: symexp of the expected bin.
@@ -109,12 +137,35 @@ impl TwoHot {
     }
 
     /// log p(x) of values `x` [N] (in the original space) under logits
-    /// [N, bins]: the two-hot cross-entropy.
+    /// [N, bins]: the two-hot cross-entropy, `sum_b target_b log_softmax_b`.
+    /// The target has two non-zero bins, so this gathers the two
+    /// log-probabilities and weighs them, instead of building the
+    /// [N, bins] target (the same numbers: the other terms are zeros).
+    /// The targets are constants: no gradient flows to `x`.
     pub fn log_prob(&self, logits: Tensor<2>, x: Tensor<1>) -> Tensor<1> {
         let n = logits.dims()[0];
-        let target = self.encode(symlog(x)).detach();
-        (target * log_softmax(logits)).sum_dim(1).reshape([n])
+        let (index, weight) = self.neighbours_of(symlog(x));
+        (log_softmax(logits).gather(1, index) * weight).sum_dim(1).reshape([n])
     }
+
+    /// `log p(a) + log p(b)` under the same logits (the critic's two
+    /// targets), with one log-softmax.
+    pub fn log_prob_of_both(&self, logits: Tensor<2>, a: Tensor<1>, b: Tensor<1>) -> Tensor<1> {
+        let n = logits.dims()[0];
+        let (index_a, weight_a) = self.neighbours_of(symlog(a));
+        let (index_b, weight_b) = self.neighbours_of(symlog(b));
+        let index = Tensor::cat(vec![index_a, index_b], 1);
+        let weight = Tensor::cat(vec![weight_a, weight_b], 1);
+        (log_softmax(logits).gather(1, index) * weight).sum_dim(1).reshape([n])
+    }
+}
+
+/// A tensor's values on the host, as f32.
+fn host_values(x: Tensor<1>) -> Vec<f32> {
+    x.into_data()
+        .convert::<f32>()
+        .try_to_vec::<f32>()
+        .expect("data converted to f32 reads as f32")
 }
 
 /// Mixes softmax probabilities with a uniform distribution:
@@ -312,6 +363,45 @@ mod tests {
         let dreamer = TwoHot::dreamer();
         assert_eq!(dreamer.len(), 255);
         assert_eq!(dreamer.bins()[127], 0.0);
+    }
+
+    /// The gathered cross-entropy is the dense one, `sum(target *
+    /// log_softmax)`, in value and in its gradient of the logits, for
+    /// values inside, on, at the edge of and beyond the bins; and the
+    /// critic's pair is the sum of the two.
+    #[test]
+    fn two_hot_log_prob_is_the_dense_cross_entropy() {
+        let two_hot = TwoHot::new(9, -2.0, 2.0); // bins every 0.5
+        let device = Device::flex().autodiff();
+        let tensor1 = |v: &[f32]| Tensor::<1>::from_data(TensorData::new(v.to_vec(), [v.len()]), &device);
+        // symexp of: a bin, between bins, the edges, beyond, zero.
+        let raw: Vec<f32> = [0.5f32, 0.3, -1.2, 2.0, -2.0, 3.5, -7.0, 0.0]
+            .iter()
+            .map(|&v| symexp_f32(v))
+            .collect();
+        let n = raw.len();
+        let logits = Tensor::<2>::random([n, 9], Distribution::Normal(0.0, 2.0), &device).require_grad();
+        let weights = Tensor::<1>::random([n], Distribution::Uniform(0.5, 1.5), &device);
+
+        let gathered = two_hot.log_prob(logits.clone(), tensor1(&raw));
+        let target = two_hot.encode(symlog(tensor1(&raw)));
+        let dense = (target * log_softmax(logits.clone())).sum_dim(1).reshape([n]);
+        assert_close(&values(gathered.clone()), &values(dense.clone()), 1e-6);
+        let grad = logits.grad(&(gathered * weights.clone()).sum().backward()).unwrap();
+        let grad_dense = logits.grad(&(dense * weights).sum().backward()).unwrap();
+        assert_close(&values(grad), &values(grad_dense), 1e-6);
+
+        let other: Vec<f32> = raw.iter().rev().copied().collect();
+        let both = two_hot.log_prob_of_both(logits.clone(), tensor1(&raw), tensor1(&other));
+        let apart = two_hot.log_prob(logits.clone(), tensor1(&raw)) + two_hot.log_prob(logits, tensor1(&other));
+        assert_close(&values(both), &values(apart), 1e-5);
+    }
+
+    #[test]
+    fn two_hot_of_nan_is_nan() {
+        let two_hot = TwoHot::new(4, -1.0, 2.0);
+        let lp = values(two_hot.log_prob(Tensor::<2>::zeros([1, 4], &device()), tensor1(&[f32::NAN])));
+        assert!(lp[0].is_nan(), "{lp:?}");
     }
 
     #[test]
