@@ -4,6 +4,7 @@
 //! and SiLU; the decoder mirrors it with transposed convolutions. Pixels
 //! come in as bytes (0 to 255) and are read as x / 255 - 0.5.
 
+use crate::model::dense;
 use crate::model::norm::norm_silu;
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
@@ -162,10 +163,12 @@ impl ConvDecoder {
     pub fn forward(&self, features: Tensor<2>) -> Tensor<2> {
         let n = features.dims()[0];
         let stages = self.deconvs.len();
-        let mut x =
-            self.input
-                .forward(features)
-                .reshape([n, self.start_channels, self.height >> stages, self.width >> stages]);
+        let mut x = dense::forward(&self.input, features).reshape([
+            n,
+            self.start_channels,
+            self.height >> stages,
+            self.width >> stages,
+        ]);
         for (i, deconv) in self.deconvs.iter().enumerate() {
             x = deconv.forward(x);
             if let Some(norm) = self.norms.get(i) {

@@ -4,6 +4,7 @@ pub mod activation;
 pub mod baseline;
 pub mod config;
 pub mod conv;
+pub mod dense;
 pub mod device;
 pub mod dist;
 pub mod latent_ops;

@@ -3,6 +3,7 @@
 //! and the reference initialisation (truncated normal in [-2, 2] with
 //! fan-average scaling; output layers may start at zero).
 
+use crate::model::dense;
 use crate::model::norm::{NORM_EPSILON, norm_silu};
 use burn::module::{Module, Param};
 use burn::nn::{LayerNorm, LayerNormConfig, Linear};
@@ -81,7 +82,7 @@ impl DenseLayer {
     }
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        norm_silu(self.linear.forward(x), &self.norm)
+        norm_silu(dense::forward(&self.linear, x), &self.norm)
     }
 }
 

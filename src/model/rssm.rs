@@ -3,6 +3,7 @@
 //! straight-through samples), a learned initial state, the prior
 //! (`img_step`) and the posterior (`obs_step`).
 
+use crate::model::dense;
 use crate::model::latent_ops::clip_action;
 use crate::model::norm::norm_gru;
 use burn::module::{Module, Param};
@@ -103,7 +104,7 @@ impl NormGru {
     }
 
     pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
-        let gates = self.gates.forward(Tensor::cat(vec![x, h.clone()], 1));
+        let gates = dense::forward(&self.gates, Tensor::cat(vec![x, h.clone()], 1));
         norm_gru(gates, &self.norm, h)
     }
 }
@@ -199,7 +200,7 @@ impl Rssm {
     /// prior at h_0.
     pub fn initial(&self, batch: usize) -> LatentState {
         let deter = self.initial.val().tanh().unsqueeze_dim::<2>(0).repeat_dim(0, batch);
-        let probs = self.probs(self.prior_logits.forward(self.img_out.forward(deter.clone())));
+        let probs = self.probs(dense::forward(&self.prior_logits, self.img_out.forward(deter.clone())));
         let mode = probs.clone().argmax(2).reshape([batch * self.stoch]);
         let stoch = mode
             .one_hot::<2>(self.classes)
@@ -274,7 +275,7 @@ impl Rssm {
             .img_in
             .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));
         let deter = self.gru.forward(x, previous.deter.clone());
-        let probs = self.probs(self.prior_logits.forward(self.img_out.forward(deter.clone())));
+        let probs = self.probs(dense::forward(&self.prior_logits, self.img_out.forward(deter.clone())));
         (deter, probs)
     }
 
@@ -319,7 +320,7 @@ impl Rssm {
         };
         let prior = self.img_step_with(&previous, action, prior_draws);
         let x = self.obs_out.forward(Tensor::cat(vec![prior.deter.clone(), embed], 1));
-        let probs = self.probs(self.post_logits.forward(x));
+        let probs = self.probs(dense::forward(&self.post_logits, x));
         let stoch = self.sample_with(probs.clone(), post_draws);
         (
             LatentState {

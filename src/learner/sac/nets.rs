@@ -4,6 +4,7 @@
 //! drawn from the run's seed, so every backend starts from the same
 //! weights.
 
+use crate::model::dense;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::activation::{relu, softplus};
@@ -57,8 +58,8 @@ impl ReluMlp {
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        let x = self.hidden.iter().fold(x, |x, layer| relu(layer.forward(x)));
-        self.output.forward(x)
+        let x = self.hidden.iter().fold(x, |x, layer| relu(dense::forward(layer, x)));
+        dense::forward(&self.output, x)
     }
 }
 

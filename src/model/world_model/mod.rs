@@ -3,6 +3,7 @@
 //! squared error for pictures), a two-hot reward head and a Bernoulli
 //! continue head, trained with DreamerV3's balanced KL and free bits.
 
+use crate::model::dense;
 use std::ops::Range;
 
 use burn::module::Module;
@@ -76,7 +77,7 @@ impl Head {
     }
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
-        self.out.forward(self.body.forward(x))
+        dense::forward(&self.out, self.body.forward(x))
     }
 }
 

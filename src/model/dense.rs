@@ -1,0 +1,320 @@
+//! Linear layers as one backend operation: `x W` or `x W + b`, with a
+//! backward pass of its own.
+//!
+//! burn's `Linear::forward` is a matrix product followed, where the layer
+//! has a bias, by a broadcast addition: two tracked operations under
+//! autodiff, and on flex a product into a zero-filled buffer (the fill is
+//! pure cost: the product overwrites it). On the tiny model the zeroing of
+//! products' outputs alone was about 6 % of an update (docs/performance.md).
+//! Here flex calls `gemm` directly into a buffer it does not fill first,
+//! and a bias becomes the buffer's starting value, which the product adds
+//! to; the backward pass computes only the gradients whose parents are
+//! tracked (imagination's frozen world model asks for the inputs' alone).
+//! Other backends compose burn's operations, with the same backward pass.
+//!
+//! The numbers are those of `Linear::forward`: each output the same dot
+//! product, summed by the same `gemm` on flex.
+
+#![allow(deprecated)]
+
+#[cfg(feature = "ndarray")]
+use burn::backend::NdArray;
+use burn::backend::autodiff::checkpoint::base::Checkpointer;
+use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
+use burn::backend::autodiff::grads::Gradients;
+use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::ops::FloatTensorOps;
+use burn::backend::tensor::FloatTensor;
+use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::nn::Linear;
+use burn::tensor::{DType, Tensor};
+use burn_flex::{FlexTensor, Layout};
+
+/// `layer` applied to the last dimension of `x`: `x W (+ b)`, as
+/// `Linear::forward` computes it.
+pub fn forward<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
+    let dims = x.dims();
+    let weight = layer.weight.val();
+    let apply = |x| match &layer.bias {
+        Some(bias) => <Dispatch as FusedDense>::dense_bias(x, weight.into_dispatch(), bias.val().into_dispatch()),
+        None => <Dispatch as FusedDense>::dense(x, weight.into_dispatch()),
+    };
+    if D == 2 {
+        return Tensor::from_dispatch(apply(x.into_dispatch()));
+    }
+    // Rows of every leading index, then back.
+    let rows = dims[..D - 1].iter().product::<usize>();
+    let y = Tensor::<2>::from_dispatch(apply(x.reshape([rows, dims[D - 1]]).into_dispatch()));
+    let mut out = dims;
+    out[D - 1] = y.dims()[1];
+    y.reshape(out)
+}
+
+/// The operations behind [`forward`], on matrices: `x` [N, K], `w` [K, M],
+/// `b` [M]. The default bodies compose burn's operations; flex overrides
+/// them with direct `gemm` calls; autodiff records each as one node.
+#[backend_extension(
+    Flex,
+    NdArray: cfg(feature = "ndarray"),
+    Cube: cfg(any(feature = "cuda", feature = "wgpu")),
+    Autodiff,
+)]
+pub trait FusedDense: Backend {
+    /// `x w` [N, M].
+    fn dense(x: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::float_matmul(x, w)
+    }
+
+    /// `x w + b` [N, M].
+    fn dense_bias(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        let m = b.shape().num_elements();
+        Self::float_add(Self::float_matmul(x, w), Self::float_reshape(b, [1, m].into()))
+    }
+
+    /// The input's gradient `g wᵀ` [N, K] for the output gradient `g` [N, M].
+    fn dense_input_grad(g: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
+        let w_t = Self::float_swap_dims(w, 0, 1);
+        Self::float_matmul(g, w_t)
+    }
+
+    /// The weight's gradient `xᵀ g` [K, M].
+    fn dense_weight_grad(x: FloatTensor<Self>, g: FloatTensor<Self>) -> FloatTensor<Self> {
+        let x_t = Self::float_swap_dims(x, 0, 1);
+        Self::float_matmul(x_t, g)
+    }
+
+    /// The bias's gradient: `g` summed over its rows, [M].
+    fn dense_bias_grad(g: FloatTensor<Self>) -> FloatTensor<Self> {
+        let m = g.shape()[1];
+        Self::float_reshape(Self::float_sum_dim(g, 0), [m].into())
+    }
+}
+
+#[cfg(feature = "ndarray")]
+impl FusedDense for NdArray {}
+
+#[cfg(any(feature = "cuda", feature = "wgpu"))]
+impl FusedDense for burn::backend::Cube {}
+
+/// Flex: `gemm` into buffers it writes without reading (no zero fill), for
+/// contiguous f32 operands; anything else takes burn's path.
+impl FusedDense for Flex {
+    fn dense(x: FlexTensor, w: FlexTensor) -> FlexTensor {
+        if !all_f32(&[&x, &w]) {
+            return Flex::float_matmul(x, w);
+        }
+        let (x, w) = (x.to_contiguous(), w.to_contiguous());
+        let ([n, k], m) = (dims2(&x), dims2(&w)[1]);
+        product(
+            n,
+            m,
+            k,
+            None,
+            (x.storage(), k as isize, 1),
+            (w.storage(), m as isize, 1),
+        )
+    }
+
+    fn dense_bias(x: FlexTensor, w: FlexTensor, b: FlexTensor) -> FlexTensor {
+        if !all_f32(&[&x, &w, &b]) {
+            let m = b.shape().num_elements();
+            return Flex::float_add(Flex::float_matmul(x, w), Flex::float_reshape(b, [1, m].into()));
+        }
+        let (x, w, b) = (x.to_contiguous(), w.to_contiguous(), b.to_contiguous());
+        let ([n, k], m) = (dims2(&x), dims2(&w)[1]);
+        product(
+            n,
+            m,
+            k,
+            Some(b.storage()),
+            (x.storage(), k as isize, 1),
+            (w.storage(), m as isize, 1),
+        )
+    }
+
+    fn dense_input_grad(g: FlexTensor, w: FlexTensor) -> FlexTensor {
+        if !all_f32(&[&g, &w]) {
+            return Flex::float_matmul(g, Flex::float_swap_dims(w, 0, 1));
+        }
+        let (g, w) = (g.to_contiguous(), w.to_contiguous());
+        let ([n, m], k) = (dims2(&g), dims2(&w)[0]);
+        // wᵀ [M, K]: element (j, i) is w[i, j], at i m + j.
+        product(
+            n,
+            k,
+            m,
+            None,
+            (g.storage(), m as isize, 1),
+            (w.storage(), 1, m as isize),
+        )
+    }
+
+    fn dense_weight_grad(x: FlexTensor, g: FlexTensor) -> FlexTensor {
+        if !all_f32(&[&x, &g]) {
+            return Flex::float_matmul(Flex::float_swap_dims(x, 0, 1), g);
+        }
+        let (x, g) = (x.to_contiguous(), g.to_contiguous());
+        let ([n, k], m) = (dims2(&x), dims2(&g)[1]);
+        // xᵀ [K, N]: element (i, r) is x[r, i], at r k + i.
+        product(
+            k,
+            m,
+            n,
+            None,
+            (x.storage(), 1, k as isize),
+            (g.storage(), m as isize, 1),
+        )
+    }
+}
+
+fn all_f32(tensors: &[&FlexTensor]) -> bool {
+    tensors.iter().all(|t| t.dtype() == DType::F32)
+}
+
+fn dims2(t: &FlexTensor) -> [usize; 2] {
+    let shape = t.shape();
+    [shape[0], shape[1]]
+}
+
+/// Products this large use every thread (flex's own threshold).
+const PARALLEL_THRESHOLD: usize = 192 * 192 * 192;
+
+/// `lhs rhs (+ bias)` [rows, cols] over `depth`, each operand given as its
+/// values, row stride and column stride.
+fn product(
+    rows: usize,
+    cols: usize,
+    depth: usize,
+    bias: Option<&[f32]>,
+    (lhs, lhs_rs, lhs_cs): (&[f32], isize, isize),
+    (rhs, rhs_rs, rhs_cs): (&[f32], isize, isize),
+) -> FlexTensor {
+    let len = rows * cols;
+    assert!(
+        lhs.len() >= rows * depth && rhs.len() >= depth * cols,
+        "operands smaller than their shapes"
+    );
+    let mut out: Vec<f32> = Vec::with_capacity(len);
+    if let Some(bias) = bias {
+        assert_eq!(bias.len(), cols, "one bias per output");
+        for _ in 0..rows {
+            out.extend_from_slice(bias);
+        }
+    }
+    let parallelism = if rows.saturating_mul(cols).saturating_mul(depth) >= PARALLEL_THRESHOLD {
+        gemm::Parallelism::Rayon(0)
+    } else {
+        gemm::Parallelism::None
+    };
+    // SAFETY: `out` has room for rows x cols values, written row-major
+    // (row stride cols, column stride 1); with `read_dst` false gemm
+    // writes every one of them without reading any (dst = lhs rhs), with
+    // it true (the bias rows, all initialised above) it adds to them. The
+    // operands hold at least the values their strides address (asserted
+    // above: the largest index is (rows - 1) rs + (depth - 1) cs <
+    // rows depth, and alike for rhs). The length is set only after
+    // every value is written.
+    unsafe {
+        gemm::gemm(
+            rows,
+            cols,
+            depth,
+            out.as_mut_ptr(),
+            1,
+            cols as isize,
+            bias.is_some(),
+            lhs.as_ptr(),
+            lhs_cs,
+            lhs_rs,
+            rhs.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            parallelism,
+        );
+        out.set_len(len);
+    }
+    FlexTensor::new(
+        burn::tensor::Bytes::from_elems(out),
+        Layout::contiguous([rows, cols].into()),
+        DType::F32,
+    )
+}
+
+impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, C> {
+    fn dense(x: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct LinearBackward;
+
+        impl<B: Backend + FusedDense> Backward<B, 2> for LinearBackward {
+            /// x, w.
+            type State = [FloatTensor<B>; 2];
+
+            fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let [node_x, node_w] = ops.parents.map(|p| p.map(|node| node.id));
+                let grad = grads.consume::<B>(&ops.node);
+                let [x, w] = ops.state;
+                if let Some(id) = node_w {
+                    grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
+                }
+                if let Some(id) = node_x {
+                    grads.register::<B>(id, B::dense_input_grad(grad, w));
+                }
+            }
+        }
+
+        let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
+        match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let y = B::dense(x.clone(), w.clone());
+                prep.finish([x, w], y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::dense(x, w)),
+        }
+    }
+
+    fn dense_bias(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct LinearBiasBackward;
+
+        impl<B: Backend + FusedDense> Backward<B, 3> for LinearBiasBackward {
+            /// x, w.
+            type State = [FloatTensor<B>; 2];
+
+            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let [node_x, node_w, node_b] = ops.parents.map(|p| p.map(|node| node.id));
+                let grad = grads.consume::<B>(&ops.node);
+                let [x, w] = ops.state;
+                if let Some(id) = node_b {
+                    grads.register::<B>(id, B::dense_bias_grad(grad.clone()));
+                }
+                if let Some(id) = node_w {
+                    grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
+                }
+                if let Some(id) = node_x {
+                    grads.register::<B>(id, B::dense_input_grad(grad, w));
+                }
+            }
+        }
+
+        let ((x, x_node), (w, w_node), (b, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
+        match LinearBiasBackward
+            .prepare::<C>([x_node, w_node, b_node])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => {
+                let y = B::dense_bias(x.clone(), w.clone(), b);
+                prep.finish([x, w], y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::dense_bias(x, w, b)),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests;
