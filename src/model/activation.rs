@@ -57,6 +57,17 @@ pub fn unimix_softmax<const D: usize>(x: Tensor<D>, mix: f64) -> Tensor<D> {
     ))
 }
 
+/// The softmax's expectation of `values` [K] over the last dimension of
+/// `x` [.., K]: `sum(softmax(x) values)` [.., 1] (the two-hot heads'
+/// prediction), as one operation. `values` are constants: no gradient
+/// flows to them.
+pub fn softmax_expectation<const D: usize>(x: Tensor<D>, values: Tensor<1>) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as FusedActivations>::fused_softmax_expectation(
+        x.into_dispatch(),
+        values.detach().into_dispatch(),
+    ))
+}
+
 /// The log-softmax over the last dimension.
 pub fn log_softmax<const D: usize>(x: Tensor<D>) -> Tensor<D> {
     Tensor::from_dispatch(<Dispatch as FusedActivations>::fused_log_softmax(x.into_dispatch()))
@@ -123,6 +134,30 @@ pub trait FusedActivations: Backend {
     fn log_softmax_backward(y: FloatTensor<Self>, grad: FloatTensor<Self>) -> FloatTensor<Self> {
         burn_ops::log_softmax_backward::<Self>(y, grad)
     }
+
+    fn fused_softmax_expectation(x: FloatTensor<Self>, values: FloatTensor<Self>) -> FloatTensor<Self> {
+        Self::softmax_expectation_train(x, values).0
+    }
+
+    /// The expectation [.., 1] and what its backward pass reads: the rows'
+    /// log-sum-exp [.., 1].
+    fn softmax_expectation_train(
+        x: FloatTensor<Self>,
+        values: FloatTensor<Self>,
+    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
+        burn_ops::softmax_expectation_train::<Self>(x, values)
+    }
+
+    /// The input gradient `grad p (values - mean)`, `p = exp(x - lse)`.
+    fn softmax_expectation_backward(
+        x: FloatTensor<Self>,
+        values: FloatTensor<Self>,
+        mean: FloatTensor<Self>,
+        lse: FloatTensor<Self>,
+        grad: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        burn_ops::softmax_expectation_backward::<Self>(x, values, mean, lse, grad)
+    }
 }
 
 /// The operations in burn's own terms: the trait's defaults, and flex's
@@ -173,6 +208,40 @@ mod burn_ops {
         let last = y.shape().num_dims() - 1;
         let total = B::float_sum_dim(grad.clone(), last);
         B::float_sub(grad, B::float_mul(B::float_exp(y), total))
+    }
+
+    /// `values` [K] as [1, .., 1, K], to broadcast against `x` [.., K].
+    fn broadcast_values<B: Backend>(values: FloatTensor<B>, like: &FloatTensor<B>) -> FloatTensor<B> {
+        let rank = like.shape().num_dims();
+        let mut dims = vec![1; rank];
+        dims[rank - 1] = values.shape().num_elements();
+        B::float_reshape(values, dims.into())
+    }
+
+    pub fn softmax_expectation_train<B: Backend>(
+        x: FloatTensor<B>,
+        values: FloatTensor<B>,
+    ) -> (FloatTensor<B>, FloatTensor<B>) {
+        let last = x.shape().num_dims() - 1;
+        let values = broadcast_values::<B>(values, &x);
+        let max = B::float_max_dim(x.clone(), last);
+        let e = B::float_exp(B::float_sub(x, max.clone()));
+        let total = B::float_sum_dim(e.clone(), last);
+        let weighted = B::float_sum_dim(B::float_mul(e, values), last);
+        let lse = B::float_add(max, B::float_log(total.clone()));
+        (B::float_div(weighted, total), lse)
+    }
+
+    pub fn softmax_expectation_backward<B: Backend>(
+        x: FloatTensor<B>,
+        values: FloatTensor<B>,
+        mean: FloatTensor<B>,
+        lse: FloatTensor<B>,
+        grad: FloatTensor<B>,
+    ) -> FloatTensor<B> {
+        let values = broadcast_values::<B>(values, &x);
+        let p = B::float_exp(B::float_sub(x, lse));
+        B::float_mul(B::float_mul(p, B::float_sub(values, mean)), grad)
     }
 }
 
@@ -250,6 +319,63 @@ impl FusedActivations for Flex {
             burn_ops::log_softmax_backward::<Flex>,
         )
     }
+
+    fn softmax_expectation_train(x: FlexTensor, values: FlexTensor) -> (FlexTensor, FlexTensor) {
+        let (Some(row), DType::F32) = (f32_rows(&x), values.dtype()) else {
+            return burn_ops::softmax_expectation_train::<Flex>(x, values);
+        };
+        let (x, values) = (x.to_contiguous(), values.to_contiguous());
+        let rows = x.layout().num_elements() / row;
+        let (mut mean, mut lse) = (vec![0.0f32; rows], vec![0.0f32; rows]);
+        kernels::softmax_expectation_rows(x.storage(), values.storage(), &mut mean, &mut lse);
+        let per_row = row_shape(&x);
+        (
+            f32_tensor_shaped(mean, per_row.clone()),
+            f32_tensor_shaped(lse, per_row),
+        )
+    }
+
+    fn softmax_expectation_backward(
+        x: FlexTensor,
+        values: FlexTensor,
+        mean: FlexTensor,
+        lse: FlexTensor,
+        grad: FlexTensor,
+    ) -> FlexTensor {
+        let others_f32 = [&values, &mean, &lse, &grad].iter().all(|t| t.dtype() == DType::F32);
+        let (Some(_), true) = (f32_rows(&x), others_f32) else {
+            return burn_ops::softmax_expectation_backward::<Flex>(x, values, mean, lse, grad);
+        };
+        let [x, values, mean, lse, grad] = [x, values, mean, lse, grad].map(|t| t.to_contiguous());
+        let mut out = vec![0.0f32; x.layout().num_elements()];
+        kernels::softmax_expectation_backward_rows(
+            x.storage(),
+            values.storage(),
+            mean.storage(),
+            lse.storage(),
+            grad.storage(),
+            &mut out,
+        );
+        f32_tensor(out, &x)
+    }
+}
+
+/// The shape of `x` with its last dimension 1 (one value per row).
+fn row_shape(x: &FlexTensor) -> burn::tensor::Shape {
+    let mut dims = x.shape().to_vec();
+    if let Some(last) = dims.last_mut() {
+        *last = 1;
+    }
+    dims.into()
+}
+
+/// A contiguous f32 flex tensor of `shape` holding `values`.
+fn f32_tensor_shaped(values: Vec<f32>, shape: burn::tensor::Shape) -> FlexTensor {
+    FlexTensor::new(
+        burn::tensor::Bytes::from_elems(values),
+        Layout::contiguous(shape),
+        DType::F32,
+    )
 }
 
 /// `kernel` over an f32 tensor (made contiguous), or `otherwise` for
@@ -377,6 +503,34 @@ impl<B: Backend + FusedActivations, C: CheckpointStrategy> FusedActivations for 
             OpsKind::UnTracked(prep) => prep.finish(B::fused_unimix_softmax(x, mix)),
         }
     }
+
+    fn fused_softmax_expectation(x: FloatTensor<Self>, values: FloatTensor<Self>) -> FloatTensor<Self> {
+        #[derive(Debug)]
+        struct ExpectationBackward;
+
+        impl<B: Backend + FusedActivations> Backward<B, 1> for ExpectationBackward {
+            /// The input, the values, the expectation and the log-sum-exp.
+            type State = [FloatTensor<B>; 4];
+
+            fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, _: &mut Checkpointer) {
+                let [x, values, mean, lse] = ops.state;
+                unary::<B, _>(ops.parents, ops.node, grads, |grad| {
+                    B::softmax_expectation_backward(x, values, mean, lse, grad)
+                });
+            }
+        }
+
+        // The values are constants (the caller detaches them).
+        let (x, node) = x.into_parts();
+        let values = values.into_primitive();
+        match ExpectationBackward.prepare::<C>([node]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let (mean, lse) = B::softmax_expectation_train(x.clone(), values.clone());
+                prep.finish([x, values, mean.clone(), lse], mean)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(B::fused_softmax_expectation(x, values)),
+        }
+    }
 }
 
 /// An input gradient computed from an operation's output and its output
@@ -425,6 +579,12 @@ mod tests {
         Tensor::<1>::from_floats(values.as_slice(), device).reshape([6, 40])
     }
 
+    /// 40 values evenly spaced in [-20, 20], as a two-hot head's bins.
+    fn bins(device: &Device) -> Tensor<1> {
+        let values: Vec<f32> = (0..40).map(|i| -20.0 + 40.0 * i as f32 / 39.0).collect();
+        Tensor::<1>::from_floats(values.as_slice(), device)
+    }
+
     /// The fused operation against burn's, values and gradients, on `device`.
     fn agrees_with_burn(device: Device) {
         let tolerance = Tolerance::<f32>::absolute(1e-6).set_relative(1e-5);
@@ -449,6 +609,17 @@ mod tests {
                     burn::tensor::activation::softmax(x, 1)
                         .mul_scalar(0.99)
                         .add_scalar(0.01 / 40.0)
+                },
+            ),
+            (
+                "softmax_expectation",
+                |x: Tensor<2>| {
+                    let values = bins(&x.device());
+                    softmax_expectation(x, values)
+                },
+                |x: Tensor<2>| {
+                    let values = bins(&x.device()).unsqueeze_dim::<2>(0);
+                    (burn::tensor::activation::softmax(x, 1) * values).sum_dim(1)
                 },
             ),
         ] {

@@ -3,7 +3,7 @@
 //! straight-through samples, balanced KL, and the return helpers (lambda
 //! returns, percentile normalisation).
 
-use crate::model::activation::{log_softmax, softmax};
+use crate::model::activation::{log_softmax, softmax_expectation};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 
 /// sign(x) ln(1 + |x|): squashes large magnitudes, near identity at 0.
@@ -132,8 +132,8 @@ impl TwoHot {
     /// The prediction of logits [N, bins]: symexp of the expected bin.
     pub fn mean(&self, logits: Tensor<2>) -> Tensor<1> {
         let n = logits.dims()[0];
-        let bins = self.bins_tensor(&logits.device()).unsqueeze_dim::<2>(0);
-        symexp((softmax(logits) * bins).sum_dim(1).reshape([n]))
+        let bins = self.bins_tensor(&logits.device());
+        symexp(softmax_expectation(logits, bins).reshape([n]))
     }
 
     /// log p(x) of values `x` [N] (in the original space) under logits
@@ -293,6 +293,7 @@ impl ReturnScale {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::activation::softmax;
 
     fn device() -> Device {
         Device::flex()

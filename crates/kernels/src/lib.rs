@@ -249,6 +249,61 @@ dispatch! {
     }
 }
 
+dispatch! {
+    /// Per row of `x` (rows of `values.len()`): the softmax's expectation of
+    /// `values`, `mean = sum(exp(x - max) v) / sum(exp(x - max))`, and the
+    /// row's log-sum-exp `lse = max + ln(sum(exp(x - max)))`, from which the
+    /// backward pass recomputes the probabilities.
+    fn softmax_expectation_rows(x: &[f32], values: &[f32], mean: &mut [f32], lse: &mut [f32]) {
+        let row = values.len();
+        for ((x, mean), lse) in x.chunks_exact(row).zip(mean.iter_mut()).zip(lse.iter_mut()) {
+            let max = max_of(x);
+            let mut total = [0.0f32; LANES];
+            let mut weighted = [0.0f32; LANES];
+            let (chunks, value_chunks) = (x.chunks_exact(LANES), values.chunks_exact(LANES));
+            let (mut tail_total, mut tail_weighted) = (0.0f32, 0.0f32);
+            for (&x, &v) in chunks.remainder().iter().zip(value_chunks.remainder()) {
+                let e = exp(x - max);
+                tail_total += e;
+                tail_weighted += e * v;
+            }
+            for (c, vc) in chunks.zip(value_chunks) {
+                for (((t, w), &x), &v) in total.iter_mut().zip(weighted.iter_mut()).zip(c).zip(vc) {
+                    let e = exp(x - max);
+                    *t += e;
+                    *w += e * v;
+                }
+            }
+            let total = tail_total + total.iter().sum::<f32>();
+            let weighted = tail_weighted + weighted.iter().sum::<f32>();
+            *mean = weighted / total;
+            *lse = max + total.ln();
+        }
+    }
+}
+
+dispatch! {
+    /// The gradient of [`softmax_expectation_rows`] for the gradients
+    /// `grad` of its means: `grad p (v - mean)` with `p = exp(x - lse)`.
+    fn softmax_expectation_backward_rows(
+        x: &[f32],
+        values: &[f32],
+        mean: &[f32],
+        lse: &[f32],
+        grad: &[f32],
+        out: &mut [f32]
+    ) {
+        let row = values.len();
+        for ((((x, out), &mean), &lse), &g) in
+            x.chunks_exact(row).zip(out.chunks_exact_mut(row)).zip(mean).zip(lse).zip(grad)
+        {
+            for ((o, &x), &v) in out.iter_mut().zip(x).zip(values) {
+                *o = g * exp(x - lse) * (v - mean);
+            }
+        }
+    }
+}
+
 mod latent;
 mod norm;
 pub use latent::{action_scale, one_hot_sample_rows};
@@ -293,6 +348,51 @@ mod tests {
         assert_eq!(&out[..5], &[0.0, 0.0, 0.5, 1.0, 1.0]);
         assert!(out[5].is_nan());
         assert_eq!(&out[6..], &[0.0, 1.0]);
+    }
+
+    /// The expectation and its gradient against the definitions in f64,
+    /// for rows shorter than a lane block, with a tail, and with logits
+    /// far apart (where a naive exp would overflow).
+    #[test]
+    fn the_softmax_expectation_and_its_gradient_are_the_definitions() {
+        for row in [3usize, 16, 37, 255] {
+            let rows = 4;
+            let values: Vec<f32> = (0..row).map(|i| -20.0 + 40.0 * i as f32 / (row - 1) as f32).collect();
+            let x: Vec<f32> = (0..rows * row)
+                .map(|i| ((i * 7919 % 101) as f32 - 50.0) * if i % row == 1 { 3.0 } else { 0.2 })
+                .collect();
+            let grad: Vec<f32> = (0..rows).map(|r| 0.5 + r as f32).collect();
+            let (mut mean, mut lse, mut dx) = (vec![0.0; rows], vec![0.0; rows], vec![0.0; rows * row]);
+            softmax_expectation_rows(&x, &values, &mut mean, &mut lse);
+            softmax_expectation_backward_rows(&x, &values, &mean, &lse, &grad, &mut dx);
+            for r in 0..rows {
+                let xs = &x[r * row..(r + 1) * row];
+                let max = xs.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
+                let e: Vec<f64> = xs.iter().map(|&v| (v as f64 - max).exp()).collect();
+                let total: f64 = e.iter().sum();
+                let want_mean = e.iter().zip(&values).map(|(e, &v)| e * v as f64).sum::<f64>() / total;
+                let want_lse = max + total.ln();
+                assert!(
+                    (mean[r] as f64 - want_mean).abs() < 1e-5 * (1.0 + want_mean.abs()),
+                    "row {row}: mean {} vs {want_mean}",
+                    mean[r]
+                );
+                assert!(
+                    (lse[r] as f64 - want_lse).abs() < 1e-5 * (1.0 + want_lse.abs()),
+                    "row {row}: lse {} vs {want_lse}",
+                    lse[r]
+                );
+                for i in 0..row {
+                    let p = e[i] / total;
+                    let want = grad[r] as f64 * p * (values[i] as f64 - want_mean);
+                    let got = dx[r * row + i] as f64;
+                    assert!(
+                        (got - want).abs() < 1e-5 * (1.0 + want.abs()),
+                        "row {row}: dx[{i}] {got} vs {want}"
+                    );
+                }
+            }
+        }
     }
 
     #[test]
