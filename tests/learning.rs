@@ -21,16 +21,24 @@ const EPISODES: usize = 10;
 /// only damps the swing about -700 to -900.
 const MARGIN: f64 = 300.0;
 
+/// The tiny preset with the learning rates of scenarios/checkpoint-cartpole.ron
+/// (the actor's 3e-4, the critic's 1e-3), 3000 agent steps (1000 updates).
+/// With the preset's 1e-4 for both and 4000 steps the agent had usually only
+/// learnt to damp the swing (-536 to -885 over seeds 1 to 3, one thread,
+/// the binaries of 094235a and f7eaac9 alike; a run of this test at
+/// 3e73c2a scored -909.6, 6 short of the margin); with these rates it swings
+/// up and holds: -264, -345 and -460 after 3000 steps, -154 to -212 after
+/// 4000 (docs/performance.md, "Learning").
 #[test]
 fn the_tiny_agent_learns_the_pendulum() {
     let tmp = tempfile::tempdir().unwrap();
     let text = ScenarioText::train("learn")
         .set("strategy", "Agnostic")
         .set("seed", "1")
-        .set("model", "(preset: \"tiny\")")
+        .set("model", "(preset: \"tiny\", actor_critic_lr: 3e-4, critic_lr: 1e-3)")
         .set(
             "train",
-            "(env_steps: 4000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, checkpoint_every: 0)",
+            "(env_steps: 3000, prefill: 1000, envs: 1, batch: 16, seq_len: 32, train_ratio: 256, checkpoint_every: 0)",
         )
         .set("eval", &format!("(episodes: {EPISODES}, every: 0, mode: Mean)"))
         .out_dir(tmp.path())
