@@ -66,18 +66,12 @@ fn relative(path: &Path) -> String {
     path.strip_prefix(root()).unwrap().to_string_lossy().replace('\\', "/")
 }
 
-/// The text without comments and without `#[cfg(test)] mod ... { }`
-/// blocks (tests may reach anywhere).
+/// The text without comments, with every string and character literal
+/// emptied, and without `#[cfg(test)] mod ... { }` blocks (tests may reach
+/// anywhere). Literals go first so that a brace or a `//` inside one
+/// neither opens a block nor starts a comment.
 fn code_of(text: &str) -> String {
-    let without_comments: String = text
-        .lines()
-        .map(|line| match line.find("//") {
-            Some(at) => &line[..at],
-            None => line,
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
-    let mut code = without_comments;
+    let mut code = without_literals_and_comments(text);
     while let Some(at) = find_test_module(&code) {
         let (brace, semicolon) = (code[at..].find('{'), code[at..].find(';'));
         if let Some(semicolon) = semicolon.filter(|&s| brace.is_none_or(|b| s < b)) {
@@ -104,6 +98,84 @@ fn code_of(text: &str) -> String {
         code.replace_range(at..=end, "");
     }
     code
+}
+
+/// Where the `#`s of a raw string (`r"`, `r#"`, `br##"`, ...) starting at
+/// `i` begin, and how many there are.
+fn raw_string_at(chars: &[char], i: usize) -> Option<(usize, usize)> {
+    let start = match (chars.get(i), chars.get(i + 1)) {
+        (Some('r'), _) => i + 1,
+        (Some('b'), Some('r')) => i + 2,
+        _ => return None,
+    };
+    let hashes = chars[start..].iter().take_while(|&&h| h == '#').count();
+    (chars.get(start + hashes) == Some(&'"')).then_some((start, hashes))
+}
+
+/// Rust source with comments (line, block, nested) removed and the insides
+/// of string literals (plain, byte, raw with any number of `#`) and
+/// character literals dropped; lifetimes stay. Line breaks are kept.
+fn without_literals_and_comments(text: &str) -> String {
+    let chars: Vec<char> = text.chars().collect();
+    let at = |i: usize| chars.get(i).copied();
+    let ident = |c: char| c.is_alphanumeric() || c == '_';
+    let mut out = String::with_capacity(text.len());
+    let mut i = 0;
+    while i < chars.len() {
+        let c = chars[i];
+        let after_ident = i > 0 && ident(chars[i - 1]);
+        if c == '/' && at(i + 1) == Some('/') {
+            while i < chars.len() && chars[i] != '\n' {
+                i += 1;
+            }
+        } else if c == '/' && at(i + 1) == Some('*') {
+            let mut depth = 0;
+            while i < chars.len() {
+                if chars[i] == '/' && at(i + 1) == Some('*') {
+                    depth += 1;
+                    i += 2;
+                } else if chars[i] == '*' && at(i + 1) == Some('/') {
+                    depth -= 1;
+                    i += 2;
+                    if depth == 0 {
+                        break;
+                    }
+                } else {
+                    if chars[i] == '\n' {
+                        out.push('\n');
+                    }
+                    i += 1;
+                }
+            }
+        } else if let Some((start, hashes)) = raw_string_at(&chars, i).filter(|_| !after_ident) {
+            // A raw string: it ends at a quote followed by as many `#`.
+            i = start + hashes + 1;
+            while i < chars.len() && !(chars[i] == '"' && (1..=hashes).all(|k| at(i + k) == Some('#'))) {
+                i += 1;
+            }
+            i += 1 + hashes;
+            out.push_str("\"\"");
+        } else if c == '"' {
+            i += 1;
+            while i < chars.len() && chars[i] != '"' {
+                i += if chars[i] == '\\' { 2 } else { 1 };
+            }
+            i += 1;
+            out.push_str("\"\"");
+        } else if c == '\'' && (at(i + 1) == Some('\\') || at(i + 2) == Some('\'')) {
+            // A character literal ('x', '\n', '\'', '\u{..}'), not a lifetime.
+            i += 1;
+            while i < chars.len() && chars[i] != '\'' {
+                i += if chars[i] == '\\' { 2 } else { 1 };
+            }
+            i += 1;
+            out.push_str("' '");
+        } else {
+            out.push(c);
+            i += 1;
+        }
+    }
+    out
 }
 
 fn find_test_module(code: &str) -> Option<usize> {
@@ -286,6 +358,22 @@ fn the_parser_sees_imports_and_skips_tests_and_comments() {
     );
     let found: Vec<String> = imports(&code).into_iter().collect();
     assert_eq!(found, ["agent", "delay", "env", "model", "replay"]);
+}
+
+/// A brace, a `//` or `crate::` inside a literal, and a block comment, are
+/// not code: the test module still ends where its braces say, and what
+/// follows it is still read.
+#[test]
+fn the_parser_skips_what_literals_and_block_comments_hold() {
+    let code = code_of(concat!(
+        "fn a() { let s = \"http://x { crate::tui::t\"; let c = '{'; let q = '\\''; crate::env::e() }\n",
+        "/* crate::session::s { */ fn b<'a>(x: &'a str) { crate::delay::d() }\n",
+        "#[cfg(test)]\nmod tests { fn t() { let s = \"{ unbalanced\"; let r = r#\"} \"quoted\" {\"#; } }\n",
+        "fn after() { crate::replay::r() }\n",
+    ));
+    let found: Vec<String> = imports(&code).into_iter().collect();
+    assert_eq!(found, ["delay", "env", "replay"], "in {code:?}");
+    assert!(code.contains("fn b<'a>(x: &'a str)"), "lifetimes stay: {code:?}");
 }
 
 /// `word` stands in `text` as a whole identifier.
