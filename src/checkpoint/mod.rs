@@ -85,9 +85,36 @@ pub struct CheckpointMeta {
     /// which are then not checked).
     #[serde(default)]
     pub files: Vec<FileSum>,
+    /// The builds that trained the run, in order, each once per stretch
+    /// ([`build_id`]: version and commit); `not recorded` first for a run
+    /// whose training began before the field existed.
+    #[serde(default)]
+    pub trained_by: Vec<String>,
 }
 
+/// This build: the crate's version and the commit it was built from
+/// (`-dirty` with uncommitted changes, `unknown` outside a git checkout).
+pub fn build_id() -> String {
+    format!("{} ({})", env!("CARGO_PKG_VERSION"), env!("DELAYLAB_COMMIT"))
+}
+
+/// What [`CheckpointMeta::trained_by`] says for training before the field.
+pub const NOT_RECORDED: &str = "not recorded";
+
 impl CheckpointMeta {
+    /// Notes that this build trains the run from here on: appends
+    /// [`build_id`] unless it is the last build named already, after
+    /// [`NOT_RECORDED`] where training had happened unrecorded.
+    pub fn record_build(&mut self) {
+        if self.trained_by.is_empty() && (self.env_steps > 0 || self.updates > 0) {
+            self.trained_by.push(NOT_RECORDED.to_string());
+        }
+        let this = build_id();
+        if self.trained_by.last() != Some(&this) {
+            self.trained_by.push(this);
+        }
+    }
+
     /// What the networks are built for.
     pub fn shape(&self) -> Shape {
         Shape {
@@ -307,3 +334,39 @@ fn dreamer() -> String {
 
 #[cfg(test)]
 mod crash_tests;
+
+#[cfg(test)]
+mod build_tests {
+    use super::*;
+
+    /// The shipped pendulum checkpoint: trained before builds were recorded.
+    fn shipped() -> CheckpointMeta {
+        read_meta(&Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/pendulum/checkpoint")).unwrap()
+    }
+
+    #[test]
+    fn each_build_that_trains_a_run_is_named_once_in_order() {
+        let mut meta = shipped();
+        assert!(meta.trained_by.is_empty(), "the shipped checkpoint predates the field");
+        meta.record_build();
+        assert_eq!(meta.trained_by, [NOT_RECORDED.to_string(), build_id()]);
+        // Resumed again by the same build: nothing new.
+        meta.record_build();
+        assert_eq!(meta.trained_by.len(), 2);
+        // By another build, then this one again.
+        meta.trained_by.push("0.0.1 (0123456789ab)".into());
+        meta.record_build();
+        assert_eq!(meta.trained_by[2..], ["0.0.1 (0123456789ab)".to_string(), build_id()]);
+
+        // A run that has not trained yet names only this build.
+        let mut fresh = CheckpointMeta {
+            env_steps: 0,
+            updates: 0,
+            trained_by: Vec::new(),
+            ..shipped()
+        };
+        fresh.record_build();
+        assert_eq!(fresh.trained_by, [build_id()]);
+        assert!(build_id().starts_with(env!("CARGO_PKG_VERSION")), "{}", build_id());
+    }
+}

@@ -158,6 +158,17 @@ fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
         total / 3600.0,
         parts.join(", ")
     );
+    // Which builds trained them (a run resumed by another build names both).
+    let mut builds: BTreeMap<String, usize> = BTreeMap::new();
+    for r in runs.iter().filter(|r| r.meta.task == task) {
+        let by = match r.meta.trained_by.as_slice() {
+            [] => crate::checkpoint::NOT_RECORDED.to_string(),
+            by => by.join(", then "),
+        };
+        *builds.entry(by).or_default() += 1;
+    }
+    let builds: Vec<String> = builds.iter().map(|(by, n)| format!("{by}: {n} runs")).collect();
+    let _ = writeln!(out, "Trained by delaylab {}.", builds.join("; "));
 }
 
 /// Welch's t-test of the reference strategy (Extended where it ran, else

@@ -272,7 +272,7 @@ impl Trainer {
                 job.task
             )));
         };
-        let meta = CheckpointMeta {
+        let mut meta = CheckpointMeta {
             format: checkpoint::FORMAT,
             delaylab_version: env!("CARGO_PKG_VERSION").to_string(),
             learner: job.strategy.learner().to_string(),
@@ -309,7 +309,9 @@ impl Trainer {
             has_replay: false,
             wall_seconds: 0.0,
             files: Vec::new(),
+            trained_by: Vec::new(),
         };
+        meta.record_build();
         let kind = learner::kind_of(&meta)?;
         // Before anything large is allocated.
         let available = crate::learner::memory::available_bytes();
@@ -338,6 +340,7 @@ impl Trainer {
         if options.fresh_replay {
             meta.has_replay = false;
         }
+        meta.record_build();
         let available = crate::learner::memory::available_bytes();
         crate::learner::memory::check(learner::kind_of(&meta)?.memory(&meta), available)?;
         let device = options.device.training_device()?;

@@ -65,6 +65,14 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
         markdown.contains("Training wall time, summed over the 4 runs' own clocks: "),
         "{markdown}"
     );
+    // Which build trained them: this one, all four.
+    assert!(
+        markdown.contains(&format!(
+            "Trained by delaylab {}: 4 runs.",
+            delaylab::checkpoint::build_id()
+        )),
+        "{markdown}"
+    );
     // Each strategy in its own colour in the figures.
     let bars = std::fs::read_to_string(report_dir.join("delay-toy-pendulum.svg")).unwrap();
     for strategy in ["Memoryless", "Latent"] {
