@@ -27,7 +27,8 @@ fn commit() -> String {
 
 fn main() {
     // The commit changes with HEAD and the branches; being dirty with the
-    // sources (whose edits rebuild the crate anyway).
+    // sources (whose edits rebuild the crate anyway). Only paths that exist:
+    // cargo reruns the script on every build for one that does not.
     for path in [
         ".git/HEAD",
         ".git/refs/heads",
@@ -37,7 +38,9 @@ fn main() {
         "Cargo.toml",
         "Cargo.lock",
     ] {
-        println!("cargo::rerun-if-changed={path}");
+        if std::path::Path::new(path).exists() {
+            println!("cargo::rerun-if-changed={path}");
+        }
     }
     println!("cargo::rustc-env=DELAYLAB_COMMIT={}", commit());
 
