@@ -8,7 +8,8 @@ use delaylab::env::MaskMode;
 #[derive(Debug, Parser)]
 #[command(
     name = "delaylab",
-    version,
+    // The version and the commit (as checkpoints record the build).
+    version = concat!(env!("CARGO_PKG_VERSION"), " (", env!("DELAYLAB_COMMIT"), ")"),
     about = "Reinforcement learning from delayed observations with world models",
     long_about = "delaylab studies reinforcement learning when observations arrive late: \
                   MuJoCo tasks (Gymnasium and the DeepMind Control Suite) and toy tasks, \

@@ -9,7 +9,8 @@ fn help_and_version() {
     let help = stdout_of(&["--help"]);
     assert!(help.contains("env"), "{help}");
     let version = stdout_of(&["--version"]);
-    assert_eq!(version.trim(), format!("delaylab {}", env!("CARGO_PKG_VERSION")));
+    // The version and the commit, as checkpoints record the build.
+    assert_eq!(version.trim(), format!("delaylab {}", delaylab::checkpoint::build_id()));
     assert!(rollout(&["--help"]).contains("--init-state"));
 }
 
