@@ -328,10 +328,10 @@ impl FusedActivations for Flex {
         let rows = x.layout().num_elements() / row;
         let (mut mean, mut lse) = (vec![0.0f32; rows], vec![0.0f32; rows]);
         kernels::softmax_expectation_rows(x.storage(), values.storage(), &mut mean, &mut lse);
-        let per_row = row_shape(&x);
+        let per_row = super::norm::row_shape(&x);
         (
-            f32_tensor_shaped(mean, per_row.clone()),
-            f32_tensor_shaped(lse, per_row),
+            super::norm::f32_tensor(mean, per_row.clone()),
+            super::norm::f32_tensor(lse, per_row),
         )
     }
 
@@ -358,24 +358,6 @@ impl FusedActivations for Flex {
         );
         f32_tensor(out, &x)
     }
-}
-
-/// The shape of `x` with its last dimension 1 (one value per row).
-fn row_shape(x: &FlexTensor) -> burn::tensor::Shape {
-    let mut dims = x.shape().to_vec();
-    if let Some(last) = dims.last_mut() {
-        *last = 1;
-    }
-    dims.into()
-}
-
-/// A contiguous f32 flex tensor of `shape` holding `values`.
-fn f32_tensor_shaped(values: Vec<f32>, shape: burn::tensor::Shape) -> FlexTensor {
-    FlexTensor::new(
-        burn::tensor::Bytes::from_elems(values),
-        Layout::contiguous(shape),
-        DType::F32,
-    )
 }
 
 /// `kernel` over an f32 tensor (made contiguous), or `otherwise` for

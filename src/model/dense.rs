@@ -27,8 +27,10 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::Linear;
-use burn::tensor::{DType, Tensor};
-use burn_flex::{FlexTensor, Layout};
+use burn::tensor::Tensor;
+use burn_flex::FlexTensor;
+
+use super::norm::{all_f32, f32_tensor};
 
 /// `layer` applied to the last dimension of `x`: `x W (+ b)`, as
 /// `Linear::forward` computes it.
@@ -167,10 +169,6 @@ impl FusedDense for Flex {
     }
 }
 
-fn all_f32(tensors: &[&FlexTensor]) -> bool {
-    tensors.iter().all(|t| t.dtype() == DType::F32)
-}
-
 fn dims2(t: &FlexTensor) -> [usize; 2] {
     let shape = t.shape();
     [shape[0], shape[1]]
@@ -238,11 +236,7 @@ fn product(
         );
         out.set_len(len);
     }
-    FlexTensor::new(
-        burn::tensor::Bytes::from_elems(out),
-        Layout::contiguous([rows, cols].into()),
-        DType::F32,
-    )
+    f32_tensor(out, [rows, cols])
 }
 
 impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, C> {

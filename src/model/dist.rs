@@ -143,20 +143,23 @@ impl TwoHot {
     /// [N, bins] target (the same numbers: the other terms are zeros).
     /// The targets are constants: no gradient flows to `x`.
     pub fn log_prob(&self, logits: Tensor<2>, x: Tensor<1>) -> Tensor<1> {
-        let n = logits.dims()[0];
-        let (index, weight) = self.neighbours_of(symlog(x));
-        (log_softmax(logits).gather(1, index) * weight).sum_dim(1).reshape([n])
+        self.summed_log_probs(logits, vec![x])
     }
 
     /// `log p(a) + log p(b)` under the same logits (the critic's two
     /// targets), with one log-softmax.
     pub fn log_prob_of_both(&self, logits: Tensor<2>, a: Tensor<1>, b: Tensor<1>) -> Tensor<1> {
+        self.summed_log_probs(logits, vec![a, b])
+    }
+
+    /// The sum over `targets` of each one's log p under `logits`: every
+    /// target's two bins gathered from one log-softmax.
+    fn summed_log_probs(&self, logits: Tensor<2>, targets: Vec<Tensor<1>>) -> Tensor<1> {
         let n = logits.dims()[0];
-        let (index_a, weight_a) = self.neighbours_of(symlog(a));
-        let (index_b, weight_b) = self.neighbours_of(symlog(b));
-        let index = Tensor::cat(vec![index_a, index_b], 1);
-        let weight = Tensor::cat(vec![weight_a, weight_b], 1);
-        (log_softmax(logits).gather(1, index) * weight).sum_dim(1).reshape([n])
+        let (index, weight): (Vec<_>, Vec<_>) = targets.into_iter().map(|x| self.neighbours_of(symlog(x))).unzip();
+        (log_softmax(logits).gather(1, Tensor::cat(index, 1)) * Tensor::cat(weight, 1))
+            .sum_dim(1)
+            .reshape([n])
     }
 }
 

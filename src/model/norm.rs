@@ -180,7 +180,7 @@ impl FusedNorms for NdArray {}
 impl FusedNorms for burn::backend::Cube {}
 
 /// Whether every tensor is f32 (the kernels' type).
-fn all_f32(tensors: &[&FlexTensor]) -> bool {
+pub(super) fn all_f32(tensors: &[&FlexTensor]) -> bool {
     tensors.iter().all(|t| t.dtype() == DType::F32)
 }
 
@@ -190,7 +190,7 @@ fn zeros(n: usize) -> Vec<f32> {
 }
 
 /// A contiguous f32 flex tensor of the given shape holding `values`.
-fn f32_tensor(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
+pub(super) fn f32_tensor(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
     FlexTensor::new(
         burn::tensor::Bytes::from_elems(values),
         Layout::contiguous(shape.into()),
@@ -199,7 +199,7 @@ fn f32_tensor(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTe
 }
 
 /// The shape of `x` with its last dimension 1 (the per-row statistics).
-fn row_shape(x: &FlexTensor) -> burn::tensor::Shape {
+pub(super) fn row_shape(x: &FlexTensor) -> burn::tensor::Shape {
     let mut dims = x.shape().to_vec();
     if let Some(last) = dims.last_mut() {
         *last = 1;
