@@ -146,6 +146,17 @@ pub struct StudyArgs {
     /// checkpoint stands, instead of refusing it.
     #[arg(long)]
     pub accept_changed: bool,
+    /// For every finished run of the selection, delete what only further
+    /// training reads (the replay and the optimisers' state), keeping
+    /// meta.ron, the networks and the logs: runs small enough to keep in
+    /// version control or share (scripts/keep-runs). Trains nothing; a run
+    /// not finished, or being trained, is left as it is.
+    #[arg(long, conflicts_with_all = ["status", "sbatch", "kubernetes", "dry_run", "child"])]
+    pub slim: bool,
+    /// With --slim: the networks go too, leaving meta.ron and the logs,
+    /// enough for `delaylab report` and --status but not for evaluating.
+    #[arg(long, requires = "slim")]
+    pub drop_weights: bool,
     /// Internal: train the one run of --run-index as a child of a parallel
     /// study, reporting progress as lines on standard output and stopping
     /// when standard input closes.

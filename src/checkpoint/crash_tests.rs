@@ -170,3 +170,70 @@ fn a_damaged_or_swapped_file_is_refused_by_name() {
         "{err}"
     );
 }
+
+#[test]
+fn keeping_only_the_networks_leaves_a_complete_checkpoint_that_lists_them_alone() {
+    let root = tempfile::tempdir().unwrap();
+    let meta = run_meta(root.path());
+    let dir = root.path().join(CHECKPOINT_DIR);
+    save_at(&dir, &meta, INTERVAL, None).unwrap();
+    let before = read_meta(&dir).unwrap();
+    assert!(before.has_replay);
+    let slimmed = keep_only(&dir, &["model.bpk", "not-a-file-of-it.bpk"]).unwrap();
+    assert_eq!(slimmed.kept, vec!["model.bpk".to_string()]);
+    assert_eq!(
+        slimmed.removed,
+        vec!["optim-actor.bpk".to_string(), "replay.bin".to_string()]
+    );
+    assert_eq!(slimmed.freed, 20_700);
+    let mut left: Vec<String> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    left.sort();
+    assert_eq!(left, vec!["meta.ron".to_string(), "model.bpk".to_string()]);
+    // Still a whole checkpoint, the networks' checksum as saved, and
+    // everything else in meta.ron as it was.
+    assert_eq!(resolve(&dir).unwrap(), dir);
+    let after = read_meta(&dir).unwrap();
+    verify(&dir, &after, None).unwrap();
+    assert_eq!(after.files, vec![before.files[0].clone()]);
+    assert!(!after.has_replay, "the replay is gone");
+    assert_eq!(after.evaluations, before.evaluations);
+    assert_eq!(after.env_steps, before.env_steps);
+    assert_eq!(
+        fs::read(dir.join("model.bpk")).unwrap(),
+        contents("model.bpk", 3000, INTERVAL)
+    );
+    // Interrupted after meta.ron was replaced, a file it no longer lists
+    // is left: the next call removes it and changes nothing else.
+    fs::write(dir.join("replay.bin"), b"left by an interrupted call").unwrap();
+    let again = keep_only(&dir, &["model.bpk"]).unwrap();
+    assert_eq!(again.removed, vec!["replay.bin".to_string()]);
+    assert_eq!(read_meta(&dir).unwrap().files, after.files);
+    // Keeping nothing leaves meta.ron alone, which still reads.
+    let bare = keep_only(&dir, &[]).unwrap();
+    assert_eq!((bare.kept.len(), bare.removed), (0, vec!["model.bpk".to_string()]));
+    assert!(read_meta(&dir).unwrap().files.is_empty());
+    assert_eq!(resolve(&dir).unwrap(), dir);
+}
+
+#[test]
+fn keeping_only_some_files_recovers_first_and_refuses_a_missing_checkpoint() {
+    let root = tempfile::tempdir().unwrap();
+    let meta = run_meta(root.path());
+    let dir = root.path().join(CHECKPOINT_DIR);
+    assert!(matches!(keep_only(&dir, &[]), Err(CheckpointError::Missing { .. })));
+    // A save that crashed with its new checkpoint complete in .tmp: that
+    // newer one is what is slimmed.
+    save_at(&dir, &meta, INTERVAL, None).unwrap();
+    assert!(interrupted(save_at(
+        &dir,
+        &meta,
+        2 * INTERVAL,
+        Some(CrashPoint::OldMoved as usize)
+    )));
+    keep_only(&dir, &["model.bpk"]).unwrap();
+    assert_eq!(read_meta(&dir).unwrap().env_steps, 2 * INTERVAL);
+    assert!(!sibling(&dir, ".tmp").exists() && !sibling(&dir, ".old").exists());
+}

@@ -23,7 +23,7 @@ use crate::replay::ReplayError;
 use crate::scenario::{EvalConfig, TrainConfig};
 use crate::strategy::Strategy;
 
-pub use store::{FileSum, recover, resolve, save, verify};
+pub use store::{FileSum, Slimmed, keep_only, recover, resolve, save, verify};
 
 pub const META_FILE: &str = "meta.ron";
 /// The checkpoint's folder inside a run directory.

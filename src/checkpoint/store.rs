@@ -337,22 +337,102 @@ pub fn save(
         files,
         ..meta.clone()
     };
+    let part = write_meta_part(&tmp, &meta)?;
+    reached(CrashPoint::MetaWritten)?;
+    install_meta(&tmp, &part)?;
+    reached(CrashPoint::TmpComplete)?;
+    promote(dir)
+}
+
+/// Writes `meta` into `folder` as `meta.ron.part`, synced; returns its path.
+fn write_meta_part(folder: &Path, meta: &CheckpointMeta) -> Result<PathBuf, CheckpointError> {
     let text =
-        ron::ser::to_string_pretty(&meta, ron::ser::PrettyConfig::default()).map_err(|e| CheckpointError::Meta {
-            path: tmp.join(META_FILE),
+        ron::ser::to_string_pretty(meta, ron::ser::PrettyConfig::default()).map_err(|e| CheckpointError::Meta {
+            path: folder.join(META_FILE),
             message: e.to_string(),
         })?;
-    let part = tmp.join(format!("{META_FILE}.part"));
+    let part = folder.join(format!("{META_FILE}.part"));
     let mut file = File::create(&part).map_err(io_error(&part))?;
     file.write_all(text.as_bytes()).map_err(io_error(&part))?;
     file.sync_all().map_err(io_error(&part))?;
-    drop(file);
-    reached(CrashPoint::MetaWritten)?;
-    let meta_path = tmp.join(META_FILE);
-    fs::rename(&part, &meta_path).map_err(io_error(&meta_path))?;
-    sync_dir(&tmp);
-    reached(CrashPoint::TmpComplete)?;
-    promote(dir)
+    Ok(part)
+}
+
+/// Renames the written `part` over `folder`'s `meta.ron` (one atomic step)
+/// and syncs the folder.
+fn install_meta(folder: &Path, part: &Path) -> Result<(), CheckpointError> {
+    let meta_path = folder.join(META_FILE);
+    fs::rename(part, &meta_path).map_err(io_error(&meta_path))?;
+    sync_dir(folder);
+    Ok(())
+}
+
+/// What [`keep_only`] kept and removed.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Slimmed {
+    /// The files the checkpoint still lists, by name.
+    pub kept: Vec<String>,
+    /// The files removed, by name.
+    pub removed: Vec<String>,
+    /// Their bytes.
+    pub freed: u64,
+}
+
+/// Leaves the checkpoint at `dir` (recovered first) holding only the files
+/// it lists that are named in `keep`, and `meta.ron`, which then lists only
+/// them; a checkpoint that lost any file no longer claims its experience
+/// (`has_replay`). For finished runs, which train no more: the caller
+/// checks that. The folder is complete at every point: the new `meta.ron`
+/// replaces the old in one rename before any file goes, and every other
+/// file in the folder (those no longer listed, left by a call that was
+/// interrupted) is then removed, so calling it again finishes the job.
+pub fn keep_only(dir: &Path, keep: &[&str]) -> Result<Slimmed, CheckpointError> {
+    recover(dir)?;
+    if !is_complete(dir) {
+        return Err(match super::read_meta(dir) {
+            Err(e) => e,
+            Ok(_) => CheckpointError::Missing {
+                path: dir.to_path_buf(),
+            },
+        });
+    }
+    let meta = super::read_meta(dir)?;
+    let files: Vec<FileSum> = meta
+        .files
+        .iter()
+        .filter(|f| keep.contains(&f.name.as_str()))
+        .cloned()
+        .collect();
+    if files.len() < meta.files.len() {
+        let slim = CheckpointMeta {
+            has_replay: false,
+            files: files.clone(),
+            ..meta
+        };
+        let part = write_meta_part(dir, &slim)?;
+        install_meta(dir, &part)?;
+    }
+    let kept: Vec<String> = files.into_iter().map(|f| f.name).collect();
+    let mut slimmed = Slimmed {
+        kept,
+        ..Slimmed::default()
+    };
+    let mut entries: Vec<(String, PathBuf)> = Vec::new();
+    for entry in fs::read_dir(dir).map_err(io_error(dir))? {
+        let entry = entry.map_err(io_error(dir))?;
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if entry.file_type().map_err(io_error(dir))?.is_file() && name != META_FILE && !slimmed.kept.contains(&name) {
+            entries.push((name, entry.path()));
+        }
+    }
+    entries.sort();
+    for (name, path) in entries {
+        slimmed.freed += fs::metadata(&path).map(|m| m.len()).unwrap_or(0);
+        fs::remove_file(&path).map_err(io_error(&path))?;
+        slimmed.removed.push(name);
+    }
+    sync_dir(dir);
+    Ok(slimmed)
 }
 
 /// Checks the files named `names` (all that `meta` lists when `None`) of

@@ -22,7 +22,7 @@ pub mod memory;
 pub mod model_free;
 pub mod sac;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 
@@ -57,6 +57,12 @@ pub enum LearnerError {
     Replay(#[from] ReplayError),
     #[error("unknown learner `{name}`{}; the learners: {}", suggestion(name), names().join(", "))]
     Unknown { name: String },
+    #[error(
+        "{}: the run has trained {steps} of its {total} agent steps: slimming it would drop the replay and the \
+         optimisers' state that resuming it needs (finish it first)",
+        path.display()
+    )]
+    Unfinished { path: PathBuf, steps: u64, total: u64 },
     #[error("the checkpoint names the learner `{learner}`, but its strategy {strategy} is learnt by `{wanted}`")]
     Mismatch {
         learner: String,
@@ -140,8 +146,41 @@ pub fn resume(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Resu
 /// are read from checked against their checksums first.
 pub fn load(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Box<dyn Trained>, LearnerError> {
     let kind = kind_of(meta)?;
-    crate::checkpoint::verify(&crate::checkpoint::resolve(dir)?, meta, Some(kind.acting_files()))?;
+    let found = crate::checkpoint::resolve(dir)?;
+    if let Some(missing) = kind.acting_files().iter().find(|name| !found.join(name).is_file()) {
+        return Err(CheckpointError::Corrupt {
+            path: found.clone(),
+            message: format!(
+                "{missing} is not here: the checkpoint holds no networks (a run slimmed with \
+                 `delaylab study --slim --drop-weights` keeps only meta.ron), so it can be reported, not loaded or evaluated"
+            ),
+        }
+        .into());
+    }
+    crate::checkpoint::verify(&found, meta, Some(kind.acting_files()))?;
     kind.load(dir, meta, device)
+}
+
+/// Makes the checkpoint at `dir` of a finished run small enough to keep
+/// in version control or share: `meta.ron` (the settings and every
+/// evaluation) and, with `keep_weights`, the networks stay; the replay and
+/// the optimisers' state, which only further training reads, go. Refuses an
+/// unfinished run.
+pub fn slim(dir: &Path, keep_weights: bool) -> Result<crate::checkpoint::Slimmed, LearnerError> {
+    let meta = crate::checkpoint::read_meta(dir)?;
+    if meta.env_steps < meta.train.env_steps {
+        return Err(LearnerError::Unfinished {
+            path: dir.to_path_buf(),
+            steps: meta.env_steps,
+            total: meta.train.env_steps,
+        });
+    }
+    let keep: &[&str] = if keep_weights {
+        kind_of(&meta)?.acting_files()
+    } else {
+        &[]
+    };
+    Ok(crate::checkpoint::keep_only(dir, keep)?)
 }
 
 /// A learner back from a checkpoint.
@@ -227,5 +266,50 @@ mod tests {
         let mut seen = names();
         seen.dedup();
         assert_eq!(seen.len(), KINDS.len(), "each name once");
+    }
+
+    /// The shipped pendulum agent's meta, saved at `dir` after `steps` of
+    /// its budget, with a model, an optimiser and a replay file.
+    fn saved_at(dir: &Path, steps: u64) -> CheckpointMeta {
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/pendulum/checkpoint");
+        let mut meta = crate::checkpoint::read_meta(&shipped).unwrap();
+        meta.env_steps = steps;
+        crate::checkpoint::save(dir, &meta, |tmp| {
+            for name in ["model.bpk", "optim-actor.bpk", "replay.bin"] {
+                std::fs::write(tmp.join(name), name.as_bytes()).unwrap();
+            }
+            Ok(true)
+        })
+        .unwrap();
+        meta
+    }
+
+    #[test]
+    fn slimming_keeps_the_networks_of_a_finished_run_and_refuses_an_unfinished_one() {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("checkpoint");
+        let meta = saved_at(&dir, 10);
+        let err = slim(&dir, true).unwrap_err().to_string();
+        assert!(
+            err.contains(&format!(
+                "the run has trained 10 of its {} agent steps",
+                meta.train.env_steps
+            )) && err.contains("finish it first"),
+            "{err}"
+        );
+        assert!(dir.join("replay.bin").is_file(), "nothing was removed");
+        saved_at(&dir, meta.train.env_steps);
+        let done = slim(&dir, true).unwrap();
+        assert_eq!(done.kept, vec!["model.bpk".to_string()]);
+        assert_eq!(
+            done.removed,
+            vec!["optim-actor.bpk".to_string(), "replay.bin".to_string()]
+        );
+        let done = slim(&dir, false).unwrap();
+        assert_eq!((done.kept.len(), done.removed), (0, vec!["model.bpk".to_string()]));
+        assert_eq!(
+            crate::checkpoint::read_meta(&dir).unwrap().env_steps,
+            meta.train.env_steps
+        );
     }
 }

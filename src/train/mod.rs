@@ -114,7 +114,8 @@ impl From<LearnerError> for TrainError {
         match e {
             LearnerError::Checkpoint(e) => TrainError::Checkpoint(e),
             LearnerError::Replay(e) => TrainError::Replay(e),
-            other @ (LearnerError::Unknown { .. } | LearnerError::Mismatch { .. }) => {
+            other
+            @ (LearnerError::Unknown { .. } | LearnerError::Mismatch { .. } | LearnerError::Unfinished { .. }) => {
                 TrainError::Unsupported(other.to_string())
             }
         }

@@ -7,5 +7,6 @@ mod common;
 mod bench;
 mod env;
 mod repl;
+mod slim;
 mod study;
 mod train;

@@ -15,6 +15,7 @@ use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use crate::cli::StudyArgs;
 
 mod sbatch;
+mod slim;
 mod status;
 mod subprocess;
 
@@ -141,6 +142,9 @@ pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
         }
         (None, None) => scenario.runs.iter().collect(),
     };
+    if args.slim {
+        return slim::run(&selected, !args.drop_weights, out);
+    }
     // A child trains what its parent chose.
     let accept_changed = args.accept_changed || args.child;
     let states: Vec<RunState> = selected.iter().map(|r| run_state(r, accept_changed)).collect();
