@@ -106,13 +106,28 @@ fn text_style(size: u32, h: HPos, v: VPos) -> TextStyle<'static> {
     TextStyle::from((FAMILY, size).into_font()).pos(Pos::new(h, v))
 }
 
+/// The title's font size: [`style::TITLE_SIZE`], or smaller (down to
+/// [`style::MIN_TITLE_SIZE`]) where a long task name would run it past the
+/// figure's edges.
+fn title_size<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, title: &str, width: u32) -> u32 {
+    let room = width.saturating_sub(2 * style::TITLE_MARGIN);
+    (style::MIN_TITLE_SIZE..=style::TITLE_SIZE)
+        .rev()
+        .find(|&size| {
+            root.estimate_text_size(title, &text_style(size, HPos::Center, VPos::Top))
+                .is_ok_and(|(w, _)| w <= room)
+        })
+        .unwrap_or(style::MIN_TITLE_SIZE)
+}
+
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure) -> Drawn {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(e)?;
     let (width, _) = root.dim_in_pixel();
+    let size = title_size(root, &figure.title, width);
     root.draw_text(
         &figure.title,
-        &text_style(style::TITLE_SIZE, HPos::Center, VPos::Top),
+        &text_style(size, HPos::Center, VPos::Top),
         (width as i32 / 2, 8),
     )
     .map_err(e)?;
@@ -440,6 +455,43 @@ mod tests {
         }
         // The top-left corner is the white background.
         assert_eq!(pixel(&bytes, width as usize, 1, 1), [255, 255, 255]);
+    }
+
+    /// The columns of the PNG at `path` that hold any non-white pixel in
+    /// the title band: (first, last).
+    fn title_ink(path: &Path, width: usize) -> (usize, usize) {
+        let bytes = std::fs::read(path).unwrap();
+        let inked: Vec<usize> = (0..width)
+            .filter(|&x| (2..style::TITLE_HEIGHT as usize - 2).any(|y| pixel(&bytes, width, x, y) != [255, 255, 255]))
+            .collect();
+        (*inked.first().unwrap(), *inked.last().unwrap())
+    }
+
+    #[test]
+    fn a_title_too_long_for_the_figure_is_shrunk_to_fit_and_a_short_one_is_not() {
+        let tmp = tempfile::tempdir().unwrap();
+        let mut figure = curves(1);
+        figure.title =
+            "gym/HumanoidStandup-v4: final return against masked fraction (mean, whiskers: standard error)".into();
+        let width = size(&figure).0 as usize;
+        let path = tmp.path().join("long.png");
+        png(&path, &figure).unwrap();
+        let (first, last) = title_ink(&path, width);
+        let margin = style::TITLE_MARGIN as usize / 2;
+        assert!(
+            first >= margin && last < width - margin,
+            "ink from {first} to {last} of {width}"
+        );
+        // The title is the first text of the SVG.
+        let title_font = |figure: &Figure| -> f64 {
+            let svg = svg(figure).unwrap();
+            let at = svg.find("font-size=\"").unwrap() + "font-size=\"".len();
+            svg[at..at + svg[at..].find('"').unwrap()].parse().unwrap()
+        };
+        let long = title_font(&figure);
+        figure.title = "short".into();
+        let short = title_font(&figure);
+        assert!(long < short, "{long} against {short}");
     }
 
     #[test]

@@ -45,6 +45,10 @@ pub const MAX_COLUMNS: usize = 3;
 
 /// Font sizes: the figure's title, a panel's title, tick and legend text.
 pub const TITLE_SIZE: u32 = 20;
+/// The smallest a figure's title is shrunk to, to fit its width.
+pub const MIN_TITLE_SIZE: u32 = 12;
+/// Pixels kept free of the title at each side.
+pub const TITLE_MARGIN: u32 = 8;
 pub const PANEL_TITLE_SIZE: u32 = 16;
 pub const TEXT_SIZE: u32 = 14;
 
