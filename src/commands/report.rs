@@ -91,15 +91,24 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     write!(out, "{markdown}")?;
     writeln!(
         out,
-        "\n{} runs, {} evaluations; wrote {}, {} and {} figures in {}",
-        runs.len(),
-        evaluations.len(),
+        "\n{}, {}; wrote {}, {} and {} in {}",
+        counted(runs.len(), "run"),
+        counted(evaluations.len(), "evaluation"),
         md_path.display(),
         csv_path.display(),
-        figures.len(),
+        counted(figures.len(), "figure"),
         out_dir.display()
     )?;
     Ok(())
+}
+
+/// "1 run", "2 runs".
+fn counted(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
 }
 
 /// The random policy's mean return on `task` (undelayed: delay does not
