@@ -387,15 +387,9 @@ pub struct Slimmed {
 /// file in the folder (those no longer listed, left by a call that was
 /// interrupted) is then removed, so calling it again finishes the job.
 pub fn keep_only(dir: &Path, keep: &[&str]) -> Result<Slimmed, CheckpointError> {
+    // After recovery `dir` is the only candidate left, so reading it fails
+    // unless it is complete.
     recover(dir)?;
-    if !is_complete(dir) {
-        return Err(match super::read_meta(dir) {
-            Err(e) => e,
-            Ok(_) => CheckpointError::Missing {
-                path: dir.to_path_buf(),
-            },
-        });
-    }
     let meta = super::read_meta(dir)?;
     let files: Vec<FileSum> = meta
         .files
