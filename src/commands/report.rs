@@ -18,8 +18,8 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     if !unfinished.is_empty() {
         writeln!(
             out,
-            "left out {} unfinished runs (rerun their study to finish them): {}",
-            unfinished.len(),
+            "left out {} (rerun their study to finish them): {}",
+            report::counted(unfinished.len(), "unfinished run"),
             unfinished
                 .iter()
                 .map(|r| r.dir.display().to_string())
@@ -69,8 +69,10 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
             report::figure::delay_bars(&runs, task, &slug),
             report::figure::masking(&runs, task, &slug),
         ];
+        let references = report::figure::references(&runs, task, random.get(task).copied());
         // Each figure as SVG and as PNG; the Markdown shows the PNG.
-        for figure in drawn.into_iter().flatten() {
+        for mut figure in drawn.into_iter().flatten() {
+            figure.references.clone_from(&references);
             let svg = out_dir.join(format!("{}.svg", figure.name));
             std::fs::write(&svg, report::draw::svg(&figure)?)
                 .with_context(|| format!("cannot write {}", svg.display()))?;
@@ -92,23 +94,14 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     writeln!(
         out,
         "\n{}, {}; wrote {}, {} and {} in {}",
-        counted(runs.len(), "run"),
-        counted(evaluations.len(), "evaluation"),
+        report::counted(runs.len(), "run"),
+        report::counted(evaluations.len(), "evaluation"),
         md_path.display(),
         csv_path.display(),
-        counted(figures.len(), "figure"),
+        report::counted(figures.len(), "figure"),
         out_dir.display()
     )?;
     Ok(())
-}
-
-/// "1 run", "2 runs".
-fn counted(n: usize, noun: &str) -> String {
-    if n == 1 {
-        format!("1 {noun}")
-    } else {
-        format!("{n} {noun}s")
-    }
 }
 
 /// The random policy's mean return on `task` (undelayed: delay does not

@@ -13,7 +13,10 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
-use super::figure::{Bars, Body, Figure, Panel, Spread, bar_range, line_ranges};
+use plotters::coord::types::RangedCoordf64;
+use plotters::element::DashedPathElement;
+
+use super::figure::{Bars, Body, Figure, Panel, Reference, Spread, bar_range, line_ranges};
 use super::style::{self, Rgb};
 
 const FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
@@ -178,7 +181,7 @@ fn lines<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let (cols, rows) = grid(panels.len());
     let areas = body.split_evenly((rows, cols));
-    let ((x0, x1), (y0, y1)) = line_ranges(panels, spread);
+    let ((x0, x1), (y0, y1)) = line_ranges(panels, spread, &figure.references);
     let (xd, yd) = (style::tick_decimals(x1 - x0), style::tick_decimals(y1 - y0));
     let (x_format, y_format) = (move |v: &f64| style::tick(*v, xd), move |v: &f64| style::tick(*v, yd));
     for (area, panel) in areas.iter().zip(panels) {
@@ -260,6 +263,37 @@ fn lines<DB: DrawingBackend>(
                 .draw_series(points.iter().map(|p| Circle::new((p.x, p.mean), 3, c.filled())))
                 .map_err(e)?;
         }
+        references(&mut chart, &figure.references, (x0, x1))?;
+    }
+    Ok(())
+}
+
+/// The figure's lines of reference across a chart: dashed, each named at
+/// its right end, above the line.
+fn references<DB: DrawingBackend>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    references: &[Reference],
+    (x0, x1): (f64, f64),
+) -> Drawn {
+    let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
+    let colour = rgb(style::REFERENCE);
+    for r in references {
+        chart
+            .draw_series(std::iter::once(DashedPathElement::new(
+                vec![(x0, r.value), (x1, r.value)],
+                style::REFERENCE_DASH.0,
+                style::REFERENCE_DASH.1,
+                colour.stroke_width(1),
+            )))
+            .map_err(e)?;
+        let label = TextStyle::from((FAMILY, style::REFERENCE_TEXT_SIZE).into_font())
+            .color(&colour)
+            .pos(Pos::new(HPos::Right, VPos::Bottom));
+        chart
+            .draw_series(std::iter::once(
+                EmptyElement::at((x1, r.value)) + Text::new(r.label.clone(), (-4, -2), label),
+            ))
+            .map_err(e)?;
     }
     Ok(())
 }
@@ -274,7 +308,7 @@ fn bar_chart<DB: DrawingBackend>(
 ) -> Drawn {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let n = bars.categories.len();
-    let (y0, y1) = bar_range(bars);
+    let (y0, y1) = bar_range(bars, &figure.references);
     let yd = style::tick_decimals(y1 - y0);
     let y_format = move |v: &f64| style::tick(*v, yd);
     let (x0, x1) = (-0.5, n as f64 - 0.5);
@@ -333,6 +367,7 @@ fn bar_chart<DB: DrawingBackend>(
             .draw_series(std::iter::once(PathElement::new(vec![(x0, 0.0), (x1, 0.0)], BLACK)))
             .map_err(e)?;
     }
+    references(&mut chart, &figure.references, (x0, x1))?;
     for (i, label) in bars.categories.iter().enumerate() {
         let (x, y) = chart.backend_coord(&(i as f64, y0));
         root.draw_text(
@@ -384,6 +419,7 @@ mod tests {
                     .collect(),
                 spread: Spread::Band,
             },
+            references: Vec::new(),
         }
     }
 
@@ -436,6 +472,7 @@ mod tests {
                     (Strategy::Latent, vec![Some((700.0, 10.0)), None]),
                 ],
             }),
+            references: Vec::new(),
         };
         let tmp = tempfile::tempdir().unwrap();
         let path = tmp.path().join("bars.png");
@@ -455,6 +492,49 @@ mod tests {
         }
         // The top-left corner is the white background.
         assert_eq!(pixel(&bytes, width as usize, 1, 1), [255, 255, 255]);
+    }
+
+    #[test]
+    fn lines_of_reference_are_dashed_named_and_drawn_in_every_panel() {
+        let mut figure = curves(2);
+        figure.references = vec![
+            Reference {
+                label: "random policy (-1100)".into(),
+                value: -1100.0,
+            },
+            Reference {
+                label: "undelayed agent (-150)".into(),
+                value: -150.0,
+            },
+        ];
+        let svg = svg(&figure).unwrap();
+        for label in ["random policy (-1100)", "undelayed agent (-150)"] {
+            assert_eq!(
+                svg.matches(&format!(">\n{label}\n</text>")).count(),
+                2,
+                "{label} once per panel"
+            );
+        }
+        let hex = |c: Rgb| format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
+        assert!(svg.contains(&hex(style::REFERENCE)), "the lines' colour");
+        // Both lie outside the points (-1005 to -195 with their errors), so
+        // the y axis grows to show them.
+        let ((_, _), (y0, y1)) = match &figure.body {
+            Body::Lines { panels, spread } => line_ranges(panels, *spread, &figure.references),
+            Body::Bars(_) => unreachable!(),
+        };
+        assert!(y0 < -1100.0 && y1 > -150.0, "{y0}..{y1}");
+        let (b0, b1) = bar_range(
+            &Bars {
+                categories: vec!["2".into()],
+                bars: vec![(Strategy::Extended, vec![Some((400.0, 10.0))])],
+            },
+            &[Reference {
+                label: "undelayed agent (900)".into(),
+                value: 900.0,
+            }],
+        );
+        assert!(b0 <= 0.0 && b1 > 900.0, "{b0}..{b1}");
     }
 
     /// The columns of the PNG at `path` that hold any non-white pixel in

@@ -4,7 +4,9 @@
 //! return against delay as grouped bars with standard-error whiskers (as
 //! the paper draws it), and the final return against the masked fraction
 //! rho (one panel per delay). Series are keyed by strategy, so a strategy
-//! keeps its colour in every figure.
+//! keeps its colour in every figure. Each figure can carry lines of
+//! reference across its charts: the random policy's return and the
+//! undelayed agent's, the two ends of the normalised scale.
 
 use std::collections::BTreeMap;
 
@@ -66,6 +68,14 @@ pub enum Body {
     Bars(Bars),
 }
 
+/// A horizontal line across every chart of a figure, named where it is
+/// drawn.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Reference {
+    pub label: String,
+    pub value: f64,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Figure {
     /// The file name, without extension.
@@ -74,6 +84,22 @@ pub struct Figure {
     pub x_label: String,
     pub y_label: String,
     pub body: Body,
+    pub references: Vec<Reference>,
+}
+
+/// The lines of reference for `task`'s figures: the random policy's mean
+/// return (where it was measured) and the undelayed agent's final return
+/// (where its runs are among `runs`: [`super::undelayed_return`]).
+pub fn references(runs: &[RunRecord], task: &str, random: Option<f64>) -> Vec<Reference> {
+    let random = random.map(|value| Reference {
+        label: format!("random policy ({value:.0})"),
+        value,
+    });
+    let undelayed = super::undelayed_return(runs, task).map(|value| Reference {
+        label: format!("undelayed agent ({value:.0})"),
+        value,
+    });
+    random.into_iter().chain(undelayed).collect()
 }
 
 impl Figure {
@@ -163,6 +189,7 @@ pub fn curves(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
             panels,
             spread: Spread::Band,
         },
+        references: Vec::new(),
     })
 }
 
@@ -205,18 +232,26 @@ pub fn delay_bars(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> 
             categories: categories.iter().map(ToString::to_string).collect(),
             bars,
         }),
+        references: Vec::new(),
     })
 }
 
 /// The final return of `task` against the masked fraction rho (0 for full
-/// observability), one panel per delay. `None` unless some run masks.
+/// observability), one panel per delay that some run masks at. `None`
+/// unless some run masks.
 pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
     let of_task = || runs.iter().filter(|r| r.meta.task == task);
     if !of_task().any(|r| matches!(r.meta.observability, Observability::VelocityMask { .. })) {
         return None;
     }
+    // A panel per delay that ran masked; a delay that did not (the
+    // undelayed reference) is a line of reference, not a panel.
+    let masked: Vec<DelayCell> = of_task()
+        .filter(|r| r.meta.observability != Observability::Full)
+        .map(|r| delay_cell(&r.meta.eval_delay))
+        .collect();
     let mut by: BTreeMap<DelayCell, ByStrategy> = BTreeMap::new();
-    for r in of_task() {
+    for r in of_task().filter(|r| masked.contains(&delay_cell(&r.meta.eval_delay))) {
         let rho = match r.meta.observability {
             Observability::Full => 0.0,
             Observability::VelocityMask { rho, .. } => rho,
@@ -253,12 +288,14 @@ pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
             panels,
             spread: Spread::Whiskers,
         },
+        references: Vec::new(),
     })
 }
 
 /// The x and y ranges of line panels (shared by all panels): the points
-/// with their standard errors, and room at the sides for whiskers.
-pub fn line_ranges(panels: &[Panel], spread: Spread) -> ((f64, f64), (f64, f64)) {
+/// with their standard errors and the lines of reference, and room at the
+/// sides for whiskers.
+pub fn line_ranges(panels: &[Panel], spread: Spread, references: &[Reference]) -> ((f64, f64), (f64, f64)) {
     let points = || {
         panels
             .iter()
@@ -271,6 +308,10 @@ pub fn line_ranges(panels: &[Panel], spread: Spread) -> ((f64, f64), (f64, f64))
         y0 = y0.min(p.mean - p.se);
         y1 = y1.max(p.mean + p.se);
     }
+    for r in references {
+        y0 = y0.min(r.value);
+        y1 = y1.max(r.value);
+    }
     let x_pad = match spread {
         Spread::Band => 0.0,
         Spread::Whiskers => 0.04,
@@ -278,10 +319,14 @@ pub fn line_ranges(panels: &[Panel], spread: Spread) -> ((f64, f64), (f64, f64))
     (padded(x0, x1, x_pad), padded(y0, y1, 0.05))
 }
 
-/// The y range of bars: their tops with whiskers, and zero (bars stand on
-/// it).
-pub fn bar_range(bars: &Bars) -> (f64, f64) {
+/// The y range of bars: their tops with whiskers, the lines of reference,
+/// and zero (bars stand on it).
+pub fn bar_range(bars: &Bars, references: &[Reference]) -> (f64, f64) {
     let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    for r in references {
+        lo = lo.min(r.value);
+        hi = hi.max(r.value);
+    }
     for (_, values) in &bars.bars {
         for &(mean, se) in values.iter().flatten() {
             lo = lo.min(mean - se);
@@ -302,4 +347,69 @@ fn padded(lo: f64, hi: f64, pad: f64) -> (f64, f64) {
     }
     let p = (hi - lo) * pad;
     (lo - p, hi + p)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::checkpoint::{EvalRecord, read_meta};
+    use crate::delay::DelaySpec;
+    use crate::env::MaskMode;
+
+    /// A finished run of `strategy` at delay `d` with `rho` of the
+    /// velocities masked, whose last evaluation returned `ret`: the shipped
+    /// pendulum checkpoint's meta, changed.
+    fn run(strategy: Strategy, d: usize, rho: Option<f64>, ret: f64) -> RunRecord {
+        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/pendulum/checkpoint");
+        let mut meta = read_meta(&shipped).unwrap();
+        meta.strategy = strategy;
+        meta.eval_delay = DelaySpec::Constant(d);
+        meta.observability = rho.map_or(Observability::Full, |rho| Observability::VelocityMask {
+            rho,
+            mode: MaskMode::default(),
+            seed: 0,
+        });
+        meta.evaluations = vec![EvalRecord {
+            env_steps: meta.train.env_steps,
+            episodes: 5,
+            mean_return: ret,
+            std_return: 1.0,
+        }];
+        RunRecord {
+            dir: "run".into(),
+            meta,
+        }
+    }
+
+    #[test]
+    fn masking_draws_a_panel_per_masked_delay_and_leaves_the_undelayed_runs_to_the_references() {
+        let task = run(Strategy::Extended, 0, None, 0.0).meta.task;
+        let runs = [
+            // The undelayed reference: full observability only.
+            run(Strategy::Agnostic, 0, None, 900.0),
+            run(Strategy::Extended, 5, None, 800.0),
+            run(Strategy::Extended, 5, Some(1.0), 600.0),
+            run(Strategy::DcAc, 5, None, 850.0),
+            run(Strategy::DcAc, 5, Some(1.0), 200.0),
+        ];
+        let figure = masking(&runs, &task, "t").unwrap();
+        let Body::Lines { panels, .. } = &figure.body else {
+            panic!("lines expected");
+        };
+        assert_eq!(panels.len(), 1, "{panels:?}");
+        assert_eq!(panels[0].title, "d = 5");
+        let xs = |s: &Series| s.points.iter().map(|p| (p.x, p.mean)).collect::<Vec<_>>();
+        assert_eq!(panels[0].series.len(), 2);
+        assert_eq!(xs(&panels[0].series[0]), [(0.0, 800.0), (1.0, 600.0)]);
+        assert_eq!(xs(&panels[0].series[1]), [(0.0, 850.0), (1.0, 200.0)]);
+        // Nothing masked, no figure.
+        assert!(masking(&runs[..2], &task, "t").is_none());
+        // The undelayed run is the reference line instead.
+        let references = references(&runs, &task, Some(-10.0));
+        assert_eq!(
+            references.iter().map(|r| r.value).collect::<Vec<_>>(),
+            [-10.0, 900.0],
+            "{references:?}"
+        );
+    }
 }

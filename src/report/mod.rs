@@ -129,9 +129,25 @@ pub fn undelayed_return(runs: &[RunRecord], task: &str) -> Option<f64> {
     (!values.is_empty()).then(|| mean_se(&values).0)
 }
 
+/// `n` and the noun, plural unless `n` is 1: "1 run", "3 runs".
+pub fn counted(n: usize, noun: &str) -> String {
+    if n == 1 {
+        format!("1 {noun}")
+    } else {
+        format!("{n} {noun}s")
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn one_is_singular_and_every_other_count_plural() {
+        assert_eq!(counted(1, "run"), "1 run");
+        assert_eq!(counted(0, "run"), "0 runs");
+        assert_eq!(counted(69, "unfinished run"), "69 unfinished runs");
+    }
 
     #[test]
     fn delays_are_ordered_by_their_size_not_their_text() {

@@ -30,6 +30,12 @@ pub fn colour(strategy: Strategy) -> Rgb {
     PALETTE[i]
 }
 
+/// The lines of reference (random policy, undelayed agent): a dark grey
+/// no strategy uses, dashed (dash and gap in pixels), named in smaller text.
+pub const REFERENCE: Rgb = Rgb(0x55, 0x55, 0x55);
+pub const REFERENCE_DASH: (u32, u32) = (6, 4);
+pub const REFERENCE_TEXT_SIZE: u32 = 12;
+
 /// The shaded standard-error band: the line's colour at this opacity.
 pub const BAND_OPACITY: f64 = 0.18;
 

@@ -2,8 +2,11 @@
 //! paper's shape (a row per strategy or baseline, a column per delay and
 //! observability; mean +- standard error over seeds), the same normalised
 //! (random policy 0, undelayed agent 1), and Welch's t-test of Extended
-//! against every other strategy per column; then every cell with its
-//! per-seed values. And the CSV of every run.
+//! against every other strategy per column, and what the delay and the
+//! masking cost each strategy (its return at the largest delay against the
+//! smallest, the most masked against full observability, by the same
+//! test); then every cell with its per-seed values. And the CSV of
+//! every run.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::fmt::Write as _;
@@ -116,6 +119,8 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
             });
         }
         significance(&mut out, &table);
+        delay_cost(&mut out, &table);
+        mask_cost(&mut out, &table);
         compute(&mut out, runs, &task);
     }
     out.push_str("\n## Every cell\n\n");
@@ -150,11 +155,16 @@ fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
     let count: usize = by.values().map(|v| v.0).sum();
     let parts: Vec<String> = by
         .iter()
-        .map(|((_, s), (n, secs))| format!("{} {:.1} h ({n} runs)", s.title(), secs / 3600.0))
+        .map(|((_, s), (n, secs))| format!("{} {:.1} h ({})", s.title(), secs / 3600.0, super::counted(*n, "run")))
         .collect();
     let _ = writeln!(
         out,
-        "\nTraining wall time, summed over the {count} runs' own clocks: {:.1} hours; {}.",
+        "\nTraining wall time, summed over the {} own clocks: {:.1} hours; {}.",
+        if count == 1 {
+            "run's".to_string()
+        } else {
+            format!("{count} runs'")
+        },
         total / 3600.0,
         parts.join(", ")
     );
@@ -167,7 +177,10 @@ fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
         };
         *builds.entry(by).or_default() += 1;
     }
-    let builds: Vec<String> = builds.iter().map(|(by, n)| format!("{by}: {n} runs")).collect();
+    let builds: Vec<String> = builds
+        .iter()
+        .map(|(by, n)| format!("{by}: {}", super::counted(*n, "run")))
+        .collect();
     let _ = writeln!(out, "Trained by delaylab {}.", builds.join("; "));
 }
 
@@ -207,6 +220,71 @@ fn significance(out: &mut String, table: &TaskTable) {
     }
 }
 
+/// What the delay costs each strategy: its final return at the largest
+/// delay of the fully observed columns against the smallest one above 0
+/// (d = 0 is the undelayed reference, not a delay a strategy was run at),
+/// with Welch's test. Nothing where fewer than two such delays ran.
+fn delay_cost(out: &mut String, table: &TaskTable) {
+    let delays: Vec<&Column> = table
+        .columns
+        .iter()
+        .filter(|(delay, obs)| obs == "full" && delay.largest > 0)
+        .collect();
+    if let (Some(&first), Some(&last)) = (delays.first(), delays.last())
+        && first != last
+    {
+        change(out, table, first, last, "What the delay costs each strategy");
+    }
+}
+
+/// What masking costs each strategy, at each delay that ran both fully
+/// observed and masked: the most masked column (the largest rho) against
+/// full observability, with Welch's test.
+fn mask_cost(out: &mut String, table: &TaskTable) {
+    for full in table.columns.iter().filter(|(_, obs)| obs == "full") {
+        // Columns sort by delay, then label: "full" before "mask rho=0.5"
+        // before "mask rho=1".
+        if let Some(masked) = table
+            .columns
+            .iter()
+            .rfind(|(delay, obs)| *delay == full.0 && obs != "full")
+        {
+            change(out, table, full, masked, "What masking costs each strategy");
+        }
+    }
+}
+
+/// Each strategy's mean in column `to` against column `from`: both means,
+/// the change (and as a fraction of `from`'s), and Welch's test.
+fn change(out: &mut String, table: &TaskTable, from: &Column, to: &Column, what: &str) {
+    let (from_title, to_title) = (column_title(from), column_title(to));
+    let _ = writeln!(
+        out,
+        "\n{what}: its mean at {to_title} minus at {from_title}, that as a fraction of the mean at {from_title}, \
+         and Welch's two-sided t-test over seeds:\n"
+    );
+    let _ = writeln!(out, "| strategy | {from_title} | {to_title} | change | test |");
+    let _ = writeln!(out, "|---|---|---|---|---|");
+    for (strategy, cells) in &table.rows {
+        let (Some(a), Some(b)) = (cells.get(from), cells.get(to)) else {
+            continue;
+        };
+        let (ma, mb) = (mean_se(a).0, mean_se(b).0);
+        let relative = if ma.abs() > 1e-9 {
+            format!(" ({:+.0} %)", 100.0 * (mb - ma) / ma.abs())
+        } else {
+            String::new()
+        };
+        let test = welch(b, a).map_or("-".into(), |w| p_text(w.p));
+        let _ = writeln!(
+            out,
+            "| {} | {ma:.1} | {mb:.1} | {:+.1}{relative} | {test} |",
+            strategy.title(),
+            mb - ma
+        );
+    }
+}
+
 /// The CSV of every run.
 pub fn csv(runs: &[RunRecord]) -> String {
     let mut out = String::from("run,task,strategy,delay,observability,seed,env_steps,final_return\n");
@@ -223,4 +301,76 @@ pub fn csv(runs: &[RunRecord]) -> String {
         );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::delay::DelaySpec;
+    use crate::report::delay_cell;
+
+    fn column(d: usize, obs: &str) -> Column {
+        (delay_cell(&DelaySpec::Constant(d)), obs.to_string())
+    }
+
+    #[test]
+    fn the_delays_cost_is_the_largest_delay_against_the_smallest_above_zero() {
+        let columns = vec![
+            column(0, "full"),
+            column(2, "full"),
+            column(20, "full"),
+            column(20, "rho=1"),
+        ];
+        let cells = |values: [&[f64]; 4]| -> BTreeMap<Column, Vec<f64>> {
+            columns.iter().cloned().zip(values.map(<[f64]>::to_vec)).collect()
+        };
+        let table = TaskTable {
+            columns: columns.clone(),
+            rows: vec![
+                (
+                    Strategy::Extended,
+                    // d = 0 and the masked column are left out of the comparison.
+                    cells([
+                        &[0.0, 0.0],
+                        &[800.0, 820.0, 840.0],
+                        &[400.0, 420.0, 440.0],
+                        &[9.0, 10.0],
+                    ]),
+                ),
+                (
+                    Strategy::Latent,
+                    columns[1..2].iter().cloned().map(|c| (c, vec![500.0])).collect(),
+                ),
+            ],
+        };
+        let mut out = String::new();
+        delay_cost(&mut out, &table);
+        assert!(out.contains("its mean at d = 20 minus at d = 2"), "{out}");
+        // -400 of 820 is -49 %; both sides vary, so Welch's test applies.
+        let expected = format!(
+            "| Extended | 820.0 | 420.0 | -400.0 (-49 %) | {} |",
+            p_text(welch(&[400.0, 420.0, 440.0], &[800.0, 820.0, 840.0]).unwrap().p)
+        );
+        assert!(out.contains(&expected), "{out}");
+        // Latent did not run at d = 20: no row.
+        assert!(!out.contains("| Latent |"), "{out}");
+
+        // The masked column at d = 20 against the full one there.
+        let mut out = String::new();
+        mask_cost(&mut out, &table);
+        assert!(
+            out.contains("What masking costs each strategy: its mean at d = 20, rho=1 minus at d = 20"),
+            "{out}"
+        );
+        assert!(out.contains("| Extended | 420.0 | 9.5 | -410.5 (-98 %) |"), "{out}");
+
+        // One delay above zero: nothing to compare.
+        let single = TaskTable {
+            columns: columns[..2].to_vec(),
+            rows: vec![(Strategy::Extended, cells([&[0.0], &[1.0], &[], &[]]))],
+        };
+        let mut out = String::new();
+        delay_cost(&mut out, &single);
+        assert!(out.is_empty(), "{out}");
+    }
 }

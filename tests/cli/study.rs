@@ -81,6 +81,14 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
             "{strategy} not in the legend"
         );
     }
+    // The two ends of the normalised scale, as named lines in every figure:
+    // the random policy (2 episodes measured) and the undelayed run (d = 0).
+    for figure in ["delay-toy-pendulum.svg", "curves-toy-pendulum.svg"] {
+        let svg = std::fs::read_to_string(report_dir.join(figure)).unwrap();
+        for label in ["\nrandom policy (", "\nundelayed agent ("] {
+            assert!(svg.contains(label), "{figure}: no {label:?} line");
+        }
+    }
     let err = stderr_of_failure(&["report", tmp.path().join("nothing").to_str().unwrap()]);
     assert!(err.contains("not a directory"), "{err}");
 
