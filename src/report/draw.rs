@@ -45,7 +45,7 @@ fn rgb(c: Rgb) -> RGBColor {
 /// The figure's size in pixels: panels in rows of up to
 /// [`style::MAX_COLUMNS`], or one chart, below the title and legend.
 pub fn size(figure: &Figure) -> (u32, u32) {
-    let head = style::TITLE_HEIGHT + style::LEGEND_HEIGHT;
+    let head = head_height(figure);
     match &figure.body {
         // One panel is drawn at the size of a single chart.
         Body::Lines { panels, .. } if panels.len() <= 1 => (style::CHART.0, head + style::CHART.1),
@@ -55,6 +55,13 @@ pub fn size(figure: &Figure) -> (u32, u32) {
         }
         Body::Bars(_) => (style::CHART.0, head + style::CHART.1),
     }
+}
+
+/// The title and the legend's rows: one for the strategies, one for the
+/// lines of reference where there are any.
+fn head_height(figure: &Figure) -> u32 {
+    let rows = if figure.references.is_empty() { 1 } else { 2 };
+    style::TITLE_HEIGHT + rows * style::LEGEND_HEIGHT
 }
 
 fn grid(panels: usize) -> (usize, usize) {
@@ -135,39 +142,70 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure) -> D
     )
     .map_err(e)?;
     legend(root, figure, width)?;
-    let (_, body) = root.split_vertically(style::TITLE_HEIGHT + style::LEGEND_HEIGHT);
+    let (_, body) = root.split_vertically(head_height(figure));
     match &figure.body {
         Body::Lines { panels, spread } => lines(&body, figure, panels, *spread),
         Body::Bars(bars) => bar_chart(root, &body, figure, bars),
     }
 }
 
-/// A row of coloured squares and strategy names, centred under the title.
+/// The legend, centred under the title: a row of coloured squares and
+/// strategy names, then a row with a sample of each line of reference and
+/// its name.
 fn legend<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, figure: &Figure, width: u32) -> Drawn {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let font = TextStyle::from((FAMILY, style::TEXT_SIZE).into_font());
-    let (square, gap, spacing) = (12i32, 5i32, 18i32);
-    let items: Vec<(RGBColor, &str, i32)> = figure
-        .strategies()
-        .into_iter()
-        .map(|s| {
-            let w = root.estimate_text_size(s.title(), &font).map_or(60, |(w, _)| w as i32);
-            (rgb(style::colour(s)), s.title(), w)
-        })
+    let (square, sample, gap, spacing) = (12i32, 24i32, 5i32, 18i32);
+    let text_width = |text: &str| root.estimate_text_size(text, &font).map_or(60, |(w, _)| w as i32);
+    let row_start = |widths: &[i32]| {
+        let total: i32 = widths.iter().map(|w| w + spacing).sum::<i32>() - spacing;
+        (width as i32 - total).max(0) / 2
+    };
+    let strategies = figure.strategies();
+    let widths: Vec<i32> = strategies
+        .iter()
+        .map(|s| square + gap + text_width(s.title()))
         .collect();
-    let total: i32 = items.iter().map(|(_, _, w)| square + gap + w + spacing).sum::<i32>() - spacing;
-    let mut x = (width as i32 - total).max(0) / 2;
+    let mut x = row_start(&widths);
     let y = style::TITLE_HEIGHT as i32 + 4;
-    for (colour, name, w) in items {
-        root.draw(&Rectangle::new([(x, y), (x + square, y + square)], colour.filled()))
-            .map_err(e)?;
+    for (s, w) in strategies.iter().zip(&widths) {
+        root.draw(&Rectangle::new(
+            [(x, y), (x + square, y + square)],
+            rgb(style::colour(*s)).filled(),
+        ))
+        .map_err(e)?;
         root.draw_text(
-            name,
+            s.title(),
             &text_style(style::TEXT_SIZE, HPos::Left, VPos::Center),
             (x + square + gap, y + square / 2),
         )
         .map_err(e)?;
-        x += square + gap + w + spacing;
+        x += w + spacing;
+    }
+    let widths: Vec<i32> = figure
+        .references
+        .iter()
+        .map(|r| sample + gap + text_width(&r.label))
+        .collect();
+    let mut x = row_start(&widths);
+    let y = y + style::LEGEND_HEIGHT as i32;
+    for (r, w) in figure.references.iter().zip(&widths) {
+        let (dash, space) = style::reference_dash(r.kind);
+        let mid = y + square / 2;
+        root.draw(&DashedPathElement::new(
+            vec![(x, mid), (x + sample, mid)],
+            dash,
+            space,
+            rgb(style::REFERENCE).stroke_width(2),
+        ))
+        .map_err(e)?;
+        root.draw_text(
+            &r.label,
+            &text_style(style::TEXT_SIZE, HPos::Left, VPos::Center),
+            (x + sample + gap, mid),
+        )
+        .map_err(e)?;
+        x += w + spacing;
     }
     Ok(())
 }
@@ -268,31 +306,23 @@ fn lines<DB: DrawingBackend>(
     Ok(())
 }
 
-/// The figure's lines of reference across a chart: dashed, each named at
-/// its right end, above the line.
+/// The figure's lines of reference across a chart, each in its dash (the
+/// legend names them).
 fn references<DB: DrawingBackend>(
     chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
     references: &[Reference],
     (x0, x1): (f64, f64),
 ) -> Drawn {
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
-    let colour = rgb(style::REFERENCE);
     for r in references {
+        let (dash, space) = style::reference_dash(r.kind);
         chart
             .draw_series(std::iter::once(DashedPathElement::new(
                 vec![(x0, r.value), (x1, r.value)],
-                style::REFERENCE_DASH.0,
-                style::REFERENCE_DASH.1,
-                colour.stroke_width(1),
+                dash,
+                space,
+                rgb(style::REFERENCE).stroke_width(1),
             )))
-            .map_err(e)?;
-        let label = TextStyle::from((FAMILY, style::REFERENCE_TEXT_SIZE).into_font())
-            .color(&colour)
-            .pos(Pos::new(HPos::Right, VPos::Bottom));
-        chart
-            .draw_series(std::iter::once(
-                EmptyElement::at((x1, r.value)) + Text::new(r.label.clone(), (-4, -2), label),
-            ))
             .map_err(e)?;
     }
     Ok(())
@@ -382,7 +412,7 @@ fn bar_chart<DB: DrawingBackend>(
 
 #[cfg(test)]
 mod tests {
-    use super::super::figure::{Point, Series};
+    use super::super::figure::{Point, ReferenceKind, Series};
     use super::*;
     use crate::strategy::Strategy;
 
@@ -495,24 +525,32 @@ mod tests {
     }
 
     #[test]
-    fn lines_of_reference_are_dashed_named_and_drawn_in_every_panel() {
+    fn lines_of_reference_are_dashed_across_every_panel_and_named_once_in_a_legend_row_of_their_own() {
         let mut figure = curves(2);
+        let plain = size(&figure);
         figure.references = vec![
             Reference {
+                kind: ReferenceKind::Random,
                 label: "random policy (-1100)".into(),
                 value: -1100.0,
             },
             Reference {
+                kind: ReferenceKind::Undelayed,
                 label: "undelayed agent (-150)".into(),
                 value: -150.0,
             },
         ];
+        assert_eq!(size(&figure), (plain.0, plain.1 + style::LEGEND_HEIGHT));
+        assert_ne!(
+            style::reference_dash(ReferenceKind::Random),
+            style::reference_dash(ReferenceKind::Undelayed)
+        );
         let svg = svg(&figure).unwrap();
         for label in ["random policy (-1100)", "undelayed agent (-150)"] {
             assert_eq!(
                 svg.matches(&format!(">\n{label}\n</text>")).count(),
-                2,
-                "{label} once per panel"
+                1,
+                "{label}: once, in the legend"
             );
         }
         let hex = |c: Rgb| format!("#{:02X}{:02X}{:02X}", c.0, c.1, c.2);
@@ -530,6 +568,7 @@ mod tests {
                 bars: vec![(Strategy::Extended, vec![Some((400.0, 10.0))])],
             },
             &[Reference {
+                kind: ReferenceKind::Undelayed,
                 label: "undelayed agent (900)".into(),
                 value: 900.0,
             }],

@@ -68,10 +68,20 @@ pub enum Body {
     Bars(Bars),
 }
 
-/// A horizontal line across every chart of a figure, named where it is
-/// drawn.
+/// What a line of reference stands for (each is drawn in a dash of its
+/// own, [`super::style::reference_dash`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ReferenceKind {
+    /// The random policy's mean return: 0 on the normalised scale.
+    Random,
+    /// The undelayed agent's final return: 1 on the normalised scale.
+    Undelayed,
+}
+
+/// A horizontal line across every chart of a figure, named in its legend.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Reference {
+    pub kind: ReferenceKind,
     pub label: String,
     pub value: f64,
 }
@@ -92,10 +102,12 @@ pub struct Figure {
 /// (where its runs are among `runs`: [`super::undelayed_return`]).
 pub fn references(runs: &[RunRecord], task: &str, random: Option<f64>) -> Vec<Reference> {
     let random = random.map(|value| Reference {
+        kind: ReferenceKind::Random,
         label: format!("random policy ({value:.0})"),
         value,
     });
     let undelayed = super::undelayed_return(runs, task).map(|value| Reference {
+        kind: ReferenceKind::Undelayed,
         label: format!("undelayed agent ({value:.0})"),
         value,
     });

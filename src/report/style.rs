@@ -4,6 +4,7 @@
 //! deficiencies, in the order of [`Strategy::ALL`]), the figures' sizes and
 //! fonts, and how tick values are written.
 
+use super::figure::ReferenceKind;
 use crate::strategy::Strategy;
 
 /// An RGB colour.
@@ -31,10 +32,17 @@ pub fn colour(strategy: Strategy) -> Rgb {
 }
 
 /// The lines of reference (random policy, undelayed agent): a dark grey
-/// no strategy uses, dashed (dash and gap in pixels), named in smaller text.
+/// no strategy uses, each dashed in its own way, named in the legend.
 pub const REFERENCE: Rgb = Rgb(0x55, 0x55, 0x55);
-pub const REFERENCE_DASH: (u32, u32) = (6, 4);
-pub const REFERENCE_TEXT_SIZE: u32 = 12;
+
+/// A line of reference's dash and gap, in pixels: the random policy's
+/// short, the undelayed agent's long.
+pub fn reference_dash(kind: ReferenceKind) -> (u32, u32) {
+    match kind {
+        ReferenceKind::Random => (3, 3),
+        ReferenceKind::Undelayed => (10, 4),
+    }
+}
 
 /// The shaded standard-error band: the line's colour at this opacity.
 pub const BAND_OPACITY: f64 = 0.18;
@@ -43,7 +51,8 @@ pub const BAND_OPACITY: f64 = 0.18;
 pub const PANEL: (u32, u32) = (420, 300);
 /// A single-chart figure (bars, return against rho), in pixels.
 pub const CHART: (u32, u32) = (760, 420);
-/// The figure's title band and its legend row, in pixels.
+/// The figure's title band and a row of its legend (the strategies; the
+/// lines of reference below them, where it has any), in pixels.
 pub const TITLE_HEIGHT: u32 = 34;
 pub const LEGEND_HEIGHT: u32 = 26;
 /// Panels side by side before a new row starts.
