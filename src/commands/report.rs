@@ -62,16 +62,24 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
         }
     }
     let mut figures = Vec::new();
-    for (task, _) in &tasks {
+    // The tasks of the runs and of the evaluations.
+    let mut figure_tasks: Vec<&str> = tasks.iter().map(|(t, _)| t.as_str()).collect();
+    figure_tasks.extend(evaluations.iter().map(|e| e.task.as_str()));
+    figure_tasks.sort_unstable();
+    figure_tasks.dedup();
+    for task in figure_tasks {
         let slug = task.replace(['/', ' '], "-");
         let drawn = [
             report::figure::curves(&runs, task, &slug),
             report::figure::delay_bars(&runs, task, &slug),
             report::figure::masking(&runs, task, &slug),
-        ];
+        ]
+        .into_iter()
+        .flatten()
+        .chain(report::figure::eval_bars(&evaluations, task, &slug));
         let references = report::figure::references(&runs, task, random.get(task).copied());
         // Each figure as SVG and as PNG; the Markdown shows the PNG.
-        for mut figure in drawn.into_iter().flatten() {
+        for mut figure in drawn {
             figure.references.clone_from(&references);
             let svg = out_dir.join(format!("{}.svg", figure.name));
             std::fs::write(&svg, report::draw::svg(&figure)?)

@@ -62,7 +62,8 @@ fn read(path: &Path) -> Result<Vec<EvalResult>, EvalFileError> {
 }
 
 type Row = (usize, Strategy, String);
-type Column = (String, String);
+/// An evaluated delay and observability.
+pub(crate) type Column = (String, String);
 
 /// The Markdown section of the evaluations (empty without any).
 pub fn markdown(results: &[EvalResult]) -> String {
@@ -151,7 +152,7 @@ pub fn markdown(results: &[EvalResult]) -> String {
 
 /// Columns by delay as the tables order them (a number first, by size),
 /// then by observability.
-fn column_key((delay, obs): &Column) -> (usize, String, String) {
+pub(crate) fn column_key((delay, obs): &Column) -> (usize, String, String) {
     let largest = delay
         .rsplit(|c: char| !c.is_ascii_digit())
         .find(|part| !part.is_empty())
@@ -190,6 +191,35 @@ mod tests {
             std_return: 0.0,
             outside_training: false,
         }
+    }
+
+    #[test]
+    fn evaluations_are_drawn_as_bars_per_training_delay_grouped_by_the_evaluated_delay() {
+        use crate::report::figure::{Body, eval_bars};
+        let results = vec![
+            result(Strategy::Extended, "uniform 0..=10", "10", 500.0, "a"),
+            result(Strategy::Extended, "uniform 0..=10", "10", 600.0, "b"),
+            result(Strategy::Extended, "uniform 0..=10", "2", 800.0, "a"),
+            result(Strategy::Latent, "uniform 0..=10", "10", 300.0, "c"),
+            result(Strategy::Extended, "5", "uniform 0..=10", 400.0, "e"),
+        ];
+        let figures = eval_bars(&results, "dmc/cartpole-balance", "cartpole");
+        let names: Vec<&str> = figures.iter().map(|f| f.name.as_str()).collect();
+        // By training delay, by size: 5 before uniform 0..=10.
+        assert_eq!(
+            names,
+            ["evals-cartpole-trained-5", "evals-cartpole-trained-uniform-0-10"]
+        );
+        let Body::Bars(bars) = &figures[1].body else {
+            panic!("bars expected");
+        };
+        assert_eq!(bars.categories, ["2", "10"]);
+        assert_eq!(
+            bars.bars[0],
+            (Strategy::Extended, vec![Some((800.0, 0.0)), Some((550.0, 50.0))])
+        );
+        assert_eq!(bars.bars[1], (Strategy::Latent, vec![None, Some((300.0, 0.0))]));
+        assert!(eval_bars(&results, "dmc/other", "other").is_empty());
     }
 
     #[test]

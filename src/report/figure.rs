@@ -2,11 +2,12 @@
 //! [`super::draw`]: learning curves (the seed mean with a shaded
 //! standard-error band, one panel per delay and observability), the final
 //! return against delay as grouped bars with standard-error whiskers (as
-//! the paper draws it), and the final return against the masked fraction
-//! rho (one panel per delay). Series are keyed by strategy, so a strategy
-//! keeps its colour in every figure. Each figure can carry lines of
-//! reference across its charts: the random policy's return and the
-//! undelayed agent's, the two ends of the normalised scale.
+//! the paper draws it), the final return against the masked fraction
+//! rho (one panel per delay), and the Eval grids' returns by evaluated
+//! delay (grouped bars, a figure per training delay). Series are keyed by
+//! strategy, so a strategy keeps its colour in every figure. Each figure
+//! can carry lines of reference across its charts: the random policy's
+//! return and the undelayed agent's, the two ends of the normalised scale.
 
 use std::collections::BTreeMap;
 
@@ -302,6 +303,72 @@ pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
         },
         references: Vec::new(),
     })
+}
+
+/// The evaluations of `task`'s checkpoints at other delays (Eval grids'
+/// `eval.json`) as grouped bars, one figure per delay the checkpoints
+/// trained at: a group per evaluated delay (and observability), a bar per
+/// strategy, the mean over the evaluated checkpoints with its standard
+/// error.
+pub fn eval_bars(results: &[crate::eval::EvalResult], task: &str, slug: &str) -> Vec<Figure> {
+    use super::evals::{Column, column_key};
+    type Cells = BTreeMap<(usize, Strategy), BTreeMap<Column, Vec<f64>>>;
+    let mut by: BTreeMap<(usize, String), Cells> = BTreeMap::new();
+    for r in results.iter().filter(|r| r.task == task) {
+        let trained = (
+            column_key(&(r.trained_delay.clone(), String::new())).0,
+            r.trained_delay.clone(),
+        );
+        by.entry(trained)
+            .or_default()
+            .entry((order(r.strategy), r.strategy))
+            .or_default()
+            .entry((r.delay.clone(), r.observability.clone()))
+            .or_default()
+            .push(r.mean_return);
+    }
+    by.into_iter()
+        .map(|((_, trained), cells)| {
+            let mut categories: Vec<Column> = cells.values().flat_map(|c| c.keys().cloned()).collect();
+            categories.sort_by_key(column_key);
+            categories.dedup();
+            let bars = cells
+                .into_iter()
+                .map(|((_, strategy), values)| {
+                    let values = categories.iter().map(|c| values.get(c).map(|ys| mean_se(ys))).collect();
+                    (strategy, values)
+                })
+                .collect();
+            // "uniform 0..=10" names the file "...-trained-uniform-0-10".
+            let file_part = trained
+                .split(|c: char| !c.is_ascii_alphanumeric())
+                .filter(|part| !part.is_empty())
+                .collect::<Vec<_>>()
+                .join("-");
+            Figure {
+                name: format!("evals-{slug}-trained-{file_part}"),
+                title: format!(
+                    "{task} trained at d = {trained}: return by evaluated delay (mean, whiskers: standard error)"
+                ),
+                x_label: "evaluated delay (steps)".into(),
+                y_label: "evaluation return".into(),
+                body: Body::Bars(Bars {
+                    categories: categories
+                        .iter()
+                        .map(|(delay, obs)| {
+                            if obs == "full" {
+                                delay.clone()
+                            } else {
+                                format!("{delay}, {obs}")
+                            }
+                        })
+                        .collect(),
+                    bars,
+                }),
+                references: Vec::new(),
+            }
+        })
+        .collect()
 }
 
 /// The x and y ranges of line panels (shared by all panels): the points

@@ -2,9 +2,10 @@
 //! into the paper's tables and figures: final returns by task x delay x
 //! strategy (raw, and normalised so that the random policy is 0 and the
 //! undelayed agent 1) with Welch's tests against Extended ([`tables`],
-//! [`stats`]), learning curves, return against delay as grouped bars, and
-//! return against the masked fraction rho ([`figure`]), drawn as SVG and
-//! PNG ([`draw`], every style in [`style`]).
+//! [`stats`]), learning curves, return against delay as grouped bars,
+//! return against the masked fraction rho, and the Eval grids' returns by
+//! evaluated delay ([`figure`], [`evals`]), drawn as SVG and PNG
+//! ([`draw`], every style in [`style`]).
 
 pub mod draw;
 pub mod evals;
