@@ -206,6 +206,21 @@ pub fn curves(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
     })
 }
 
+/// Each strategy's bars: the (mean, se) of its values in each of
+/// `categories`, `None` where it has none.
+fn strategy_bars<K: Ord>(
+    cells: BTreeMap<(usize, Strategy), BTreeMap<K, Vec<f64>>>,
+    categories: &[K],
+) -> Vec<StrategyBars> {
+    cells
+        .into_iter()
+        .map(|((_, strategy), values)| {
+            let values = categories.iter().map(|c| values.get(c).map(|ys| mean_se(ys))).collect();
+            (strategy, values)
+        })
+        .collect()
+}
+
 /// The final return of `task` against delay (runs with full
 /// observability), as grouped bars: one group per delay, one bar per
 /// strategy. `None` with fewer than two delays or no runs.
@@ -229,13 +244,7 @@ pub fn delay_bars(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> 
     if categories.len() < 2 {
         return None;
     }
-    let bars = by
-        .into_iter()
-        .map(|((_, strategy), cells)| {
-            let values = categories.iter().map(|c| cells.get(c).map(|ys| mean_se(ys))).collect();
-            (strategy, values)
-        })
-        .collect();
+    let bars = strategy_bars(by, &categories);
     Some(Figure {
         name: format!("delay-{slug}"),
         title: format!("{task}: final return against delay (mean, whiskers: standard error)"),
@@ -332,13 +341,7 @@ pub fn eval_bars(results: &[crate::eval::EvalResult], task: &str, slug: &str) ->
             let mut categories: Vec<Column> = cells.values().flat_map(|c| c.keys().cloned()).collect();
             categories.sort_by_key(column_key);
             categories.dedup();
-            let bars = cells
-                .into_iter()
-                .map(|((_, strategy), values)| {
-                    let values = categories.iter().map(|c| values.get(c).map(|ys| mean_se(ys))).collect();
-                    (strategy, values)
-                })
-                .collect();
+            let bars = strategy_bars(cells, &categories);
             // "uniform 0..=10" names the file "...-trained-uniform-0-10".
             let file_part = trained
                 .split(|c: char| !c.is_ascii_alphanumeric())
