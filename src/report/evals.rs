@@ -153,12 +153,17 @@ pub fn markdown(results: &[EvalResult]) -> String {
 /// Columns by delay as the tables order them (a number first, by size),
 /// then by observability.
 pub(crate) fn column_key((delay, obs): &Column) -> (usize, String, String) {
-    let largest = delay
+    (delay_size(delay), delay.clone(), obs.clone())
+}
+
+/// A delay's label's largest number ("5", "uniform 0..=10": 10), by which
+/// delays are ordered; a label without one goes last.
+pub(crate) fn delay_size(delay: &str) -> usize {
+    delay
         .rsplit(|c: char| !c.is_ascii_digit())
         .find(|part| !part.is_empty())
         .and_then(|n| n.parse().ok())
-        .unwrap_or(usize::MAX);
-    (largest, delay.clone(), obs.clone())
+        .unwrap_or(usize::MAX)
 }
 
 fn column_title((delay, obs): &Column) -> String {

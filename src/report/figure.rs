@@ -263,15 +263,15 @@ pub fn delay_bars(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> 
 /// unless some run masks.
 pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
     let of_task = || runs.iter().filter(|r| r.meta.task == task);
-    if !of_task().any(|r| matches!(r.meta.observability, Observability::VelocityMask { .. })) {
-        return None;
-    }
     // A panel per delay that ran masked; a delay that did not (the
     // undelayed reference) is a line of reference, not a panel.
     let masked: Vec<DelayCell> = of_task()
         .filter(|r| r.meta.observability != Observability::Full)
         .map(|r| delay_cell(&r.meta.eval_delay))
         .collect();
+    if masked.is_empty() {
+        return None;
+    }
     let mut by: BTreeMap<DelayCell, ByStrategy> = BTreeMap::new();
     for r in of_task().filter(|r| masked.contains(&delay_cell(&r.meta.eval_delay))) {
         let rho = match r.meta.observability {
@@ -320,14 +320,11 @@ pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
 /// strategy, the mean over the evaluated checkpoints with its standard
 /// error.
 pub fn eval_bars(results: &[crate::eval::EvalResult], task: &str, slug: &str) -> Vec<Figure> {
-    use super::evals::{Column, column_key};
+    use super::evals::{Column, column_key, delay_size};
     type Cells = BTreeMap<(usize, Strategy), BTreeMap<Column, Vec<f64>>>;
     let mut by: BTreeMap<(usize, String), Cells> = BTreeMap::new();
     for r in results.iter().filter(|r| r.task == task) {
-        let trained = (
-            column_key(&(r.trained_delay.clone(), String::new())).0,
-            r.trained_delay.clone(),
-        );
+        let trained = (delay_size(&r.trained_delay), r.trained_delay.clone());
         by.entry(trained)
             .or_default()
             .entry((order(r.strategy), r.strategy))
