@@ -9,8 +9,18 @@
 //! 2 n fan_in fan_out forward; its backward pass costs the same again for
 //! the gradient of the weights and again for the gradient of its input,
 //! each counted only where the update needs it.
+//!
+//! From pictures, the encoder and decoder are convolutions: a stage of
+//! `positions` output positions per picture with a k x k kernel from `c`
+//! to `o` channels is the product of `positions` rows through a
+//! `k k c` x `o` layer (the patch matrix, `model::patches`), and a
+//! transposed stage is its input's positions through a `c` x `k k o`
+//! layer. Counted the same way.
 
+use crate::env::FrameShape;
+use crate::env::pixels::CHANNELS;
 use crate::model::ModelConfig;
+use crate::model::conv;
 use crate::strategy::{ImaginationStart, Strategy};
 
 /// What an update's size depends on besides the model configuration.
@@ -26,6 +36,8 @@ pub struct UpdateShape {
     /// The constant training delay (Extended and Memoryless imagine
     /// horizon + delay steps; Latent rolls each start `delay` prior steps).
     pub delay: usize,
+    /// Pictures of this size instead of `obs_dim` values.
+    pub frame: Option<FrameShape>,
 }
 
 /// An update's matrix-product FLOPs by phase.
@@ -68,6 +80,42 @@ fn forward(rows: usize, layers: &[(usize, usize)]) -> f64 {
     layers.iter().map(|&(i, o)| 2.0 * (rows * i * o) as f64).sum()
 }
 
+/// The convolutional encoder of `depth` over pictures `frame`: its stages
+/// as layers (fan_in, fan_out) with the output positions per picture.
+fn picture_encoder(frame: FrameShape, depth: usize) -> Vec<(usize, (usize, usize))> {
+    let area = conv::KERNEL * conv::KERNEL;
+    (0..conv::stages(frame.height.min(frame.width)))
+        .map(|i| {
+            let from = if i == 0 { CHANNELS } else { conv::channels(depth, i - 1) };
+            let positions = (frame.height >> (i + 1)) * (frame.width >> (i + 1));
+            (positions, (area * from, conv::channels(depth, i)))
+        })
+        .collect()
+}
+
+/// The convolutional decoder's transposed stages, as layers with the
+/// input positions per picture (its dense input layer is counted apart).
+fn picture_decoder(frame: FrameShape, depth: usize) -> Vec<(usize, (usize, usize))> {
+    let area = conv::KERNEL * conv::KERNEL;
+    (0..conv::stages(frame.height.min(frame.width)))
+        .rev()
+        .map(|i| {
+            let from = conv::channels(depth, i);
+            let to = if i == 0 { CHANNELS } else { conv::channels(depth, i - 1) };
+            let positions = (frame.height >> (i + 1)) * (frame.width >> (i + 1));
+            (positions, (from, area * to))
+        })
+        .collect()
+}
+
+/// Forward FLOPs of `pictures` through convolution stages.
+fn stages_forward(pictures: usize, stages: &[(usize, (usize, usize))]) -> f64 {
+    stages
+        .iter()
+        .map(|&(positions, layer)| forward(pictures * positions, &[layer]))
+        .sum()
+}
+
 /// The update's FLOPs (see the module's header).
 pub fn update_flops(config: &ModelConfig, shape: &UpdateShape) -> UpdateFlops {
     let &UpdateShape {
@@ -78,29 +126,51 @@ pub fn update_flops(config: &ModelConfig, shape: &UpdateShape) -> UpdateFlops {
         starts,
         strategy,
         delay,
+        frame,
     } = shape;
     let (d, u, lh) = (config.deter, config.units, config.layers);
     let z = config.stoch * config.classes;
     let f = d + z;
     let (e, le) = (config.encoder_units, config.encoder_layers);
     let n = batch * seq_len;
+    // The observations' encoder and decoder forward, the encoder's first
+    // layer (whose input gradient nobody needs), and the embedding's size.
+    let (encode, decode, first, embed) = match frame {
+        None => {
+            let encoder = stack(obs_dim, e, le.max(1) - 1, e);
+            let decoder = stack(f, e, le, obs_dim);
+            (forward(n, &encoder), forward(n, &decoder), forward(n, &encoder[..1]), e)
+        }
+        Some(frame) => {
+            let depth = config.cnn_depth;
+            let encoder = picture_encoder(frame, depth);
+            let decoder = picture_decoder(frame, depth);
+            let stages = encoder.len();
+            // The last stage's activations, flattened; the decoder's dense
+            // layer makes activations of that size from the features.
+            let embed = conv::channels(depth, stages - 1) * (frame.height >> stages) * (frame.width >> stages);
+            (
+                stages_forward(n, &encoder),
+                forward(n, &[(f, embed)]) + stages_forward(n, &decoder),
+                stages_forward(n, &encoder[..1]),
+                embed,
+            )
+        }
+    };
 
     // One prior step (img_step) and the posterior's extra layers.
     let prior = [(z + action_dim, u), (u + d, 3 * d), (d, u), (u, z)];
     let initial = [(d, u), (u, z)];
-    let posterior = [(d + e, u), (u, z)];
-    let encoder = stack(obs_dim, e, le.max(1) - 1, e);
-    let decoder = stack(f, e, le, obs_dim);
+    let posterior = [(d + embed, u), (u, z)];
     let reward = stack(f, u, lh, config.bins);
     let cont = stack(f, u, lh, 1);
     let critic = stack(f, u, lh, config.bins);
 
     let per_step = forward(batch, &prior) + forward(batch, &initial) + forward(batch, &posterior);
-    let heads = forward(n, &decoder) + forward(n, &reward) + forward(n, &cont);
-    let world_model_forward = forward(n, &encoder) + seq_len as f64 * per_step + heads;
+    let heads = decode + forward(n, &reward) + forward(n, &cont);
+    let world_model_forward = encode + seq_len as f64 * per_step + heads;
     // Weights and inputs of every layer, but the observations' own gradient.
-    let encoder_input = forward(n, &encoder[..1]);
-    let world_model_backward = 2.0 * world_model_forward - encoder_input;
+    let world_model_backward = 2.0 * world_model_forward - first;
 
     let horizon = config.horizon;
     let how = strategy.imagination_start();
@@ -169,6 +239,7 @@ mod tests {
             starts: 6,
             strategy,
             delay,
+            frame: None,
         }
     }
 
@@ -183,6 +254,33 @@ mod tests {
         let heads = 2.0 * 6.0 * (40 + 30 + 24 + 21 + 24 + 3) as f64;
         assert_eq!(flops.world_model_forward, encoder + 3.0 * step + heads);
         assert_eq!(flops.world_model_backward, 2.0 * flops.world_model_forward - encoder);
+    }
+
+    /// 8 x 8 pictures: one stage of 4 x 4 positions, depth 2. The encoder
+    /// is 16 positions through a 48 x 2 layer (4 x 4 x 3 patches), the
+    /// embedding 2 x 4 x 4 = 32; the decoder a dense layer 8 x 32, then 16
+    /// positions through 2 x 48.
+    #[test]
+    fn pictures_count_their_convolutions_by_hand() {
+        let config = ModelConfig {
+            cnn_depth: 2,
+            ..config()
+        };
+        let pictures = UpdateShape {
+            frame: Some(FrameShape::square(8)),
+            ..shape(Strategy::Agnostic, 0)
+        };
+        let flops = update_flops(&config, &pictures);
+        let encoder = 2.0 * 6.0 * 16.0 * 48.0 * 2.0;
+        // Prior and initial as above; the posterior reads the 32-value embedding.
+        let step = 2.0 * 2.0 * (15 + 84 + 12 + 12 + 12 + 12 + (4 + 32) * 3 + 12) as f64;
+        let decoder = 2.0 * 6.0 * (8.0 * 32.0 + 16.0 * 2.0 * 48.0);
+        let heads = decoder + 2.0 * 6.0 * (24 + 21 + 24 + 3) as f64;
+        assert_eq!(flops.world_model_forward, encoder + 3.0 * step + heads);
+        assert_eq!(flops.world_model_backward, 2.0 * flops.world_model_forward - encoder);
+        // Imagination does not see pictures.
+        let vectors = update_flops(&config, &shape(Strategy::Agnostic, 0));
+        assert_eq!(flops.behaviour_forward, vectors.behaviour_forward);
     }
 
     #[test]

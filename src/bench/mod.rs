@@ -246,9 +246,8 @@ pub struct UpdateCost {
     pub first_seconds: f64,
     /// The parts the update was split into.
     pub parts: usize,
-    /// The update's matrix-product FLOPs (vector inputs; `None` for
-    /// pictures, whose convolutions are not counted yet).
-    pub flops: Option<flops::UpdateFlops>,
+    /// The update's matrix-product FLOPs (the convolutions' included).
+    pub flops: flops::UpdateFlops,
     /// Imagination starts.
     pub starts: usize,
     /// burn-autodiff tensors created per update (median): its forward
@@ -395,20 +394,19 @@ pub fn update_cost(case: &UpdateCase<'_>) -> Result<UpdateCost, crate::model::de
         rest[rest.len() / 2]
     };
     let starts = agent.config.imagination_starts.map_or(steps, |k| k.min(steps));
-    let flops = frame.is_none().then(|| {
-        flops::update_flops(
-            &agent.config,
-            &flops::UpdateShape {
-                obs_dim,
-                action_dim,
-                batch,
-                seq_len,
-                starts,
-                strategy,
-                delay,
-            },
-        )
-    });
+    let flops = flops::update_flops(
+        &agent.config,
+        &flops::UpdateShape {
+            obs_dim,
+            action_dim,
+            batch,
+            seq_len,
+            starts,
+            strategy,
+            delay,
+            frame,
+        },
+    );
     Ok(UpdateCost {
         flops,
         starts,

@@ -122,19 +122,16 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                             frame,
                             parts,
                         })?;
-                        let gflop = cost.flops.map(|f| f.total() / 1e9);
-                        let achieved = gflop.map(|g| g / cost.seconds);
-                        let fraction = achieved.map(|a| a / gemm);
+                        let gflop = cost.flops.total() / 1e9;
+                        let achieved = gflop / cost.seconds;
+                        let fraction = achieved / gemm;
                         // The time the products would not take at the GEMM's rate.
-                        let beyond_gemm = gflop.map(|g| cost.seconds - g / gemm);
+                        let beyond_gemm = cost.seconds - gflop / gemm;
                         match format {
                             ListFormat::Table => {
-                                let or_dash = |v: Option<f64>, digits: usize| {
-                                    v.map_or_else(|| "-".to_string(), |v| format!("{v:.digits$}"))
-                                };
                                 writeln!(
                                     out,
-                                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3} {:>9} {:>9} {:>9.1} {:>8} {:>12} {:>9} {:>9}",
+                                    "{:<12} {:<8} {:>10} {:>7} {:>7} {:>13} {:>11.3} {:>10.3} {:>12.3} {:>9.2} {:>9.1} {:>9.1} {:>8} {:>12.3} {:>9} {:>9}",
                                     label,
                                     cost.device,
                                     format!("{batch}x{seq_len}+{}", strategy.imagined_steps(horizon, delay)),
@@ -144,11 +141,11 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                                     cost.seconds,
                                     cost.world_model_seconds,
                                     cost.first_seconds,
-                                    or_dash(gflop, 2),
-                                    or_dash(achieved, 1),
+                                    gflop,
+                                    achieved,
                                     gemm,
-                                    fraction.map_or_else(|| "-".to_string(), |f| format!("{:.1}%", 100.0 * f)),
-                                    or_dash(beyond_gemm, 3),
+                                    format!("{:.1}%", 100.0 * fraction),
+                                    beyond_gemm,
                                     cost.autodiff_nodes,
                                     cost.allocations.map_or_else(|| "-".to_string(), |a| a.to_string()),
                                 )?;

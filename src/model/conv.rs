@@ -3,9 +3,19 @@
 //! `cnn_depth` at each stage, each followed by LayerNorm over the channels
 //! and SiLU; the decoder mirrors it with transposed convolutions. Pixels
 //! come in as bytes (0 to 255) and are read as x / 255 - 0.5.
+//!
+//! Activations stay channels last ([N, H, W, C], the pictures' own layout)
+//! from the bytes to the embedding and from the decoder's first stage to
+//! the picture: the convolutions are matrix products over patches
+//! (`model::patches`) and each LayerNorm normalises the last dimension
+//! where it lies. The layers are burn's `Conv2d` and `ConvTranspose2d`,
+//! kept for their weights (so checkpoints read as before); the embedding
+//! and the decoder's first activation are read in burn's [C, H, W] order,
+//! as they were when the convolutions were burn's.
 
 use crate::model::dense;
 use crate::model::norm::norm_silu;
+use crate::model::patches::{self, Patches};
 use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig};
 use burn::nn::{LayerNorm, Linear, PaddingConfig2d};
@@ -19,7 +29,14 @@ use crate::env::pixels::{CHANNELS, FrameShape};
 /// starts).
 pub const MIN_RESOLUTION: usize = 4;
 
-const KERNEL: usize = 4;
+pub const KERNEL: usize = 4;
+
+/// Every stage's geometry: 4 x 4 kernels, stride 2, one pixel of padding.
+const GEOMETRY: Patches = Patches {
+    kernel: KERNEL,
+    stride: 2,
+    padding: 1,
+};
 
 /// Convolution stages for a square picture of `size` (a power of two at
 /// least [`MIN_RESOLUTION`]).
@@ -28,7 +45,7 @@ pub fn stages(size: usize) -> usize {
 }
 
 /// Channels after stage `i` (0-based) of an encoder of depth `depth`.
-fn channels(depth: usize, i: usize) -> usize {
+pub fn channels(depth: usize, i: usize) -> usize {
     depth << i
 }
 
@@ -37,11 +54,6 @@ fn channels(depth: usize, i: usize) -> usize {
 fn kernel(shape: [usize; 4], fan_in: usize, fan_out: usize, rng: &mut TaskRng, device: &Device) -> Param<Tensor<4>> {
     let values = dreamer_values(shape.iter().product(), fan_in, fan_out, 1.0, rng);
     Param::from_tensor(Tensor::from_data(TensorData::new(values, shape), device))
-}
-
-/// LayerNorm over the channel axis of [N, C, H, W], then SiLU.
-fn norm_act(norm: &LayerNorm, x: Tensor<4>) -> Tensor<4> {
-    norm_silu(x.permute([0, 2, 3, 1]), norm).permute([0, 3, 1, 2])
 }
 
 /// Pictures [N, H * W * C] (bytes as numbers) to embeddings [N, E].
@@ -97,15 +109,15 @@ impl ConvEncoder {
         let n = pixels.dims()[0];
         let x = pixels
             .reshape([n, self.height, self.width, CHANNELS])
-            .permute([0, 3, 1, 2])
             .div_scalar(255.0)
             .sub_scalar(0.5);
         let x = self
             .convs
             .iter()
             .zip(&self.norms)
-            .fold(x, |x, (conv, norm)| norm_act(norm, conv.forward(x)));
-        x.reshape([n, self.output_size()])
+            .fold(x, |x, (conv, norm)| norm_silu(patches::conv2d(conv, x, GEOMETRY), norm));
+        // [N, h, w, C] read as [N, C, h, w], burn's order.
+        x.permute([0, 3, 1, 2]).reshape([n, self.output_size()])
     }
 }
 
@@ -163,20 +175,18 @@ impl ConvDecoder {
     pub fn forward(&self, features: Tensor<2>) -> Tensor<2> {
         let n = features.dims()[0];
         let stages = self.deconvs.len();
-        let mut x = dense::forward(&self.input, features).reshape([
-            n,
-            self.start_channels,
-            self.height >> stages,
-            self.width >> stages,
-        ]);
+        // The input layer's numbers in burn's [C, h, w] order, then
+        // channels last.
+        let mut x = dense::forward(&self.input, features)
+            .reshape([n, self.start_channels, self.height >> stages, self.width >> stages])
+            .permute([0, 2, 3, 1]);
         for (i, deconv) in self.deconvs.iter().enumerate() {
-            x = deconv.forward(x);
+            x = patches::conv_transpose2d(deconv, x, GEOMETRY);
             if let Some(norm) = self.norms.get(i) {
-                x = norm_act(norm, x);
+                x = norm_silu(x, norm);
             }
         }
-        x.permute([0, 2, 3, 1])
-            .reshape([n, self.height * self.width * CHANNELS])
+        x.reshape([n, self.height * self.width * CHANNELS])
     }
 }
 

@@ -52,6 +52,12 @@ pub fn forward<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     y.reshape(out)
 }
 
+/// `x w` for matrices `x` [N, K] and `w` [K, M] as one tracked operation
+/// (the convolutions' products, `model::patches`).
+pub fn matmul(x: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
+    Tensor::from_dispatch(<Dispatch as FusedDense>::dense(x.into_dispatch(), w.into_dispatch()))
+}
+
 /// The operations behind [`forward`], on matrices: `x` [N, K], `w` [K, M],
 /// `b` [M]. The default bodies compose burn's operations; flex overrides
 /// them with direct `gemm` calls; autodiff records each as one node.

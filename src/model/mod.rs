@@ -11,6 +11,7 @@ pub mod latent_ops;
 pub mod nets;
 pub mod norm;
 pub mod optim;
+pub mod patches;
 pub mod preset;
 pub mod rssm;
 pub mod world_model;

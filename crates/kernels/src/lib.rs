@@ -1,7 +1,9 @@
 //! Vectorised math on f32 slices for delaylab's fused operations: the
 //! activations (`delaylab::model::activation`), LayerNorm with SiLU or the
 //! GRU's gates (`norm`, for `delaylab::model::norm`) and the latents'
-//! samples (`latent`, for `delaylab::model::latent_ops`).
+//! samples (`latent`, for `delaylab::model::latent_ops`); and the copies
+//! that turn a convolution into one matrix product (`patches`, for
+//! `delaylab::model::patches`).
 //!
 //! Each loop body is plain arithmetic on one element, which the compiler
 //! vectorises; `dispatch!` compiles it once per instruction set (AVX-512,
@@ -306,6 +308,7 @@ dispatch! {
 
 mod latent;
 mod norm;
+pub mod patches;
 pub use latent::{action_scale, one_hot_sample_rows};
 pub use norm::{
     norm_gru_backward_rows, norm_gru_rows, norm_gru_train_rows, norm_silu_backward_rows, norm_silu_rows,
