@@ -94,67 +94,51 @@ fn convolutions_agree_with_burn(device: Device) {
             false,
         ),
     ];
-    for (dims, o, geometry, bias) in cases {
+    for (dims, o, geometry, with_bias) in cases {
         let [n, h, w, c] = dims;
-        let what = format!("{dims:?} -> {o}, {geometry:?}, bias {bias}");
+        let what = format!("{dims:?} -> {o}, {geometry:?}, bias {with_bias}");
 
-        let conv = burn_conv(c, o, geometry, bias, &device);
+        let conv = burn_conv(c, o, geometry, with_bias, &device);
         let x = random(dims, &device).require_grad();
         let y = conv2d(&conv, x.clone(), geometry);
         let y_ref = nhwc(conv.forward(nchw(x.clone())));
-        let weights = random(y_ref.dims(), &device);
-        let grads = (y.clone() * weights.clone()).sum().backward();
-        let grads_ref = (y_ref.clone() * weights).sum().backward();
-        same(&format!("conv {what}: y"), y, y_ref);
-        same(
-            &format!("conv {what}: dx"),
-            x.grad(&grads).unwrap(),
-            x.grad(&grads_ref).unwrap(),
-        );
-        let kernel = conv.weight.val();
-        same(
-            &format!("conv {what}: dw"),
-            kernel.grad(&grads).unwrap(),
-            kernel.grad(&grads_ref).unwrap(),
-        );
-        if let Some(b) = &conv.bias {
-            let b = b.val();
-            same(
-                &format!("conv {what}: db"),
-                b.grad(&grads).unwrap(),
-                b.grad(&grads_ref).unwrap(),
-            );
-        }
+        let bias = conv.bias.as_ref().map(|b| b.val());
+        agree(&format!("conv {what}"), (x, y, y_ref), conv.weight.val(), bias);
 
         // The transposed convolution grows the convolution's output back.
         let small = [n, geometry.positions(h), geometry.positions(w), c];
-        let deconv = burn_deconv(c, o, geometry, bias, &device);
+        let deconv = burn_deconv(c, o, geometry, with_bias, &device);
         let x = random(small, &device).require_grad();
         let y = conv_transpose2d(&deconv, x.clone(), geometry);
         let y_ref = nhwc(deconv.forward(nchw(x.clone())));
-        let weights = random(y_ref.dims(), &device);
-        let grads = (y.clone() * weights.clone()).sum().backward();
-        let grads_ref = (y_ref.clone() * weights).sum().backward();
-        same(&format!("deconv {what}: y"), y, y_ref);
+        let bias = deconv.bias.as_ref().map(|b| b.val());
+        agree(&format!("deconv {what}"), (x, y, y_ref), deconv.weight.val(), bias);
+    }
+}
+
+/// `y` (ours) against `y_ref` (burn's), both of input `x`: the values,
+/// and the gradients of `x`, the kernel and the bias of a weighted sum.
+fn agree(what: &str, (x, y, y_ref): (Tensor<4>, Tensor<4>, Tensor<4>), kernel: Tensor<4>, bias: Option<Tensor<1>>) {
+    let weights = random(y_ref.dims(), &y_ref.device());
+    let grads = (y.clone() * weights.clone()).sum().backward();
+    let grads_ref = (y_ref.clone() * weights).sum().backward();
+    same(&format!("{what}: y"), y, y_ref);
+    same(
+        &format!("{what}: dx"),
+        x.grad(&grads).unwrap(),
+        x.grad(&grads_ref).unwrap(),
+    );
+    same(
+        &format!("{what}: dw"),
+        kernel.grad(&grads).unwrap(),
+        kernel.grad(&grads_ref).unwrap(),
+    );
+    if let Some(b) = bias {
         same(
-            &format!("deconv {what}: dx"),
-            x.grad(&grads).unwrap(),
-            x.grad(&grads_ref).unwrap(),
+            &format!("{what}: db"),
+            b.grad(&grads).unwrap(),
+            b.grad(&grads_ref).unwrap(),
         );
-        let kernel = deconv.weight.val();
-        same(
-            &format!("deconv {what}: dw"),
-            kernel.grad(&grads).unwrap(),
-            kernel.grad(&grads_ref).unwrap(),
-        );
-        if let Some(b) = &deconv.bias {
-            let b = b.val();
-            same(
-                &format!("deconv {what}: db"),
-                b.grad(&grads).unwrap(),
-                b.grad(&grads_ref).unwrap(),
-            );
-        }
     }
 }
 
