@@ -83,12 +83,11 @@ fn forward(rows: usize, layers: &[(usize, usize)]) -> f64 {
 /// The convolutional encoder of `depth` over pictures `frame`: its stages
 /// as layers (fan_in, fan_out) with the output positions per picture.
 fn picture_encoder(frame: FrameShape, depth: usize) -> Vec<(usize, (usize, usize))> {
-    let area = conv::KERNEL * conv::KERNEL;
     (0..conv::stages(frame.height.min(frame.width)))
         .map(|i| {
             let from = if i == 0 { CHANNELS } else { conv::channels(depth, i - 1) };
             let positions = (frame.height >> (i + 1)) * (frame.width >> (i + 1));
-            (positions, (area * from, conv::channels(depth, i)))
+            (positions, (conv::GEOMETRY.row_len(from), conv::channels(depth, i)))
         })
         .collect()
 }
@@ -96,14 +95,13 @@ fn picture_encoder(frame: FrameShape, depth: usize) -> Vec<(usize, (usize, usize
 /// The convolutional decoder's transposed stages, as layers with the
 /// input positions per picture (its dense input layer is counted apart).
 fn picture_decoder(frame: FrameShape, depth: usize) -> Vec<(usize, (usize, usize))> {
-    let area = conv::KERNEL * conv::KERNEL;
     (0..conv::stages(frame.height.min(frame.width)))
         .rev()
         .map(|i| {
             let from = conv::channels(depth, i);
             let to = if i == 0 { CHANNELS } else { conv::channels(depth, i - 1) };
             let positions = (frame.height >> (i + 1)) * (frame.width >> (i + 1));
-            (positions, (from, area * to))
+            (positions, (from, conv::GEOMETRY.row_len(to)))
         })
         .collect()
 }

@@ -31,8 +31,9 @@ pub const MIN_RESOLUTION: usize = 4;
 
 pub const KERNEL: usize = 4;
 
-/// Every stage's geometry: 4 x 4 kernels, stride 2, one pixel of padding.
-const GEOMETRY: Patches = Patches {
+/// Every stage's geometry: 4 x 4 kernels, stride 2, one pixel of padding
+/// (the layers are built with it and computed with it).
+pub const GEOMETRY: Patches = Patches {
     kernel: KERNEL,
     stride: 2,
     padding: 1,
@@ -73,10 +74,10 @@ impl ConvEncoder {
         let mut input = CHANNELS;
         for i in 0..stages {
             let output = channels(depth, i);
-            let area = KERNEL * KERNEL;
+            let (area, pad) = (KERNEL * KERNEL, GEOMETRY.padding);
             let mut conv = Conv2dConfig::new([input, output], [KERNEL, KERNEL])
-                .with_stride([2, 2])
-                .with_padding(PaddingConfig2d::Explicit(1, 1, 1, 1))
+                .with_stride([GEOMETRY.stride; 2])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
                 .with_bias(false)
                 .init(device);
             conv.weight = kernel(
@@ -148,8 +149,8 @@ impl ConvDecoder {
             let to = if last { CHANNELS } else { channels(depth, i - 1) };
             let area = KERNEL * KERNEL;
             let mut deconv = ConvTranspose2dConfig::new([from, to], [KERNEL, KERNEL])
-                .with_stride([2, 2])
-                .with_padding([1, 1])
+                .with_stride([GEOMETRY.stride; 2])
+                .with_padding([GEOMETRY.padding; 2])
                 .with_bias(last)
                 .init(device);
             deconv.weight = kernel([from, to, KERNEL, KERNEL], from * area, to * area, rng, device);

@@ -252,6 +252,16 @@ mod composed {
         [Slice::from(0..n), span(a, ho), span(b, wo), Slice::from(0..c)]
     }
 
+    /// The pictures [N, H, W, C] inside padded ones (`p` zeros each side).
+    fn inside([n, h, w, c]: [usize; 4], p: usize) -> [Slice; 4] {
+        [
+            Slice::from(0..n),
+            Slice::from(p..p + h),
+            Slice::from(p..p + w),
+            Slice::from(0..c),
+        ]
+    }
+
     pub fn im2col<B: Backend>(x: FloatTensor<B>, g: Patches) -> FloatTensor<B> {
         let shape = x.shape();
         let [n, h, w, c] = [shape[0], shape[1], shape[2], shape[3]];
@@ -261,13 +271,7 @@ mod composed {
             return B::float_zeros([0, g.row_len(c)].into(), &device, dtype);
         }
         let padded = B::float_zeros([n, h + 2 * p, w + 2 * p, c].into(), &device, dtype);
-        let inside = [
-            Slice::from(0..n),
-            Slice::from(p..p + h),
-            Slice::from(p..p + w),
-            Slice::from(0..c),
-        ];
-        let padded = B::float_slice_assign(padded, &inside, x);
+        let padded = B::float_slice_assign(padded, &inside([n, h, w, c], p), x);
         let parts = (0..g.kernel * g.kernel)
             .map(|ab| {
                 let part = B::float_slice(
@@ -301,13 +305,7 @@ mod composed {
             let sum = B::float_add(B::float_slice(padded.clone(), &at), part);
             padded = B::float_slice_assign(padded, &at, sum);
         }
-        let inside = [
-            Slice::from(0..n),
-            Slice::from(p..p + h),
-            Slice::from(p..p + w),
-            Slice::from(0..c),
-        ];
-        B::float_slice(padded, &inside)
+        B::float_slice(padded, &inside([n, h, w, c], p))
     }
 }
 
