@@ -11,6 +11,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use super::stats::{mean_se, welch};
+use super::tables::p_text;
 use crate::eval::EvalResult;
 use crate::strategy::Strategy;
 
@@ -119,14 +120,9 @@ pub fn markdown(results: &[EvalResult]) -> String {
                 let values: Vec<String> = columns
                     .iter()
                     .map(|c| match (base.get(c), cells.get(c)) {
-                        (Some(a), Some(b)) => welch(a, b).map_or("-".into(), |w| {
-                            let p = if w.p < 0.001 {
-                                "p < 0.001".into()
-                            } else {
-                                format!("p = {:.3}", w.p)
-                            };
-                            format!("{:+.1}, {p}", w.difference)
-                        }),
+                        (Some(a), Some(b)) => {
+                            welch(a, b).map_or("-".into(), |w| format!("{:+.1}, {}", w.difference, p_text(w.p)))
+                        }
                         _ => "-".into(),
                     })
                     .collect();

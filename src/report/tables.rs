@@ -83,7 +83,7 @@ fn rows(out: &mut String, table: &TaskTable, cell: impl Fn(&[f64]) -> String) {
 }
 
 /// The two-sided p-value as the table shows it.
-fn p_text(p: f64) -> String {
+pub(super) fn p_text(p: f64) -> String {
     if p < 0.001 {
         "p < 0.001".into()
     } else {
