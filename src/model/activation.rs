@@ -26,6 +26,9 @@ use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_e
 use burn::tensor::{DType, Tensor};
 use burn_flex::{FlexTensor, Layout};
 use delaylab_kernels as kernels;
+use std::mem::MaybeUninit;
+
+use super::norm::Output;
 
 /// `1 / (1 + exp(-x))`, element-wise, with a fused backward pass.
 pub fn sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -266,8 +269,10 @@ impl FusedActivations for Flex {
         }
         let x = x.to_contiguous();
         let n = x.layout().num_elements();
-        let (mut y, mut s) = (vec![0.0f32; n], vec![0.0f32; n]);
-        kernels::silu_with_sigmoid(x.storage(), &mut y, &mut s);
+        let (mut y, mut s) = (Output::new(n), Output::new(n));
+        kernels::silu_with_sigmoid(x.storage(), y.slots(), s.slots());
+        // SAFETY: the kernel wrote every number of its outputs (or panicked).
+        let (y, s) = unsafe { (y.written(), s.written()) };
         (f32_tensor(y, &x), f32_tensor(s, &x))
     }
 
@@ -276,9 +281,10 @@ impl FusedActivations for Flex {
             return burn_ops::silu_backward::<Flex>(x, s, grad);
         }
         let (x, s, grad) = (x.to_contiguous(), s.to_contiguous(), grad.to_contiguous());
-        let mut out = vec![0.0f32; x.layout().num_elements()];
-        kernels::silu_backward(x.storage(), s.storage(), grad.storage(), &mut out);
-        f32_tensor(out, &x)
+        let mut out = Output::new(x.layout().num_elements());
+        kernels::silu_backward(x.storage(), s.storage(), grad.storage(), out.slots());
+        // SAFETY: the kernel wrote every number of its output (or panicked).
+        f32_tensor(unsafe { out.written() }, &x)
     }
 
     fn fused_tanh(x: FlexTensor) -> FlexTensor {
@@ -326,8 +332,10 @@ impl FusedActivations for Flex {
         };
         let (x, values) = (x.to_contiguous(), values.to_contiguous());
         let rows = x.layout().num_elements() / row;
-        let (mut mean, mut lse) = (vec![0.0f32; rows], vec![0.0f32; rows]);
-        kernels::softmax_expectation_rows(x.storage(), values.storage(), &mut mean, &mut lse);
+        let (mut mean, mut lse) = (Output::new(rows), Output::new(rows));
+        kernels::softmax_expectation_rows(x.storage(), values.storage(), mean.slots(), lse.slots());
+        // SAFETY: the kernel wrote every number of its outputs (or panicked).
+        let (mean, lse) = unsafe { (mean.written(), lse.written()) };
         let per_row = super::norm::row_shape(&x);
         (
             super::norm::f32_tensor(mean, per_row.clone()),
@@ -347,60 +355,66 @@ impl FusedActivations for Flex {
             return burn_ops::softmax_expectation_backward::<Flex>(x, values, mean, lse, grad);
         };
         let [x, values, mean, lse, grad] = [x, values, mean, lse, grad].map(|t| t.to_contiguous());
-        let mut out = vec![0.0f32; x.layout().num_elements()];
+        let mut out = Output::new(x.layout().num_elements());
         kernels::softmax_expectation_backward_rows(
             x.storage(),
             values.storage(),
             mean.storage(),
             lse.storage(),
             grad.storage(),
-            &mut out,
+            out.slots(),
         );
-        f32_tensor(out, &x)
+        // SAFETY: the kernel wrote every number of its output (or panicked).
+        f32_tensor(unsafe { out.written() }, &x)
     }
 }
 
 /// `kernel` over an f32 tensor (made contiguous), or `otherwise` for
-/// other dtypes.
+/// other dtypes. `kernel` writes every number of its output, as the
+/// `delaylab-kernels` do.
 pub(super) fn map_f32(
     x: FlexTensor,
-    kernel: fn(&[f32], &mut [f32]),
+    kernel: fn(&[f32], &mut [MaybeUninit<f32>]),
     otherwise: fn(FlexTensor) -> FlexTensor,
 ) -> FlexTensor {
     map_rows(x, |x, out, _| kernel(x, out), otherwise)
 }
 
 /// `kernel` over an f32 tensor's rows (its last dimension, the `usize`), or
-/// `otherwise` for other dtypes and empty rows.
+/// `otherwise` for other dtypes and empty rows. `kernel` writes every
+/// number of its output.
 fn map_rows(
     x: FlexTensor,
-    kernel: impl Fn(&[f32], &mut [f32], usize),
+    kernel: impl Fn(&[f32], &mut [MaybeUninit<f32>], usize),
     otherwise: fn(FlexTensor) -> FlexTensor,
 ) -> FlexTensor {
     let Some(row) = f32_rows(&x) else {
         return otherwise(x);
     };
     let x = x.to_contiguous();
-    let mut out = vec![0.0f32; x.layout().num_elements()];
-    kernel(x.storage(), &mut out, row);
-    f32_tensor(out, &x)
+    let mut out = Output::new(x.layout().num_elements());
+    kernel(x.storage(), out.slots(), row);
+    // SAFETY: the kernel wrote every number of its output (or panicked).
+    f32_tensor(unsafe { out.written() }, &x)
 }
 
 /// `kernel` over two f32 tensors of one shape, row by row, or `otherwise`
-/// for other dtypes and empty rows.
+/// for other dtypes and empty rows. `kernel` writes every number of its
+/// output.
 fn zip_f32(
     a: FlexTensor,
     b: FlexTensor,
-    kernel: impl Fn(&[f32], &[f32], &mut [f32], usize),
+    kernel: impl Fn(&[f32], &[f32], &mut [MaybeUninit<f32>], usize),
     otherwise: fn(FlexTensor, FlexTensor) -> FlexTensor,
 ) -> FlexTensor {
     let (Some(row), DType::F32) = (f32_rows(&a), b.dtype()) else {
         return otherwise(a, b);
     };
     let (a, b) = (a.to_contiguous(), b.to_contiguous());
-    let mut out = vec![0.0f32; a.layout().num_elements()];
-    kernel(a.storage(), b.storage(), &mut out, row);
-    f32_tensor(out, &a)
+    let mut out = Output::new(a.layout().num_elements());
+    kernel(a.storage(), b.storage(), out.slots(), row);
+    // SAFETY: the kernel wrote every number of its output (or panicked).
+    f32_tensor(unsafe { out.written() }, &a)
 }
 
 /// The row length (the last dimension) of an f32 tensor with rows;

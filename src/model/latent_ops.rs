@@ -25,6 +25,7 @@ use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
 
 use super::activation::{f32_tensor, map_f32};
+use super::norm::Output;
 
 /// A one-hot sample of each row of `probs` [N, K] for uniform draws
 /// `uniform` [N, 1] in [0, 1) (the first class whose cumulative probability
@@ -107,9 +108,10 @@ impl LatentOps for Flex {
             return composed::one_hot_sample::<Flex>(probs, uniform);
         }
         let (probs, uniform) = (probs.to_contiguous(), uniform.to_contiguous());
-        let mut out = vec![0.0f32; probs.layout().num_elements()];
-        kernels::one_hot_sample_rows(probs.storage(), uniform.storage(), &mut out, shape[1]);
-        f32_tensor(out, &probs)
+        let mut out = Output::new(probs.layout().num_elements());
+        kernels::one_hot_sample_rows(probs.storage(), uniform.storage(), out.slots(), shape[1]);
+        // SAFETY: the kernel wrote every number of its output (or panicked).
+        f32_tensor(unsafe { out.written() }, &probs)
     }
 
     fn action_scale(a: FlexTensor) -> FlexTensor {

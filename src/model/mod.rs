@@ -14,6 +14,7 @@ pub mod optim;
 pub mod patches;
 pub mod preset;
 pub mod rssm;
+pub mod squared_error;
 pub mod world_model;
 
 pub use baseline::BaselineConfig;

@@ -30,6 +30,7 @@ use burn::nn::LayerNorm;
 use burn::tensor::{DType, Tensor};
 use burn_flex::{FlexTensor, Layout};
 use delaylab_kernels as kernels;
+use std::mem::MaybeUninit;
 
 /// The epsilon of DreamerV3's LayerNorm (`nets::layer_norm` builds them
 /// with it; burn's `LayerNorm` keeps its own copy private).
@@ -184,9 +185,44 @@ pub(super) fn all_f32(tensors: &[&FlexTensor]) -> bool {
     tensors.iter().all(|t| t.dtype() == DType::F32)
 }
 
-/// A zeroed f32 buffer of `n` values.
+/// A zeroed f32 buffer of `n` values (for the kernels' outputs that they
+/// add to: a norm's scale and shift gradients).
 fn zeros(n: usize) -> Vec<f32> {
     vec![0.0f32; n]
+}
+
+/// A fresh buffer of `len` f32s for a kernel that writes every one of them
+/// (`delaylab-kernels`' outputs, each of the size the kernel checks):
+/// unlike `vec![0.0; len]` not zero-filled first, a pass over memory that
+/// the kernel then overwrites.
+pub(super) struct Output {
+    values: Vec<f32>,
+    len: usize,
+}
+
+impl Output {
+    pub(super) fn new(len: usize) -> Self {
+        Self {
+            values: Vec::with_capacity(len),
+            len,
+        }
+    }
+
+    /// The numbers for the kernel to write.
+    pub(super) fn slots(&mut self) -> &mut [MaybeUninit<f32>] {
+        &mut self.values.spare_capacity_mut()[..self.len]
+    }
+
+    /// The numbers, once the kernel has written them.
+    ///
+    /// # Safety
+    /// Every element of [`Output::slots`] has been written.
+    pub(super) unsafe fn written(mut self) -> Vec<f32> {
+        // SAFETY: the capacity is at least `len` and the caller has
+        // initialised the first `len` elements.
+        unsafe { self.values.set_len(self.len) };
+        self.values
+    }
 }
 
 /// A contiguous f32 flex tensor of the given shape holding `values`.
@@ -213,9 +249,10 @@ impl FusedNorms for Flex {
             return composed::norm_silu_train::<Flex>(x, gamma, beta, eps).0;
         }
         let (x, gamma, beta) = (x.to_contiguous(), gamma.to_contiguous(), beta.to_contiguous());
-        let mut y = zeros(x.layout().num_elements());
-        kernels::norm_silu_rows(x.storage(), gamma.storage(), beta.storage(), eps as f32, &mut y);
-        f32_tensor(y, x.shape())
+        let mut y = Output::new(x.layout().num_elements());
+        kernels::norm_silu_rows(x.storage(), gamma.storage(), beta.storage(), eps as f32, y.slots());
+        // SAFETY: the kernel wrote every number of its output (or panicked).
+        f32_tensor(unsafe { y.written() }, x.shape())
     }
 
     fn norm_silu_train(
@@ -230,17 +267,20 @@ impl FusedNorms for Flex {
         let (x, gamma, beta) = (x.to_contiguous(), gamma.to_contiguous(), beta.to_contiguous());
         let n = x.layout().num_elements();
         let rows = n / gamma.layout().num_elements().max(1);
-        let (mut y, mut xhat, mut s, mut rstd) = (zeros(n), zeros(n), zeros(n), zeros(rows));
+        let [mut y, mut xhat, mut s] = [(); 3].map(|_| Output::new(n));
+        let mut rstd = Output::new(rows);
         kernels::norm_silu_train_rows(
             x.storage(),
             gamma.storage(),
             beta.storage(),
             eps as f32,
-            &mut y,
-            &mut xhat,
-            &mut s,
-            &mut rstd,
+            y.slots(),
+            xhat.slots(),
+            s.slots(),
+            rstd.slots(),
         );
+        // SAFETY: the kernel wrote every number of its outputs (or panicked).
+        let (y, xhat, s, rstd) = unsafe { (y.written(), xhat.written(), s.written(), rstd.written()) };
         let shape = x.shape();
         (
             f32_tensor(y, shape.clone()),
@@ -263,7 +303,7 @@ impl FusedNorms for Flex {
         }
         let [xhat, s, rstd, gamma, beta, grad] = [xhat, s, rstd, gamma, beta, grad].map(|t| t.to_contiguous());
         let (n, row) = (xhat.layout().num_elements(), gamma.layout().num_elements());
-        let (mut dx, mut dgamma, mut dbeta) = (zeros(n), zeros(row), zeros(row));
+        let (mut dx, mut dgamma, mut dbeta) = (Output::new(n), zeros(row), zeros(row));
         kernels::norm_silu_backward_rows(
             xhat.storage(),
             s.storage(),
@@ -271,10 +311,12 @@ impl FusedNorms for Flex {
             gamma.storage(),
             beta.storage(),
             grad.storage(),
-            &mut dx,
+            dx.slots(),
             &mut dgamma,
             &mut dbeta,
         );
+        // SAFETY: the kernel wrote every number of `dx` (or panicked).
+        let dx = unsafe { dx.written() };
         (
             f32_tensor(dx, xhat.shape()),
             f32_tensor(dgamma, [row]),
@@ -287,16 +329,17 @@ impl FusedNorms for Flex {
             return composed::norm_gru_train::<Flex>(x, gamma, beta, h, eps).0;
         }
         let [x, gamma, beta, h] = [x, gamma, beta, h].map(|t| t.to_contiguous());
-        let mut out = zeros(h.layout().num_elements());
+        let mut out = Output::new(h.layout().num_elements());
         kernels::norm_gru_rows(
             x.storage(),
             gamma.storage(),
             beta.storage(),
             eps as f32,
             h.storage(),
-            &mut out,
+            out.slots(),
         );
-        f32_tensor(out, h.shape())
+        // SAFETY: the kernel wrote every number of its output (or panicked).
+        f32_tensor(unsafe { out.written() }, h.shape())
     }
 
     fn norm_gru_train(
@@ -312,19 +355,22 @@ impl FusedNorms for Flex {
         let [x, gamma, beta, h] = [x, gamma, beta, h].map(|t| t.to_contiguous());
         let n = x.layout().num_elements();
         let rows = n / gamma.layout().num_elements().max(1);
-        let (mut out, mut xhat, mut rstd, mut gates) =
-            (zeros(h.layout().num_elements()), zeros(n), zeros(rows), zeros(n));
+        let mut out = Output::new(h.layout().num_elements());
+        let [mut xhat, mut gates] = [(); 2].map(|_| Output::new(n));
+        let mut rstd = Output::new(rows);
         kernels::norm_gru_train_rows(
             x.storage(),
             gamma.storage(),
             beta.storage(),
             eps as f32,
             h.storage(),
-            &mut out,
-            &mut xhat,
-            &mut rstd,
-            &mut gates,
+            out.slots(),
+            xhat.slots(),
+            rstd.slots(),
+            gates.slots(),
         );
+        // SAFETY: the kernel wrote every number of its outputs (or panicked).
+        let (out, xhat, rstd, gates) = unsafe { (out.written(), xhat.written(), rstd.written(), gates.written()) };
         (
             f32_tensor(out, h.shape()),
             f32_tensor(xhat, x.shape()),
@@ -348,8 +394,8 @@ impl FusedNorms for Flex {
         let [xhat, rstd, gates, gamma, beta, h, grad] =
             [xhat, rstd, gates, gamma, beta, h, grad].map(|t| t.to_contiguous());
         let (n, row) = (xhat.layout().num_elements(), gamma.layout().num_elements());
-        let (mut dx, mut dh, mut dgamma, mut dbeta) =
-            (zeros(n), zeros(h.layout().num_elements()), zeros(row), zeros(row));
+        let (mut dx, mut dh) = (Output::new(n), Output::new(h.layout().num_elements()));
+        let (mut dgamma, mut dbeta) = (zeros(row), zeros(row));
         kernels::norm_gru_backward_rows(
             xhat.storage(),
             rstd.storage(),
@@ -358,11 +404,13 @@ impl FusedNorms for Flex {
             beta.storage(),
             h.storage(),
             grad.storage(),
-            &mut dx,
-            &mut dh,
+            dx.slots(),
+            dh.slots(),
             &mut dgamma,
             &mut dbeta,
         );
+        // SAFETY: the kernel wrote every number of `dx` and `dh` (or panicked).
+        let (dx, dh) = unsafe { (dx.written(), dh.written()) };
         (
             f32_tensor(dx, xhat.shape()),
             f32_tensor(dh, h.shape()),

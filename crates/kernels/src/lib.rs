@@ -15,6 +15,45 @@
 // A kernel takes each of its inputs and outputs as a slice of its own.
 #![allow(clippy::too_many_arguments)]
 
+use std::mem::MaybeUninit;
+
+/// A kernel's outputs are uninitialised slices (`&mut [MaybeUninit<f32>]`)
+/// that it writes in full, each number once, unless its documentation
+/// says it adds to an output (the gradients of a norm's scale and shift):
+/// so a caller's fresh buffer needs no zero fill first, which on the tiny
+/// model was a tenth of an update (docs/performance.md). This is the view
+/// of such an output as numbers, for a kernel that reads back what it
+/// wrote.
+///
+/// # Safety
+/// Every element of `out` has been written.
+#[inline(always)]
+unsafe fn written(out: &mut [MaybeUninit<f32>]) -> &mut [f32] {
+    // SAFETY: `MaybeUninit<f32>` has the layout of `f32`, and the caller
+    // has initialised every element.
+    unsafe { &mut *(out as *mut [MaybeUninit<f32>] as *mut [f32]) }
+}
+
+/// How many rows of `row` numbers `len` numbers are; panics unless whole
+/// rows (a kernel that writes its outputs row by row writes all of them
+/// only then).
+#[inline(always)]
+fn rows_of(len: usize, row: usize) -> usize {
+    assert!(row > 0 && len.is_multiple_of(row), "{len} numbers are not whole rows of {row}");
+    len / row
+}
+
+/// Panics unless an output has the size its kernel writes in full.
+#[inline(always)]
+fn check_output(out: &[MaybeUninit<f32>], len: usize) {
+    assert_eq!(
+        out.len(),
+        len,
+        "an output of {} numbers where {len} are written",
+        out.len()
+    );
+}
+
 /// `exp(x)` within a few ulp where the result is a normal float up to
 /// 2^127; 0 below (no subnormals), infinity above (x > 88.376, where
 /// `f32::MAX` would allow up to 88.72: the activations never care).
@@ -92,38 +131,44 @@ macro_rules! dispatch {
 
 dispatch! {
     /// `out = sigmoid(x)`.
-    fn sigmoid(x: &[f32], out: &mut [f32]) {
+    fn sigmoid(x: &[f32], out: &mut [MaybeUninit<f32>]) {
+        check_output(out, x.len());
         for (o, &x) in out.iter_mut().zip(x) {
-            *o = sigmoid_of(x);
+            o.write(sigmoid_of(x));
         }
     }
 }
 
 dispatch! {
     /// `out = x sigmoid(x)`.
-    fn silu(x: &[f32], out: &mut [f32]) {
+    fn silu(x: &[f32], out: &mut [MaybeUninit<f32>]) {
+        check_output(out, x.len());
         for (o, &x) in out.iter_mut().zip(x) {
-            *o = x * sigmoid_of(x);
+            o.write(x * sigmoid_of(x));
         }
     }
 }
 
 dispatch! {
     /// `y = x sigmoid(x)` and `s = sigmoid(x)`.
-    fn silu_with_sigmoid(x: &[f32], y: &mut [f32], s: &mut [f32]) {
+    fn silu_with_sigmoid(x: &[f32], y: &mut [MaybeUninit<f32>], s: &mut [MaybeUninit<f32>]) {
+        check_output(y, x.len());
+        check_output(s, x.len());
         for ((y, s), &x) in y.iter_mut().zip(s.iter_mut()).zip(x) {
             let sig = sigmoid_of(x);
-            *s = sig;
-            *y = x * sig;
+            s.write(sig);
+            y.write(x * sig);
         }
     }
 }
 
 dispatch! {
     /// `out = grad s (1 + x (1 - s))`, SiLU's gradient.
-    fn silu_backward(x: &[f32], s: &[f32], grad: &[f32], out: &mut [f32]) {
+    fn silu_backward(x: &[f32], s: &[f32], grad: &[f32], out: &mut [MaybeUninit<f32>]) {
+        assert!(s.len() == x.len() && grad.len() == x.len(), "silu_backward: inputs of different sizes");
+        check_output(out, x.len());
         for (((o, &x), &s), &g) in out.iter_mut().zip(x).zip(s).zip(grad) {
-            *o = g * s * (1.0 + x * (1.0 - s));
+            o.write(g * s * (1.0 + x * (1.0 - s)));
         }
     }
 }
@@ -131,18 +176,21 @@ dispatch! {
 dispatch! {
     /// `out = tanh(x) = 1 - 2 / (exp(2x) + 1)` (absolute error ~1e-7
     /// near 0, where the ratio cancels).
-    fn tanh(x: &[f32], out: &mut [f32]) {
+    fn tanh(x: &[f32], out: &mut [MaybeUninit<f32>]) {
+        check_output(out, x.len());
         for (o, &x) in out.iter_mut().zip(x) {
-            *o = 1.0 - 2.0 / (exp(2.0 * x) + 1.0);
+            o.write(1.0 - 2.0 / (exp(2.0 * x) + 1.0));
         }
     }
 }
 
 dispatch! {
     /// `out = grad (1 - y^2)`, tanh's gradient from its output.
-    fn tanh_backward(y: &[f32], grad: &[f32], out: &mut [f32]) {
+    fn tanh_backward(y: &[f32], grad: &[f32], out: &mut [MaybeUninit<f32>]) {
+        assert_eq!(grad.len(), y.len(), "tanh_backward: inputs of different sizes");
+        check_output(out, y.len());
         for ((o, &y), &g) in out.iter_mut().zip(y).zip(grad) {
-            *o = g * (1.0 - y * y);
+            o.write(g * (1.0 - y * y));
         }
     }
 }
@@ -197,12 +245,16 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 dispatch! {
     /// The softmax of each row of `row` elements.
-    fn softmax_rows(x: &[f32], out: &mut [f32], row: usize) {
+    fn softmax_rows(x: &[f32], out: &mut [MaybeUninit<f32>], row: usize) {
+        rows_of(x.len(), row);
+        check_output(out, x.len());
         for (x, out) in x.chunks_exact(row).zip(out.chunks_exact_mut(row)) {
             let max = max_of(x);
             for (o, &x) in out.iter_mut().zip(x) {
-                *o = exp(x - max);
+                o.write(exp(x - max));
             }
+            // SAFETY: the loop above wrote every number of the row.
+            let out = unsafe { written(out) };
             let scale = 1.0 / sum_of(out);
             for o in out.iter_mut() {
                 *o *= scale;
@@ -213,12 +265,16 @@ dispatch! {
 
 dispatch! {
     /// The log-softmax of each row: `x - max - ln(sum(exp(x - max)))`.
-    fn log_softmax_rows(x: &[f32], out: &mut [f32], row: usize) {
+    fn log_softmax_rows(x: &[f32], out: &mut [MaybeUninit<f32>], row: usize) {
+        rows_of(x.len(), row);
+        check_output(out, x.len());
         for (x, out) in x.chunks_exact(row).zip(out.chunks_exact_mut(row)) {
             let max = max_of(x);
             for (o, &x) in out.iter_mut().zip(x) {
-                *o = exp(x - max);
+                o.write(exp(x - max));
             }
+            // SAFETY: the loop above wrote every number of the row.
+            let out = unsafe { written(out) };
             let shift = max + sum_of(out).ln();
             for (o, &x) in out.iter_mut().zip(x) {
                 *o = x - shift;
@@ -229,11 +285,14 @@ dispatch! {
 
 dispatch! {
     /// Per row: `s (grad - sum(grad s))`.
-    fn softmax_backward_rows(s: &[f32], grad: &[f32], out: &mut [f32], row: usize) {
+    fn softmax_backward_rows(s: &[f32], grad: &[f32], out: &mut [MaybeUninit<f32>], row: usize) {
+        rows_of(s.len(), row);
+        assert_eq!(grad.len(), s.len(), "softmax_backward_rows: inputs of different sizes");
+        check_output(out, s.len());
         for ((s, g), out) in s.chunks_exact(row).zip(grad.chunks_exact(row)).zip(out.chunks_exact_mut(row)) {
             let d = dot(s, g);
             for ((o, &s), &g) in out.iter_mut().zip(s).zip(g) {
-                *o = s * (g - d);
+                o.write(s * (g - d));
             }
         }
     }
@@ -241,11 +300,14 @@ dispatch! {
 
 dispatch! {
     /// Per row: `grad - exp(y) sum(grad)`.
-    fn log_softmax_backward_rows(y: &[f32], grad: &[f32], out: &mut [f32], row: usize) {
+    fn log_softmax_backward_rows(y: &[f32], grad: &[f32], out: &mut [MaybeUninit<f32>], row: usize) {
+        rows_of(y.len(), row);
+        assert_eq!(grad.len(), y.len(), "log_softmax_backward_rows: inputs of different sizes");
+        check_output(out, y.len());
         for ((y, g), out) in y.chunks_exact(row).zip(grad.chunks_exact(row)).zip(out.chunks_exact_mut(row)) {
             let total = sum_of(g);
             for ((o, &y), &g) in out.iter_mut().zip(y).zip(g) {
-                *o = g - exp(y) * total;
+                o.write(g - exp(y) * total);
             }
         }
     }
@@ -256,8 +318,16 @@ dispatch! {
     /// `values`, `mean = sum(exp(x - max) v) / sum(exp(x - max))`, and the
     /// row's log-sum-exp `lse = max + ln(sum(exp(x - max)))`, from which the
     /// backward pass recomputes the probabilities.
-    fn softmax_expectation_rows(x: &[f32], values: &[f32], mean: &mut [f32], lse: &mut [f32]) {
+    fn softmax_expectation_rows(
+        x: &[f32],
+        values: &[f32],
+        mean: &mut [MaybeUninit<f32>],
+        lse: &mut [MaybeUninit<f32>]
+    ) {
         let row = values.len();
+        let rows = rows_of(x.len(), row);
+        check_output(mean, rows);
+        check_output(lse, rows);
         for ((x, mean), lse) in x.chunks_exact(row).zip(mean.iter_mut()).zip(lse.iter_mut()) {
             let max = max_of(x);
             let mut total = [0.0f32; LANES];
@@ -278,8 +348,8 @@ dispatch! {
             }
             let total = tail_total + total.iter().sum::<f32>();
             let weighted = tail_weighted + weighted.iter().sum::<f32>();
-            *mean = weighted / total;
-            *lse = max + total.ln();
+            mean.write(weighted / total);
+            lse.write(max + total.ln());
         }
     }
 }
@@ -293,14 +363,65 @@ dispatch! {
         mean: &[f32],
         lse: &[f32],
         grad: &[f32],
-        out: &mut [f32]
+        out: &mut [MaybeUninit<f32>]
     ) {
         let row = values.len();
+        let rows = rows_of(x.len(), row);
+        assert!(mean.len() == rows && lse.len() == rows && grad.len() == rows, "one mean, lse and gradient per row");
+        check_output(out, x.len());
         for ((((x, out), &mean), &lse), &g) in
             x.chunks_exact(row).zip(out.chunks_exact_mut(row)).zip(mean).zip(lse).zip(grad)
         {
             for ((o, &x), &v) in out.iter_mut().zip(x).zip(values) {
-                *o = g * exp(x - lse) * (v - mean);
+                o.write(g * exp(x - lse) * (v - mean));
+            }
+        }
+    }
+}
+
+dispatch! {
+    /// Per row of `row` numbers: `out = sum((pred - target)^2)`.
+    fn squared_error_rows(pred: &[f32], target: &[f32], out: &mut [MaybeUninit<f32>], row: usize) {
+        let rows = rows_of(pred.len(), row);
+        assert_eq!(target.len(), pred.len(), "squared_error_rows: inputs of different sizes");
+        check_output(out, rows);
+        for ((p, t), o) in pred.chunks_exact(row).zip(target.chunks_exact(row)).zip(out.iter_mut()) {
+            let mut lanes = [0.0f32; LANES];
+            let (p_chunks, t_chunks) = (p.chunks_exact(LANES), t.chunks_exact(LANES));
+            let tail: f32 = p_chunks
+                .remainder()
+                .iter()
+                .zip(t_chunks.remainder())
+                .map(|(p, t)| (p - t) * (p - t))
+                .sum();
+            for (pc, tc) in p_chunks.zip(t_chunks) {
+                for ((s, &p), &t) in lanes.iter_mut().zip(pc).zip(tc) {
+                    *s += (p - t) * (p - t);
+                }
+            }
+            o.write(tail + lanes.iter().sum::<f32>());
+        }
+    }
+}
+
+dispatch! {
+    /// The gradient of [`squared_error_rows`] for the gradients `grad` of
+    /// its row sums: `out = 2 (pred - target) grad`, `grad` one per row.
+    fn squared_error_backward_rows(
+        pred: &[f32],
+        target: &[f32],
+        grad: &[f32],
+        out: &mut [MaybeUninit<f32>],
+        row: usize
+    ) {
+        let rows = rows_of(pred.len(), row);
+        assert!(target.len() == pred.len() && grad.len() == rows, "squared_error_backward_rows: input sizes");
+        check_output(out, pred.len());
+        let ins = pred.chunks_exact(row).zip(target.chunks_exact(row)).zip(grad);
+        for (((p, t), &g), o) in ins.zip(out.chunks_exact_mut(row)) {
+            let twice = 2.0 * g;
+            for ((o, &p), &t) in o.iter_mut().zip(p).zip(t) {
+                o.write(twice * (p - t));
             }
         }
     }
@@ -315,8 +436,27 @@ pub use norm::{
     norm_silu_train_rows,
 };
 
+/// Output buffers for the kernels' tests.
+#[cfg(test)]
+pub(crate) mod buffers {
+    use std::mem::MaybeUninit;
+
+    /// `n` NaNs: initialised, so [`read`] may read them after a kernel, and
+    /// a number the kernel failed to write stays NaN.
+    pub fn nans(n: usize) -> Vec<MaybeUninit<f32>> {
+        vec![MaybeUninit::new(f32::NAN); n]
+    }
+
+    /// The numbers of a buffer made by [`nans`].
+    pub fn read(buffer: &[MaybeUninit<f32>]) -> Vec<f32> {
+        // SAFETY: `nans` initialised every element.
+        buffer.iter().map(|v| unsafe { v.assume_init() }).collect()
+    }
+}
+
 #[cfg(test)]
 mod tests {
+    use super::buffers::{nans, read};
     use super::*;
 
     #[test]
@@ -346,8 +486,9 @@ mod tests {
             f32::NEG_INFINITY,
             f32::INFINITY,
         ];
-        let mut out = [0.0; 8];
+        let mut out = nans(8);
         sigmoid(&x, &mut out);
+        let out = read(&out);
         assert_eq!(&out[..5], &[0.0, 0.0, 0.5, 1.0, 1.0]);
         assert!(out[5].is_nan());
         assert_eq!(&out[6..], &[0.0, 1.0]);
@@ -365,9 +506,11 @@ mod tests {
                 .map(|i| ((i * 7919 % 101) as f32 - 50.0) * if i % row == 1 { 3.0 } else { 0.2 })
                 .collect();
             let grad: Vec<f32> = (0..rows).map(|r| 0.5 + r as f32).collect();
-            let (mut mean, mut lse, mut dx) = (vec![0.0; rows], vec![0.0; rows], vec![0.0; rows * row]);
+            let (mut mean, mut lse, mut dx) = (nans(rows), nans(rows), nans(rows * row));
             softmax_expectation_rows(&x, &values, &mut mean, &mut lse);
+            let (mean, lse) = (read(&mean), read(&lse));
             softmax_expectation_backward_rows(&x, &values, &mean, &lse, &grad, &mut dx);
+            let dx = read(&dx);
             for r in 0..rows {
                 let xs = &x[r * row..(r + 1) * row];
                 let max = xs.iter().fold(f64::NEG_INFINITY, |m, &v| m.max(v as f64));
@@ -398,12 +541,49 @@ mod tests {
         }
     }
 
+    /// The row sums of squared differences and their gradient against f64,
+    /// for rows shorter than a lane block and with a tail.
+    #[test]
+    fn the_squared_error_and_its_gradient_are_the_definitions() {
+        for row in [1usize, 5, 16, 37] {
+            let rows = 3;
+            let pred: Vec<f32> = (0..rows * row).map(|i| (i as f32 * 0.37).sin() * 3.0).collect();
+            let target: Vec<f32> = (0..rows * row).map(|i| (i as f32 * 0.11).cos()).collect();
+            let grad = [0.5, -1.0, 2.0];
+            let (mut sums, mut dpred) = (nans(rows), nans(rows * row));
+            squared_error_rows(&pred, &target, &mut sums, row);
+            squared_error_backward_rows(&pred, &target, &grad, &mut dpred, row);
+            let (sums, dpred) = (read(&sums), read(&dpred));
+            for r in 0..rows {
+                let span = r * row..(r + 1) * row;
+                let want: f64 = pred[span.clone()]
+                    .iter()
+                    .zip(&target[span])
+                    .map(|(&p, &t)| (p as f64 - t as f64).powi(2))
+                    .sum();
+                assert!(
+                    (sums[r] as f64 - want).abs() < 1e-5 * (1.0 + want),
+                    "row {row}: {} vs {want}",
+                    sums[r]
+                );
+                for i in r * row..(r + 1) * row {
+                    let want = 2.0 * (pred[i] as f64 - target[i] as f64) * grad[r] as f64;
+                    assert!(
+                        (dpred[i] as f64 - want).abs() < 1e-6 * (1.0 + want.abs()),
+                        "row {row}: d[{i}]"
+                    );
+                }
+            }
+        }
+    }
+
     #[test]
     fn the_dispatched_kernel_handles_the_tails_after_each_lane_width() {
         // Lengths that leave tails after 4, 8 and 16 lanes.
         let x: Vec<f32> = (0..37).map(|i| (i as f32 - 18.0) * 0.7).collect();
-        let mut out = vec![0.0; x.len()];
+        let mut out = nans(x.len());
         silu(&x, &mut out);
+        let out = read(&out);
         for (&x, &y) in x.iter().zip(&out) {
             assert!(
                 (y - x / (1.0 + (-x).exp())).abs() <= 1e-6 * x.abs().max(1.0),

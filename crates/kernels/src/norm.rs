@@ -11,7 +11,9 @@
 //! `dgamma += dz xhat`, `dbeta += dz`, and with `g = dz gamma`,
 //! `dx = rstd (g - mean(g) - xhat mean(g xhat))`.
 
-use super::{LANES, dot, sigmoid_of, sum_of};
+use std::mem::MaybeUninit;
+
+use super::{LANES, check_output, dot, rows_of, sigmoid_of, sum_of, written};
 
 /// The mean of a row and `1 / sqrt(var + eps)` (two passes: the variance
 /// of the centred values, as burn computes it).
@@ -31,12 +33,12 @@ fn moments(x: &[f32], eps: f32) -> (f32, f32) {
     (mean, 1.0 / (var + eps).sqrt())
 }
 
-/// `xhat` of a row into `out`; returns `rstd`.
+/// `xhat` of a row into `out` (every number written); returns `rstd`.
 #[inline(always)]
-fn normalise(x: &[f32], eps: f32, out: &mut [f32]) -> f32 {
+fn normalise(x: &[f32], eps: f32, out: &mut [MaybeUninit<f32>]) -> f32 {
     let (mean, rstd) = moments(x, eps);
     for (o, &v) in out.iter_mut().zip(x) {
-        *o = (v - mean) * rstd;
+        o.write((v - mean) * rstd);
     }
     rstd
 }
@@ -55,10 +57,14 @@ fn normalise_backward(xhat: &[f32], rstd: f32, g: &mut [f32]) {
 
 dispatch! {
     /// `y = silu(gamma xhat + beta)` for each row of `gamma.len()` values.
-    fn norm_silu_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32]) {
+    fn norm_silu_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, y: &mut [MaybeUninit<f32>]) {
         let row = gamma.len();
+        rows_of(x.len(), row);
+        check_output(y, x.len());
         for (x, y) in x.chunks_exact(row).zip(y.chunks_exact_mut(row)) {
             normalise(x, eps, y);
+            // SAFETY: `normalise` wrote every number of the row.
+            let y = unsafe { written(y) };
             for ((y, &g), &b) in y.iter_mut().zip(gamma).zip(beta) {
                 let z = g * *y + b;
                 *y = z * sigmoid_of(z);
@@ -75,21 +81,28 @@ dispatch! {
         gamma: &[f32],
         beta: &[f32],
         eps: f32,
-        y: &mut [f32],
-        xhat: &mut [f32],
-        s: &mut [f32],
-        rstd: &mut [f32]
+        y: &mut [MaybeUninit<f32>],
+        xhat: &mut [MaybeUninit<f32>],
+        s: &mut [MaybeUninit<f32>],
+        rstd: &mut [MaybeUninit<f32>]
     ) {
         let row = gamma.len();
+        let rows = rows_of(x.len(), row);
+        for out in [&*y, &*xhat, &*s] {
+            check_output(out, x.len());
+        }
+        check_output(rstd, rows);
         let rows = x.chunks_exact(row).zip(xhat.chunks_exact_mut(row));
         let outs = y.chunks_exact_mut(row).zip(s.chunks_exact_mut(row));
         for (((x, xhat), (y, s)), r) in rows.zip(outs).zip(rstd.iter_mut()) {
-            *r = normalise(x, eps, xhat);
+            r.write(normalise(x, eps, xhat));
+            // SAFETY: `normalise` wrote every number of the row.
+            let xhat = unsafe { written(xhat) };
             for ((((y, s), &xh), &g), &b) in y.iter_mut().zip(s.iter_mut()).zip(xhat.iter()).zip(gamma).zip(beta) {
                 let z = g * xh + b;
                 let sig = sigmoid_of(z);
-                *s = sig;
-                *y = z * sig;
+                s.write(sig);
+                y.write(z * sig);
             }
         }
     }
@@ -97,7 +110,8 @@ dispatch! {
 
 dispatch! {
     /// The backward pass of [`norm_silu_train_rows`] for the output
-    /// gradient `grad`: writes `dx`, adds to `dgamma` and `dbeta`.
+    /// gradient `grad`: writes `dx`, adds to `dgamma` and `dbeta` (which
+    /// therefore start initialised).
     fn norm_silu_backward_rows(
         xhat: &[f32],
         s: &[f32],
@@ -105,11 +119,14 @@ dispatch! {
         gamma: &[f32],
         beta: &[f32],
         grad: &[f32],
-        dx: &mut [f32],
+        dx: &mut [MaybeUninit<f32>],
         dgamma: &mut [f32],
         dbeta: &mut [f32]
     ) {
         let row = gamma.len();
+        let rows = rows_of(xhat.len(), row);
+        assert!(s.len() == xhat.len() && grad.len() == xhat.len() && rstd.len() == rows, "norm_silu_backward_rows: input sizes");
+        check_output(dx, xhat.len());
         let ins = xhat.chunks_exact(row).zip(s.chunks_exact(row)).zip(grad.chunks_exact(row));
         for (((xhat, s), grad), (dx, &r)) in ins.zip(dx.chunks_exact_mut(row).zip(rstd)) {
             let params = gamma.iter().zip(beta);
@@ -119,9 +136,10 @@ dispatch! {
                 let dz = gr * s * (1.0 + z * (1.0 - s));
                 *dg += dz * xh;
                 *db += dz;
-                *d = dz * g;
+                d.write(dz * g);
             }
-            normalise_backward(xhat, r, dx);
+            // SAFETY: the loop above wrote every number of the row.
+            normalise_backward(xhat, r, unsafe { written(dx) });
         }
     }
 }
@@ -129,9 +147,10 @@ dispatch! {
 /// One GRU step from a row's normalised gates `z = [reset, candidate,
 /// update]` (D each) and the state `h`: `r = sigmoid(z_r)`,
 /// `c = tanh(r z_c)`, `u = sigmoid(z_u - 1)`, `h' = u c + (1 - u) h`.
-/// Writes `h'`, and `r, c, u` into `gates` when it is not empty.
+/// Writes every number of `h'`, and of `r, c, u` into `gates` when it is
+/// not empty.
 #[inline(always)]
-fn gru_gates(z: &[f32], h: &[f32], out: &mut [f32], gates: &mut [f32]) {
+fn gru_gates(z: &[f32], h: &[f32], out: &mut [MaybeUninit<f32>], gates: &mut [MaybeUninit<f32>]) {
     let d = h.len();
     let (zr, rest) = z.split_at(d);
     let (zc, zu) = rest.split_at(d);
@@ -140,7 +159,7 @@ fn gru_gates(z: &[f32], h: &[f32], out: &mut [f32], gates: &mut [f32]) {
             let r = sigmoid_of(zr);
             let c = tanh_of(r * zc);
             let u = sigmoid_of(zu - 1.0);
-            *o = u * c + (1.0 - u) * h;
+            o.write(u * c + (1.0 - u) * h);
         }
         return;
     }
@@ -151,11 +170,25 @@ fn gru_gates(z: &[f32], h: &[f32], out: &mut [f32], gates: &mut [f32]) {
         let r = sigmoid_of(zr);
         let c = tanh_of(r * zc);
         let u = sigmoid_of(zu - 1.0);
-        *gr = r;
-        *gc = c;
-        *gu = u;
-        *o = u * c + (1.0 - u) * h;
+        gr.write(r);
+        gc.write(c);
+        gu.write(u);
+        o.write(u * c + (1.0 - u) * h);
     }
+}
+
+/// The rows of gates `[3D]` and states `[D]`; panics unless whole rows
+/// of each, as many of one as of the other.
+#[inline(always)]
+fn gru_rows(gates: usize, row: usize, states: usize) -> usize {
+    assert!(row.is_multiple_of(3), "GRU gates of {row} numbers: not three parts");
+    let rows = rows_of(gates, row);
+    assert_eq!(
+        states,
+        rows * (row / 3),
+        "{rows} rows of gates but {states} state numbers"
+    );
+    rows
 }
 
 #[inline(always)]
@@ -166,16 +199,20 @@ fn tanh_of(x: f32) -> f32 {
 dispatch! {
     /// The GRU step after LayerNorm for rows of gates `x` [3D] (before
     /// normalisation) and states `h` [D]: `out = h'` (see `gru_gates`).
-    fn norm_gru_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, h: &[f32], out: &mut [f32]) {
+    fn norm_gru_rows(x: &[f32], gamma: &[f32], beta: &[f32], eps: f32, h: &[f32], out: &mut [MaybeUninit<f32>]) {
         let row = gamma.len();
         let d = row / 3;
-        let mut z = vec![0.0f32; row];
+        let rows = gru_rows(x.len(), row, h.len());
+        check_output(out, rows * d);
+        let mut z = vec![MaybeUninit::uninit(); row];
         for ((x, h), out) in x.chunks_exact(row).zip(h.chunks_exact(d)).zip(out.chunks_exact_mut(d)) {
             normalise(x, eps, &mut z);
+            // SAFETY: `normalise` wrote every number of the row.
+            let z = unsafe { written(&mut z) };
             for ((z, &g), &b) in z.iter_mut().zip(gamma).zip(beta) {
                 *z = g * *z + b;
             }
-            gru_gates(&z, h, out, &mut []);
+            gru_gates(z, h, out, &mut []);
         }
     }
 }
@@ -189,18 +226,25 @@ dispatch! {
         beta: &[f32],
         eps: f32,
         h: &[f32],
-        out: &mut [f32],
-        xhat: &mut [f32],
-        rstd: &mut [f32],
-        gates: &mut [f32]
+        out: &mut [MaybeUninit<f32>],
+        xhat: &mut [MaybeUninit<f32>],
+        rstd: &mut [MaybeUninit<f32>],
+        gates: &mut [MaybeUninit<f32>]
     ) {
         let row = gamma.len();
         let d = row / 3;
+        let rows = gru_rows(x.len(), row, h.len());
+        check_output(out, rows * d);
+        check_output(xhat, x.len());
+        check_output(rstd, rows);
+        check_output(gates, x.len());
         let mut z = vec![0.0f32; row];
         let ins = x.chunks_exact(row).zip(h.chunks_exact(d));
         let outs = out.chunks_exact_mut(d).zip(xhat.chunks_exact_mut(row)).zip(gates.chunks_exact_mut(row));
         for (((x, h), ((out, xhat), gates)), r) in ins.zip(outs).zip(rstd.iter_mut()) {
-            *r = normalise(x, eps, xhat);
+            r.write(normalise(x, eps, xhat));
+            // SAFETY: `normalise` wrote every number of the row.
+            let xhat = unsafe { written(xhat) };
             for (((z, &xh), &g), &b) in z.iter_mut().zip(xhat.iter()).zip(gamma).zip(beta) {
                 *z = g * xh + b;
             }
@@ -212,7 +256,7 @@ dispatch! {
 dispatch! {
     /// The backward pass of [`norm_gru_train_rows`] for the gradient
     /// `grad` [D] of `h'`: writes `dx` [3D] and `dh` [D], adds to `dgamma`
-    /// and `dbeta` [3D].
+    /// and `dbeta` [3D] (which therefore start initialised).
     fn norm_gru_backward_rows(
         xhat: &[f32],
         rstd: &[f32],
@@ -221,13 +265,17 @@ dispatch! {
         beta: &[f32],
         h: &[f32],
         grad: &[f32],
-        dx: &mut [f32],
-        dh: &mut [f32],
+        dx: &mut [MaybeUninit<f32>],
+        dh: &mut [MaybeUninit<f32>],
         dgamma: &mut [f32],
         dbeta: &mut [f32]
     ) {
         let row = gamma.len();
         let d = row / 3;
+        let rows = gru_rows(xhat.len(), row, h.len());
+        assert!(gates.len() == xhat.len() && grad.len() == h.len() && rstd.len() == rows, "norm_gru_backward_rows: input sizes");
+        check_output(dx, xhat.len());
+        check_output(dh, h.len());
         let ins = xhat.chunks_exact(row).zip(gates.chunks_exact(row)).zip(h.chunks_exact(d)).zip(grad.chunks_exact(d));
         let outs = dx.chunks_exact_mut(row).zip(dh.chunks_exact_mut(d)).zip(rstd);
         for ((((xhat, gates), h), grad), ((dx, dh), &r)) in ins.zip(outs) {
@@ -245,12 +293,14 @@ dispatch! {
             {
                 let zc = gm * xh + bt;
                 let dc = g * u;
-                *dh = g * (1.0 - u);
-                *dzu = g * (c - h) * u * (1.0 - u);
+                dh.write(g * (1.0 - u));
+                dzu.write(g * (c - h) * u * (1.0 - u));
                 let dpre = dc * (1.0 - c * c);
-                *dzc = dpre * r;
-                *dzr = dpre * zc * r * (1.0 - r);
+                dzc.write(dpre * r);
+                dzr.write(dpre * zc * r * (1.0 - r));
             }
+            // SAFETY: the loop above wrote the row's three parts, each of d numbers.
+            let dx = unsafe { written(dx) };
             // dz -> dgamma, dbeta, then dz gamma -> dx.
             let params = gamma.iter().zip(dgamma.iter_mut()).zip(dbeta.iter_mut());
             for ((d, &xh), ((&g, dg), db)) in dx.iter_mut().zip(xhat).zip(params) {
@@ -265,6 +315,7 @@ dispatch! {
 
 #[cfg(test)]
 mod tests {
+    use super::super::buffers::{nans, read};
     use super::*;
 
     /// LayerNorm of a row in f64, the plain way.
@@ -307,23 +358,26 @@ mod tests {
         let gamma = values(row, 0.5, 1.3).iter().map(|g| g + 1.0).collect::<Vec<_>>();
         let beta = values(row, 0.3, 2.1);
         let w = values(rows * row, 1.0, 0.7);
-        let mut y = vec![0.0; rows * row];
+        let mut y = nans(rows * row);
         norm_silu_rows(&x, &gamma, &beta, 1e-3, &mut y);
-        let (mut y2, mut xhat, mut s, mut rstd) = (
-            vec![0.0; rows * row],
-            vec![0.0; rows * row],
-            vec![0.0; rows * row],
-            vec![0.0; rows],
-        );
+        let y = read(&y);
+        let (mut y2, mut xhat, mut s, mut rstd) = (nans(rows * row), nans(rows * row), nans(rows * row), nans(rows));
         norm_silu_train_rows(&x, &gamma, &beta, 1e-3, &mut y2, &mut xhat, &mut s, &mut rstd);
+        let (y2, xhat, s, rstd) = (read(&y2), read(&xhat), read(&s), read(&rstd));
         assert_eq!(y, y2);
+        assert!(
+            xhat.iter().chain(&s).chain(&rstd).all(|v| v.is_finite()),
+            "an unwritten number"
+        );
         for (xr, yr) in x.chunks(row).zip(y.chunks(row)) {
             for (z, &y) in layer_norm(xr, &gamma, &beta, 1e-3).iter().zip(yr) {
                 assert!((z * sig(*z) - y as f64).abs() < 1e-5, "{} vs {y}", z * sig(*z));
             }
         }
-        let (mut dx, mut dgamma, mut dbeta) = (vec![0.0; rows * row], vec![0.0; row], vec![0.0; row]);
+        let (mut dx, mut dgamma, mut dbeta) = (nans(rows * row), vec![0.0; row], vec![0.0; row]);
         norm_silu_backward_rows(&xhat, &s, &rstd, &gamma, &beta, &w, &mut dx, &mut dgamma, &mut dbeta);
+        let dx = read(&dx);
+        assert!(dx.iter().all(|v| v.is_finite()), "an unwritten gradient");
         let h = 1e-3;
         let numeric = |f: &dyn Fn(f32) -> f64| (f(h) - f(-h)) / (2.0 * h as f64);
         for i in [0, 5, 36, 40, 110] {
@@ -387,16 +441,18 @@ mod tests {
         let beta = values(row, 0.2, 1.7);
         let h = values(rows * d, 0.8, 3.1);
         let w = values(rows * d, 1.0, 0.4);
-        let mut out = vec![0.0; rows * d];
+        let mut out = nans(rows * d);
         norm_gru_rows(&x, &gamma, &beta, 1e-3, &h, &mut out);
-        let (mut out2, mut xhat, mut rstd, mut gates) = (
-            vec![0.0; rows * d],
-            vec![0.0; rows * row],
-            vec![0.0; rows],
-            vec![0.0; rows * row],
-        );
+        let out = read(&out);
+        let (mut out2, mut xhat, mut rstd, mut gates) =
+            (nans(rows * d), nans(rows * row), nans(rows), nans(rows * row));
         norm_gru_train_rows(&x, &gamma, &beta, 1e-3, &h, &mut out2, &mut xhat, &mut rstd, &mut gates);
+        let (out2, xhat, rstd, gates) = (read(&out2), read(&xhat), read(&rstd), read(&gates));
         assert_eq!(out, out2);
+        assert!(
+            xhat.iter().chain(&rstd).chain(&gates).all(|v| v.is_finite()),
+            "an unwritten number"
+        );
         // Each output against the formula: the loss with one weight set.
         for i in [0, 7, 18, 19, 37] {
             let mut one = vec![0.0; rows * d];
@@ -404,12 +460,8 @@ mod tests {
             let want = gru_loss(&x, &gamma, &beta, &h, &one);
             assert!((want - out[i] as f64).abs() < 1e-5, "h'[{i}]: {want} vs {}", out[i]);
         }
-        let (mut dx, mut dh, mut dgamma, mut dbeta) = (
-            vec![0.0; rows * row],
-            vec![0.0; rows * d],
-            vec![0.0; row],
-            vec![0.0; row],
-        );
+        let (mut dx, mut dh, mut dgamma, mut dbeta) =
+            (nans(rows * row), nans(rows * d), vec![0.0; row], vec![0.0; row]);
         norm_gru_backward_rows(
             &xhat,
             &rstd,
@@ -423,6 +475,8 @@ mod tests {
             &mut dgamma,
             &mut dbeta,
         );
+        let (dx, dh) = (read(&dx), read(&dh));
+        assert!(dx.iter().chain(&dh).all(|v| v.is_finite()), "an unwritten gradient");
         let e = 1e-3;
         let numeric = |f: &dyn Fn(f32) -> f64| (f(e) - f(-e)) / (2.0 * e as f64);
         let close = |a: f64, b: f32| (a - b as f64).abs() < 2e-3 * a.abs().max(1.0);

@@ -11,6 +11,7 @@ use rayon::prelude::*;
 use super::super::dist::balanced_kl;
 use super::super::optim::{split_rows, sum_gradients};
 use super::super::rssm::LatentState;
+use super::super::squared_error::squared_error_rows;
 use super::{ObserveNoise, SequenceBatch, WorldModel};
 
 /// Per-term losses of one update, averaged over the batch and time (for
@@ -153,10 +154,7 @@ impl WorldModel {
         let prior_probs = stack3(priors.iter().map(|p| p.probs.clone()).collect());
 
         let target = self.decoder_target(batch.obs.clone().reshape([n, self.obs_dim]));
-        let decoder = (self.decoder_output(features.clone()) - target)
-            .square()
-            .sum_dim(1)
-            .mean();
+        let decoder = squared_error_rows(self.decoder_output(features.clone()), target).mean();
         let reward = self
             .two_hot()
             .log_prob(self.reward.forward(features.clone()), batch.reward.clone().reshape([n]))
