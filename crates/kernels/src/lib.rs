@@ -39,7 +39,10 @@ unsafe fn written(out: &mut [MaybeUninit<f32>]) -> &mut [f32] {
 /// only then).
 #[inline(always)]
 fn rows_of(len: usize, row: usize) -> usize {
-    assert!(row > 0 && len.is_multiple_of(row), "{len} numbers are not whole rows of {row}");
+    assert!(
+        row > 0 && len.is_multiple_of(row),
+        "{len} numbers are not whole rows of {row}"
+    );
     len / row
 }
 
