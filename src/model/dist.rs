@@ -218,30 +218,7 @@ pub fn balanced_kl(post: Tensor<3>, prior: Tensor<3>, free_bits: f64) -> (Tensor
     (dynamics, representation, raw.detach())
 }
 
-/// Lambda returns over an imagined trajectory, time-major: `rewards`,
-/// `continues` [T, B] are those received on entering states 1..=T, and
-/// `values` [T + 1, B] are V(s_0) .. V(s_T). Returns R_0 .. R_{T-1} [T, B]
-/// with R_t = r_{t+1} + gamma c_{t+1} ((1 - lambda) V(s_{t+1}) + lambda
-/// R_{t+1}) and R_T = V(s_T).
-pub fn lambda_returns(
-    rewards: Tensor<2>,
-    continues: Tensor<2>,
-    values: Tensor<2>,
-    gamma: f64,
-    lambda: f64,
-) -> Tensor<2> {
-    let [t, b] = rewards.dims();
-    let row = |x: &Tensor<2>, i: usize| x.clone().slice([i..i + 1, 0..b]);
-    let mut next = row(&values, t);
-    let mut out = Vec::with_capacity(t);
-    for i in (0..t).rev() {
-        let bootstrap = row(&values, i + 1).mul_scalar(1.0 - lambda) + next.mul_scalar(lambda);
-        next = row(&rewards, i) + row(&continues, i).mul_scalar(gamma) * bootstrap;
-        out.push(next.clone());
-    }
-    out.reverse();
-    Tensor::cat(out, 0)
-}
+pub use super::returns::lambda_returns;
 
 /// The `q`-th percentile (0..=100) with linear interpolation between order
 /// statistics, as numpy's default.

@@ -13,6 +13,7 @@ pub mod norm;
 pub mod optim;
 pub mod patches;
 pub mod preset;
+pub mod returns;
 pub mod rssm;
 pub mod squared_error;
 pub mod world_model;

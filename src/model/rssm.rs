@@ -282,24 +282,27 @@ impl Rssm {
     /// The posterior step: the prior from (m_{t-1}, a_{t-1}), then z_t from
     /// h_t and the embedded observation. Where `is_first` [B, 1] is 1 the
     /// previous state and action are replaced by the initial state and zero.
-    /// Returns (posterior, prior).
+    /// Returns the posterior and the prior's probabilities [B, stoch, classes].
     pub fn obs_step(
         &self,
         previous: &LatentState,
         action: Tensor<2>,
         embed: Tensor<2>,
         is_first: &Tensor<2>,
-    ) -> (LatentState, LatentState) {
+    ) -> (LatentState, Tensor<3>) {
         let b = previous.batch();
         let device = embed.device();
         let draw = || Tensor::random([b, self.stoch], Distribution::Uniform(0.0, 1.0), &device);
-        let draws = [draw(), draw()];
+        // A draw for the prior's sample is still made (and not used), so
+        // that the stream of draws, and so an agent's acting, is what it
+        // was when the prior was sampled too.
+        let _prior_draw = draw();
         let starts = Some((is_first, &self.initial(b)));
-        self.obs_step_with(previous, action, embed, starts, draws)
+        self.obs_step_with(previous, action, embed, starts, draw())
     }
 
     /// [`Rssm::obs_step`] with given uniform draws [B, stoch] for the
-    /// prior's and the posterior's z, and the rows that start an episode
+    /// posterior's z, and the rows that start an episode
     /// given as `Some((is_first, initial))` with `initial` =
     /// `self.initial(B)` (computed once for a whole sequence), or `None`
     /// when no row does (the same result, without the blend).
@@ -309,8 +312,8 @@ impl Rssm {
         action: Tensor<2>,
         embed: Tensor<2>,
         starts: Option<(&Tensor<2>, &LatentState)>,
-        [prior_draws, post_draws]: [Tensor<2>; 2],
-    ) -> (LatentState, LatentState) {
+        post_draws: Tensor<2>,
+    ) -> (LatentState, Tensor<3>) {
         let (previous, action) = match starts {
             Some((is_first, initial)) => (
                 previous.clone().blend(initial, is_first),
@@ -318,18 +321,13 @@ impl Rssm {
             ),
             None => (previous.clone(), action),
         };
-        let prior = self.img_step_with(&previous, action, prior_draws);
-        let x = self.obs_out.forward(Tensor::cat(vec![prior.deter.clone(), embed], 1));
+        // The prior's probabilities only: training reads them (the KL),
+        // never a sample of the prior.
+        let (deter, prior_probs) = self.prior(&previous, action);
+        let x = self.obs_out.forward(Tensor::cat(vec![deter.clone(), embed], 1));
         let probs = self.probs(dense::forward(&self.post_logits, x));
         let stoch = self.sample_with(probs.clone(), post_draws);
-        (
-            LatentState {
-                deter: prior.deter.clone(),
-                stoch,
-                probs,
-            },
-            prior,
-        )
+        (LatentState { deter, stoch, probs }, prior_probs)
     }
 }
 

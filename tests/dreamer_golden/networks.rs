@@ -36,7 +36,8 @@ fn batch_major(steps: Vec<Vec<f32>>, b: usize) -> Vec<f32> {
 struct Observed {
     case: Case,
     posts: Vec<LatentState>,
-    priors: Vec<LatentState>,
+    /// The priors' probabilities, one [B, stoch, classes] per step.
+    priors: Vec<Tensor<3>>,
     features: Tensor<2>,
 }
 
@@ -107,7 +108,7 @@ fn posterior_and_prior_steps_match_the_reference_across_resets() {
     );
     assert_close(
         "prior logits (with unimix)",
-        &of(&o.priors, logit),
+        &batch_major(o.priors.iter().map(|p| values(p.clone().log())).collect(), b),
         &first_update(&o.case, "prior_logit").values,
         TOLERANCE,
     );
@@ -149,7 +150,7 @@ fn the_world_model_loss_terms_match_the_reference() {
     let b = o.case.setting("batch");
     let stack = |states: &[LatentState]| Tensor::cat(states.iter().map(|s| s.probs.clone()).collect(), 0);
     // Per step (time-major here), then as the reference's [B, T].
-    let (dynamics, representation, _) = balanced_kl(stack(&o.posts), stack(&o.priors), 1.0);
+    let (dynamics, representation, _) = balanced_kl(stack(&o.posts), Tensor::cat(o.priors.clone(), 0), 1.0);
     let t = o.posts.len();
     let per_step = |x: Tensor<1>| {
         let v = values(x);
@@ -315,7 +316,7 @@ fn the_papers_small_world_model_matches_the_reference_forward() {
     );
     assert_close(
         "small: prior logits",
-        &of(&priors, logit),
+        &batch_major(priors.iter().map(|p| values(p.clone().log())).collect(), b),
         &want("prior_logit"),
         SMALL_TOLERANCE,
     );

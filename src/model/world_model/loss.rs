@@ -151,7 +151,7 @@ impl WorldModel {
         let latents = self.rssm.latent_shape();
         let stack3 = |parts: Vec<Tensor<3>>| Tensor::stack::<4>(parts, 1).reshape([n, latents.0, latents.1]);
         let post_probs = stack3(posts.iter().map(|p| p.probs.clone()).collect());
-        let prior_probs = stack3(priors.iter().map(|p| p.probs.clone()).collect());
+        let prior_probs = stack3(priors);
 
         let target = self.decoder_target(batch.obs.clone().reshape([n, self.obs_dim]));
         let decoder = squared_error_rows(self.decoder_output(features.clone()), target).mean();

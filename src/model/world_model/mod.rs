@@ -82,7 +82,10 @@ impl Head {
 }
 
 /// Uniform draws for the latents [`WorldModel::observe`] samples, [T, B,
-/// 2 stoch]: per step the prior's, then the posterior's.
+/// 2 stoch]: per step the prior's, then the posterior's. Only the
+/// posterior's are used (training reads the prior's probabilities, never a
+/// sample of it); the layout is the reference's, whose draws the golden
+/// tests feed, and drawing both keeps the stream of draws as it was.
 #[derive(Clone, Debug)]
 pub struct ObserveNoise(Tensor<3>);
 
@@ -102,15 +105,15 @@ impl ObserveNoise {
         ))
     }
 
-    pub(super) fn step(&self, step: usize) -> [Tensor<2>; 2] {
+    /// The posterior's draws [B, stoch] at `step`.
+    pub(super) fn step(&self, step: usize) -> Tensor<2> {
         let [_, b, width] = self.0.dims();
         let at = self
             .0
             .clone()
             .slice([step..step + 1, 0..b, 0..width])
             .reshape([b, width]);
-        let stoch = width / 2;
-        [at.clone().slice([0..b, 0..stoch]), at.slice([0..b, stoch..width])]
+        at.slice([0..b, width / 2..width])
     }
 
     pub(super) fn rows(&self, rows: Range<usize>) -> Self {
@@ -271,8 +274,9 @@ impl WorldModel {
     }
 
     /// Runs the posterior over the sequences: returns the posteriors and
-    /// priors, time-major (one state per step, batch B each).
-    pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Vec<LatentState>) {
+    /// the priors' probabilities [B, stoch, classes], time-major (one per
+    /// step).
+    pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Vec<Tensor<3>>) {
         self.observe_with(batch, start, &ObserveNoise::draw(self, batch))
     }
 
@@ -282,7 +286,7 @@ impl WorldModel {
         batch: &SequenceBatch,
         start: Option<LatentState>,
         noise: &ObserveNoise,
-    ) -> (Vec<LatentState>, Vec<LatentState>) {
+    ) -> (Vec<LatentState>, Vec<Tensor<3>>) {
         let [b, t, _] = batch.obs.dims();
         let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
         let embed = embed.reshape([b, t, self.embed_size]);
@@ -396,7 +400,7 @@ mod tests {
         let (posts, priors) = model.observe(&batch(3, 4, 5, 2, &device), None);
         assert_eq!((posts.len(), priors.len()), (4, 4));
         assert_eq!(posts[0].features().dims(), [3, 32 + 16]);
-        assert_eq!(priors[3].probs.dims(), [3, 4, 4]);
+        assert_eq!(priors[3].dims(), [3, 4, 4]);
         // Each latent's sample is one-hot.
         let z: Vec<f32> = posts[2].stoch.clone().into_data().try_to_vec::<f32>().unwrap();
         for latent in z.chunks(4) {
