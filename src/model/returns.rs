@@ -26,10 +26,10 @@ use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
-use burn::tensor::{DType, Tensor};
+use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
-use super::norm::f32_tensor;
+use super::norm::{all_f32, f32_tensor};
 
 /// The lambda returns [T, N] of `rewards` [T, N] (the reward on arriving in
 /// each state 1..=T), `continues` [T, N] (each state's, times gamma its
@@ -67,6 +67,14 @@ pub fn lambda_returns(
 pub struct Discount {
     pub gamma: f64,
     pub lambda: f64,
+}
+
+impl Discount {
+    /// `gamma`, `lambda` and `1 - lambda` as burn's `mul_scalar` takes them
+    /// (each computed in f64, then cast), for the host recursion.
+    fn scalars(self) -> (f32, f32, f32) {
+        (self.gamma as f32, self.lambda as f32, (1.0 - self.lambda) as f32)
+    }
 }
 
 /// The operations behind [`lambda_returns`]; the default bodies compose
@@ -200,11 +208,6 @@ impl FusedReturns for NdArray {}
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
 impl FusedReturns for burn::backend::Cube {}
 
-/// The f32 numbers of a tensor (contiguous), or `None` for other dtypes.
-fn numbers(x: &FlexTensor) -> Option<FlexTensor> {
-    (x.dtype() == DType::F32).then(|| x.to_contiguous())
-}
-
 impl FusedReturns for Flex {
     fn lambda_returns(
         rewards: FlexTensor,
@@ -212,18 +215,14 @@ impl FusedReturns for Flex {
         values: FlexTensor,
         discount: Discount,
     ) -> FlexTensor {
-        let (Some(r), Some(c), Some(v)) = (numbers(&rewards), numbers(&continues), numbers(&values)) else {
+        if !all_f32(&[&rewards, &continues, &values]) {
             return composed::lambda_returns::<Flex>(rewards, continues, values, discount);
-        };
+        }
+        let [r, c, v] = [rewards, continues, values].map(|x| x.to_contiguous());
         let shape = r.shape();
         let (t, n) = (shape[0], shape[1]);
         let (r, c, v) = (r.storage::<f32>(), c.storage::<f32>(), v.storage::<f32>());
-        // The scalars as burn's `mul_scalar` takes them (each cast from f64).
-        let (gamma, lambda, keep) = (
-            discount.gamma as f32,
-            discount.lambda as f32,
-            (1.0 - discount.lambda) as f32,
-        );
+        let (gamma, lambda, keep) = discount.scalars();
         let mut out = vec![0.0f32; t * n];
         // The same operations in the same order as the composed form.
         for i in (0..t).rev() {
@@ -243,18 +242,14 @@ impl FusedReturns for Flex {
         grad: FlexTensor,
         discount: Discount,
     ) -> (FlexTensor, FlexTensor, FlexTensor) {
-        let all = [&continues, &values, &returns, &grad].map(numbers);
-        let [Some(c), Some(v), Some(big_r), Some(g)] = all else {
+        if !all_f32(&[&continues, &values, &returns, &grad]) {
             return composed::lambda_returns_backward::<Flex>(continues, values, returns, grad, discount);
-        };
-        let shape = g.shape();
+        }
+        let tensors = [continues, values, returns, grad].map(|x| x.to_contiguous());
+        let shape = tensors[3].shape();
         let (t, n) = (shape[0], shape[1]);
-        let [c, v, big_r, g] = [&c, &v, &big_r, &g].map(|x| x.storage::<f32>());
-        let (gamma, lambda, keep) = (
-            discount.gamma as f32,
-            discount.lambda as f32,
-            (1.0 - discount.lambda) as f32,
-        );
+        let [c, v, big_r, g] = [0, 1, 2, 3].map(|i| tensors[i].storage::<f32>());
+        let (gamma, lambda, keep) = discount.scalars();
         let (mut d_r, mut d_c, mut d_v) = (vec![0.0f32; t * n], vec![0.0f32; t * n], vec![0.0f32; (t + 1) * n]);
         for i in 0..t {
             for j in 0..n {

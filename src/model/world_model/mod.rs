@@ -108,12 +108,10 @@ impl ObserveNoise {
     /// The posterior's draws [B, stoch] at `step`.
     pub(super) fn step(&self, step: usize) -> Tensor<2> {
         let [_, b, width] = self.0.dims();
-        let at = self
-            .0
+        self.0
             .clone()
-            .slice([step..step + 1, 0..b, 0..width])
-            .reshape([b, width]);
-        at.slice([0..b, width / 2..width])
+            .slice([step..step + 1, 0..b, width / 2..width])
+            .reshape([b, width - width / 2])
     }
 
     pub(super) fn rows(&self, rows: Range<usize>) -> Self {
