@@ -8,11 +8,10 @@ use burn::optim::GradientsParams;
 use burn::tensor::Tensor;
 
 use super::imagine::{Imagination, ImaginationNoise, Imagined};
-use super::nets::{ActionDist, Actor, Critic};
+use super::nets::{Actor, Critic};
 use crate::model::ModelConfig;
 use crate::model::dist::{ReturnScale, lambda_returns};
 use crate::model::optim::{split_rows, sum_gradients};
-use crate::model::rssm::LatentState;
 use crate::model::world_model::WorldModel;
 use rayon::prelude::*;
 
@@ -154,7 +153,8 @@ struct Part {
 struct Rollout {
     part: Part,
     imagined: Imagined,
-    features: Vec<Tensor<2>>,
+    /// The features of all L + 1 states, time-major [(L + 1) N, F].
+    features: Tensor<2>,
     values: Tensor<2>,
     returns: Tensor<2>,
     returns_cpu: Vec<f32>,
@@ -176,8 +176,10 @@ struct PartLoss {
 /// the continues c_t (c_0 = the start's, given; the continue head's mode
 /// after), the critic's values V(s_t), the lambda returns R_t [L, N] and
 /// the weights w_t = prod_{i <= t} (gamma c_i) / gamma [L + 1, N] (how much
-/// state t still counts; detached).
+/// state t still counts; detached); and the states' features they read,
+/// time-major [(L + 1) N, F].
 pub struct Scores {
+    pub features: Tensor<2>,
     pub rewards: Tensor<2>,
     pub continues: Tensor<2>,
     pub values: Tensor<2>,
@@ -198,8 +200,7 @@ pub fn score(
 ) -> Scores {
     let horizon = imagined.states.len() - 1;
     let n = imagined.states[0].batch();
-    let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
-    let all = Tensor::cat(features, 0); // [(L + 1) N, F]
+    let all = Tensor::cat(imagined.features.clone(), 0); // [(L + 1) N, F]
     let rewards = world_model.predict_reward(all.clone()).reshape([horizon + 1, n]);
     let continues = world_model
         .predict_continue(all.clone().detach())
@@ -211,7 +212,7 @@ pub fn score(
         vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
         0,
     );
-    let values = critic.value(all).reshape([horizon + 1, n]);
+    let values = critic.value(all.clone()).reshape([horizon + 1, n]);
     let returns = lambda_returns(
         rewards.clone().slice([1..horizon + 1, 0..n]),
         continues.clone().slice([1..horizon + 1, 0..n]),
@@ -222,6 +223,7 @@ pub fn score(
     let discounts = continues.clone().mul_scalar(config.gamma);
     let weight = discounts.cumprod(0).div_scalar(config.gamma).detach();
     Scores {
+        features: all,
         rewards,
         continues,
         values,
@@ -234,8 +236,8 @@ impl Part {
     /// Imagines from the part's starts and computes their lambda returns.
     fn roll_out(self, config: &ModelConfig, shared: &SharedNets) -> Rollout {
         let imagined = self.imagination.imagine(&shared.world_model, &self.actor, &self.noise);
-        let features: Vec<Tensor<2>> = imagined.states.iter().map(LatentState::features).collect();
         let Scores {
+            features,
             values,
             returns,
             weight,
@@ -290,7 +292,8 @@ impl Rollout {
         // gradient is that of R_t - V(s_t), both through the dynamics.
         let baseline = values.slice([first..horizon, 0..n]);
         let advantage = (returns.clone().slice([first..horizon, 0..n]) - baseline).div_scalar(divisor);
-        let entropy = Tensor::stack::<2>(imagined.dists.iter().map(ActionDist::entropy).collect(), 0); // [L - first, N]
+        let decisions = imagined.entropies.len();
+        let entropy = Tensor::cat(imagined.entropies, 0).reshape([decisions, n]); // [L - first, N]
         let actor_weight = weight_h.clone().slice([first..horizon, 0..n]);
         let actor_loss = (actor_weight * (advantage + entropy.clone().mul_scalar(config.actor_entropy)))
             .neg()
@@ -298,7 +301,8 @@ impl Rollout {
             .mul_scalar(part.share);
 
         // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
-        let critic_features = Tensor::cat(features[..horizon].to_vec(), 0).detach(); // [L N, F]
+        let width = features.dims()[1];
+        let critic_features = features.slice([0..horizon * n, 0..width]).detach(); // [L N, F]
         let logits = part.critic.logits(critic_features.clone());
         let two_hot = part.critic.two_hot();
         let target = returns.detach().reshape([horizon * n]);

@@ -8,19 +8,23 @@ use std::ops::Range;
 
 use burn::tensor::{Device, Distribution, Tensor};
 
-use super::nets::{ActionDist, Actor, ActorInput};
+use super::nets::{Actor, ActorInput, Decision};
 use crate::model::rssm::LatentState;
 use crate::model::world_model::WorldModel;
 
-/// An imagined trajectory, time-major: states s_0 .. s_L and the
-/// distributions of the imagined actions. `dists[i]` produced the action
-/// executed in state s_{first_action + i}; the actions before
-/// `first_action` were given (the real pending actions of a strategy that
-/// imagines ahead), so the actor's loss covers steps [first_action, L) and the
-/// critic's all of [0, L).
+/// An imagined trajectory, time-major: states s_0 .. s_L, their features,
+/// and the imagined decisions. Decision `i` chose the action executed in
+/// state s_{first_action + i}; the actions before `first_action` were given
+/// (the real pending actions of a strategy that imagines ahead), so the
+/// actor's loss covers steps [first_action, L) and the critic's all of
+/// [0, L).
 pub struct Imagined {
     pub states: Vec<LatentState>,
-    pub dists: Vec<ActionDist>,
+    /// `states[t].features()` [N, F], computed once: the actor read them
+    /// detached, the heads and the critic read them as they are.
+    pub features: Vec<Tensor<2>>,
+    /// The entropy of each decision's distribution [N, 1].
+    pub entropies: Vec<Tensor<2>>,
     /// The action executed in each state s_0 .. s_{L-1}.
     pub actions: Vec<Tensor<2>>,
     pub first_action: usize,
@@ -101,38 +105,43 @@ impl ImaginationNoise {
 /// where H is the number of decisions in `noise` and d the number of
 /// `pending` actions (d tensors [N, action_dim], executed first, as they
 /// are): for j in 0..H + d, s_{j+1} = img_step(s_j, a_j), and for j < H
-/// `policy(features of s_j, [a_j .. a_{j+d-1}])` (both detached) gives the
-/// distribution that a_{j+d} is drawn from. With no pending actions this is
-/// the standard rollout: the actor chooses the action of the state it is in.
+/// `policy(features of s_j, [a_j .. a_{j+d-1}], draws)` (the first two
+/// detached; the draws are decision j's standard normals) decides a_{j+d}.
+/// With no pending actions this is the standard rollout: the actor chooses
+/// the action of the state it is in.
 pub fn imagine(
     world_model: &WorldModel,
     start: LatentState,
     pending: Vec<Tensor<2>>,
     noise: &ImaginationNoise,
-    policy: impl Fn(Tensor<2>, &[Tensor<2>]) -> ActionDist,
+    policy: impl Fn(Tensor<2>, &[Tensor<2>], Tensor<2>) -> Decision,
 ) -> Imagined {
     let horizon = noise.decisions();
     let d = pending.len();
     let mut actions: Vec<Tensor<2>> = pending.into_iter().map(Tensor::detach).collect();
-    let mut states = vec![start.detach()];
-    let mut dists = Vec::with_capacity(horizon);
+    let start = start.detach();
+    let mut features = vec![start.features()];
+    let mut states = vec![start];
+    let mut entropies = Vec::with_capacity(horizon);
     for j in 0..horizon + d {
         let state = states.last().expect("at least the start");
         if j < horizon {
             let upcoming: Vec<Tensor<2>> = actions[j..j + d].iter().map(|a| a.clone().detach()).collect();
-            let dist = policy(state.features().detach(), &upcoming);
-            actions.push(dist.sample_with(noise.action(j)));
-            dists.push(dist);
+            let decision = policy(features[j].clone().detach(), &upcoming, noise.action(j));
+            actions.push(decision.action);
+            entropies.push(decision.entropy);
         }
         let next = world_model
             .rssm
             .img_step_with(state, actions[j].clone(), noise.latent(j));
+        features.push(next.features());
         states.push(next);
     }
     actions.truncate(horizon + d);
     Imagined {
         states,
-        dists,
+        features,
+        entropies,
         actions,
         first_action: d,
     }
@@ -192,7 +201,7 @@ impl Imagination {
             self.start.clone(),
             self.pending.clone(),
             noise,
-            |features, upcoming| actor.forward(self.actor_input.build(features, upcoming)),
+            |features, upcoming, draws| actor.decide(self.actor_input.build(features, upcoming), draws),
         )
     }
 }
@@ -223,19 +232,23 @@ mod tests {
             .map(|i| Tensor::ones([4, 2], &device).mul_scalar(0.5 - i as f64))
             .collect();
         let input = ActorInput { pending_width: pad };
+        let noise = ImaginationNoise::draw(&world_model, h, h + d, 4, 2, &device);
         let imagined = imagine(
             &world_model,
             start.clone(),
             pending.clone(),
-            &ImaginationNoise::draw(&world_model, h, h + d, 4, 2, &device),
-            |features, upcoming| actor.forward(input.build(features, upcoming)),
+            &noise,
+            |features, upcoming, draws| actor.decide(input.build(features, upcoming), draws),
         );
         // H + d steps, H decisions, the loss from step d on.
         assert_eq!(imagined.states.len(), h + d + 1);
         assert_eq!(
-            (imagined.dists.len(), imagined.actions.len(), imagined.first_action),
+            (imagined.entropies.len(), imagined.actions.len(), imagined.first_action),
             (h, h + d, d)
         );
+        for (state, features) in imagined.states.iter().zip(&imagined.features) {
+            assert_eq!(state.features().into_data(), features.clone().into_data());
+        }
         let deter = |s: &LatentState| s.deter.clone().into_data();
         // s_1 and s_2 follow from the real pending actions (the GRU state
         // is deterministic given the previous state and the action).
@@ -249,10 +262,10 @@ mod tests {
             let mut input = vec![imagined.states[j].features()];
             input.extend(imagined.actions[j..j + d].iter().cloned());
             input.push(Tensor::zeros([4, pad - d * 2], &device));
-            let mean = actor.forward(Tensor::cat(input, 1)).mean;
+            let action = actor.decide(Tensor::cat(input, 1), noise.action(j)).action;
             assert_eq!(
-                mean.into_data(),
-                imagined.dists[j].mean.clone().into_data(),
+                action.into_data(),
+                imagined.actions[j + d].clone().into_data(),
                 "decision {j}"
             );
             let next = world_model
@@ -268,16 +281,17 @@ mod tests {
         let start = world_model.rssm.initial(2);
         let pending = vec![Tensor::zeros([2, 2], &device)];
         let alone = ActorInput { pending_width: 0 };
+        let noise = ImaginationNoise::draw(&world_model, 4, 5, 2, 2, &device);
         let imagined = imagine(
             &world_model,
             start.clone(),
             pending,
-            &ImaginationNoise::draw(&world_model, 4, 5, 2, 2, &device),
-            |features, upcoming| actor.forward(alone.build(features, upcoming)),
+            &noise,
+            |features, upcoming, draws| actor.decide(alone.build(features, upcoming), draws),
         );
         for j in 0..4 {
-            let mean = actor.forward(imagined.states[j].features()).mean;
-            assert_eq!(mean.into_data(), imagined.dists[j].mean.clone().into_data());
+            let action = actor.decide(imagined.states[j].features(), noise.action(j)).action;
+            assert_eq!(action.into_data(), imagined.actions[j + 1].clone().into_data());
         }
         let plain = Imagination::from_states(start, alone).imagine(
             &world_model,

@@ -11,6 +11,7 @@ use burn::tensor::{Device, Distribution, Tensor, TensorData};
 use crate::env::TaskRng;
 use crate::model::ModelConfig;
 use crate::model::dist::TwoHot;
+use crate::model::policy_head::{half_log_two_pi_e, sample_with_entropy};
 use crate::model::world_model::Head;
 
 /// The policy: Normal(tanh(mu), sigma) per action component, with
@@ -47,11 +48,10 @@ impl ActionDist {
     /// Entropy summed over action components [B].
     pub fn entropy(&self) -> Tensor<1> {
         let [b, _] = self.std.dims();
-        let half_log_two_pi_e = 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln();
         self.std
             .clone()
             .log()
-            .add_scalar(half_log_two_pi_e)
+            .add_scalar(half_log_two_pi_e())
             .sum_dim(1)
             .reshape([b])
     }
@@ -73,6 +73,29 @@ impl Actor {
         let std = sigmoid(raw_std.add_scalar(2.0)).mul_scalar(0.9).add_scalar(0.1);
         ActionDist { mean, std }
     }
+
+    /// An imagined decision for standard normal draws `noise` [B,
+    /// action_dim]: `forward(features).sample_with(noise)` and that
+    /// distribution's entropy, in one operation after the head's layers
+    /// (`model::policy_head`).
+    pub fn decide(&self, features: Tensor<2>, noise: Tensor<2>) -> Decision {
+        let [b, _] = features.dims();
+        let a = self.action_dim;
+        let out = sample_with_entropy(self.head.forward(features), noise);
+        Decision {
+            action: out.clone().slice([0..b, 0..a]),
+            entropy: out.slice([0..b, a..a + 1]),
+        }
+    }
+}
+
+/// An action drawn from the policy [B, action_dim] and the entropy of the
+/// distribution it was drawn from [B, 1], both differentiable with respect
+/// to the actor's input and weights.
+#[derive(Clone, Debug)]
+pub struct Decision {
+    pub action: Tensor<2>,
+    pub entropy: Tensor<2>,
 }
 
 /// The critic: a two-hot distribution over symlog-spaced returns.
@@ -165,6 +188,28 @@ mod tests {
         let want = 2.0 * (0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln() + 0.5f64.ln());
         let got = dist.entropy().into_scalar::<f32>();
         assert!((f64::from(got) - want).abs() < 1e-5, "{got} vs {want}");
+    }
+
+    #[test]
+    fn a_decision_is_the_distribution_s_sample_and_entropy() {
+        use rand::SeedableRng;
+        let device = Device::flex();
+        let config = ModelConfig::for_tests();
+        let actor = Actor::new(&config, 5, 3, &mut TaskRng::seed_from_u64(2), &device);
+        let features = Tensor::<2>::random([4, 5], Distribution::Normal(0.0, 1.0), &device);
+        let noise = Tensor::<2>::random([4, 3], Distribution::Normal(0.0, 1.0), &device);
+        let decision = actor.decide(features.clone(), noise.clone());
+        let dist = actor.forward(features);
+        let tolerance = burn::tensor::Tolerance::<f32>::absolute(1e-6);
+        decision
+            .action
+            .into_data()
+            .assert_approx_eq::<f32>(&dist.sample_with(noise).into_data(), tolerance);
+        decision
+            .entropy
+            .reshape([4])
+            .into_data()
+            .assert_approx_eq::<f32>(&dist.entropy().into_data(), tolerance);
     }
 
     #[test]

@@ -12,6 +12,7 @@ pub mod nets;
 pub mod norm;
 pub mod optim;
 pub mod patches;
+pub mod policy_head;
 pub mod preset;
 pub mod returns;
 pub mod rssm;

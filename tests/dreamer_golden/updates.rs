@@ -95,6 +95,7 @@ fn compare_trajectory(case: &Case, variant: Variant, before: &AgentNets, agent: 
         values: state_values,
         returns,
         weight,
+        ..
     } = score(&config, &world_model, &before.critic, &imagined, first_continue);
     let traj = &reference_update(case, variant, 0)["traj"];
     let want = |key: &str| Packed::of(&traj[key]).values;
