@@ -42,6 +42,12 @@ const SHIFT: f64 = 2.0;
 const SCALE: f64 = 0.9;
 const FLOOR: f64 = 0.1;
 
+/// sigma from s = sigmoid(v + 2) on the host, as the composed form's
+/// `mul_scalar` and `add_scalar` compute it (flex's forward and backward).
+fn sigma_of(s: f32) -> f32 {
+    s * SCALE as f32 + FLOOR as f32
+}
+
 /// `ln(2 pi e) / 2`: a unit normal's entropy.
 pub fn half_log_two_pi_e() -> f64 {
     0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E).ln()
@@ -179,7 +185,7 @@ impl PolicyHeadOps for Flex {
         for ((mean, s), eps) in mean.chunks_exact(a).zip(s.chunks_exact(a)).zip(eps.chunks_exact(a)) {
             let mut entropy = 0.0f32;
             for ((&mean, &s), &eps) in mean.iter().zip(s).zip(eps) {
-                let sigma = s * SCALE as f32 + FLOOR as f32;
+                let sigma = sigma_of(s);
                 out.push(mean + sigma * eps);
                 entropy += sigma.ln() + entropy_shift;
             }
@@ -205,7 +211,7 @@ impl PolicyHeadOps for Flex {
             for j in 0..a {
                 let (k, g) = (i * a + j, grad[i * (a + 1) + j]);
                 out[i * 2 * a + j] = g * (1.0 - mean[k] * mean[k]);
-                let sigma = s[k] * SCALE as f32 + FLOOR as f32;
+                let sigma = sigma_of(s[k]);
                 let d_s = (g * eps[k] + h / sigma) * SCALE as f32;
                 out[i * 2 * a + a + j] = (s[k] * (1.0 - s[k])) * d_s;
             }
