@@ -112,9 +112,10 @@ fn untracked_weights_get_no_gradient_and_tracked_inputs_do() {
 /// value and in the gradients of both inputs and the weight: shapes with
 /// gemm's tails (17 rows, 33 columns), the recurrent cell's split (the
 /// state as the second input), one input of a single column (an action),
-/// and a product that takes every thread (200 x [120, 80] x 200).
+/// and products that take every thread (300 x [128, 128] x 300, forward
+/// and backward).
 fn linear_of_a_concatenation_agrees_with_burn(device: Device) {
-    for (rows, ka, kb, m) in [(17, 24, 16, 33), (5, 1, 9, 8), (200, 120, 80, 200)] {
+    for (rows, ka, kb, m) in [(17, 24, 16, 33), (5, 1, 9, 8), (300, 128, 128, 300)] {
         let layer = layer(ka + kb, m, false, &device);
         let a = Tensor::<2>::random([rows, ka], Distribution::Normal(0.3, 2.0), &device).require_grad();
         let b = Tensor::<2>::random([rows, kb], Distribution::Normal(-0.2, 1.0), &device).require_grad();
