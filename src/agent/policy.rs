@@ -116,7 +116,7 @@ impl Policy {
         let previous: Vec<f32> = views.iter().flat_map(|v| v.previous.iter().copied()).collect();
         let first = self.mask(views.iter().map(|v| v.episode_start));
         let embed = self.nets.world_model.embed(self.rows(obs, input_dim));
-        let post = self
+        let (post, _) = self
             .nets
             .world_model
             .rssm

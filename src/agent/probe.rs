@@ -92,7 +92,7 @@ impl LatentProbe {
         let action = self.row(previous_action.unwrap_or(&zeros));
         let embed = self.nets.world_model.embed(self.row(obs));
         let first = self.row(&[f32::from(u8::from(start))]);
-        let post = self.nets.world_model.rssm.obs_step(&state, action, embed, &first);
+        let (post, _) = self.nets.world_model.rssm.obs_step(&state, action, embed, &first);
         let post = self.at_mode(post);
         self.posteriors.push(post);
         self.observations.push(obs.to_vec());

@@ -27,7 +27,7 @@ use burn::backend::ops::FloatTensorOps;
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::Linear;
-use burn::tensor::{Slice, Tensor};
+use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
 use super::norm::{all_f32, f32_tensor};
@@ -56,34 +56,6 @@ pub fn forward<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
 /// (the convolutions' products, `model::patches`).
 pub fn matmul(x: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
     Tensor::from_dispatch(<Dispatch as FusedDense>::dense(x.into_dispatch(), w.into_dispatch()))
-}
-
-/// `layer` (without a bias) applied to the concatenation `[a, b]` of two
-/// inputs [N, Ka] and [N, Kb] along their columns: `a W_a + b W_b`, where
-/// `W_a` and `W_b` are the weight's first Ka and last Kb rows. The same
-/// product as `forward(layer, Tensor::cat(vec![a, b], 1))` without the
-/// concatenation, forward or backward (the recurrent cell's and the
-/// latent step's inputs, at every step of a sequence); on flex the two
-/// halves are summed by gemm into one buffer, so the last bits may differ
-/// from the one product's.
-pub fn forward_cat(layer: &Linear, a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
-    assert!(layer.bias.is_none(), "forward_cat: a layer without a bias");
-    let weight = layer.weight.val();
-    let ([n, ka], [nb, kb], [k, _]) = (a.dims(), b.dims(), weight.dims());
-    assert_eq!(n, nb, "forward_cat: both inputs have the same rows");
-    assert_eq!(
-        ka + kb,
-        k,
-        "forward_cat: the inputs' columns add up to the weight's rows"
-    );
-    if ka == 0 || kb == 0 {
-        return forward(layer, Tensor::cat(vec![a, b], 1));
-    }
-    Tensor::from_dispatch(<Dispatch as FusedDense>::dense_cat(
-        a.into_dispatch(),
-        b.into_dispatch(),
-        weight.into_dispatch(),
-    ))
 }
 
 /// The operations behind [`forward`], on matrices: `x` [N, K], `w` [K, M],
@@ -123,30 +95,6 @@ pub trait FusedDense: Backend {
     fn dense_bias_grad(g: FloatTensor<Self>) -> FloatTensor<Self> {
         let m = g.shape()[1];
         Self::float_reshape(Self::float_sum_dim(g, 0), [m].into())
-    }
-
-    /// `[a, b] w` [N, M] for `a` [N, Ka], `b` [N, Kb], `w` [Ka + Kb, M].
-    fn dense_cat(a: FloatTensor<Self>, b: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
-        Self::float_matmul(Self::float_cat(vec![a, b], 1), w)
-    }
-
-    /// The inputs' gradients `g w_aᵀ` [N, Ka] and `g w_bᵀ` [N, Kb], where
-    /// `w_a` is the first `ka` rows of `w` and `w_b` the rest.
-    fn dense_cat_input_grads(
-        g: FloatTensor<Self>,
-        w: FloatTensor<Self>,
-        ka: usize,
-    ) -> (FloatTensor<Self>, FloatTensor<Self>) {
-        let (k, m) = (w.shape()[0], w.shape()[1]);
-        let rows =
-            |range: std::ops::Range<usize>| Self::float_slice(w.clone(), &[Slice::from(range), Slice::from(0..m)]);
-        let of = |w_part: FloatTensor<Self>| Self::float_matmul(g.clone(), Self::float_swap_dims(w_part, 0, 1));
-        (of(rows(0..ka)), of(rows(ka..k)))
-    }
-
-    /// The weight's gradient `[a, b]ᵀ g` [Ka + Kb, M]: `aᵀ g` above `bᵀ g`.
-    fn dense_cat_weight_grad(a: FloatTensor<Self>, b: FloatTensor<Self>, g: FloatTensor<Self>) -> FloatTensor<Self> {
-        Self::dense_weight_grad(Self::float_cat(vec![a, b], 1), g)
     }
 }
 
@@ -225,88 +173,6 @@ impl FusedDense for Flex {
             (g.storage(), m as isize, 1),
         )
     }
-
-    fn dense_cat(a: FlexTensor, b: FlexTensor, w: FlexTensor) -> FlexTensor {
-        if !all_f32(&[&a, &b, &w]) {
-            return Flex::float_matmul(Flex::float_cat(vec![a, b], 1), w);
-        }
-        let (a, b, w) = (a.to_contiguous(), b.to_contiguous(), w.to_contiguous());
-        let ([n, ka], kb, m) = (dims2(&a), dims2(&b)[1], dims2(&w)[1]);
-        let w = w.storage::<f32>();
-        let mut out = Vec::with_capacity(n * m);
-        // SAFETY: `out` has room for the n x m values; the first product
-        // writes every one without reading (dst = a w_a), the second adds
-        // to them (dst += b w_b). w_a and w_b are the weight's rows
-        // 0..ka and ka..ka + kb, each a contiguous [rows, m] block.
-        unsafe {
-            gemm_into(
-                out.as_mut_ptr(),
-                (n, m, ka),
-                false,
-                (a.storage(), ka as isize, 1),
-                (w, m as isize, 1),
-            );
-            let w_b = &w[ka * m..];
-            gemm_into(
-                out.as_mut_ptr(),
-                (n, m, kb),
-                true,
-                (b.storage(), kb as isize, 1),
-                (w_b, m as isize, 1),
-            );
-            out.set_len(n * m);
-        }
-        f32_tensor(out, [n, m])
-    }
-
-    fn dense_cat_input_grads(g: FlexTensor, w: FlexTensor, ka: usize) -> (FlexTensor, FlexTensor) {
-        if !all_f32(&[&g, &w]) {
-            let m = w.shape()[1];
-            let k = w.shape()[0];
-            let of = |rows: std::ops::Range<usize>| {
-                let part = Flex::float_slice(w.clone(), &[Slice::from(rows), Slice::from(0..m)]);
-                Flex::float_matmul(g.clone(), Flex::float_swap_dims(part, 0, 1))
-            };
-            return (of(0..ka), of(ka..k));
-        }
-        let (g, w) = (g.to_contiguous(), w.to_contiguous());
-        let ([n, m], k) = (dims2(&g), dims2(&w)[0]);
-        let w = w.storage::<f32>();
-        // w_partᵀ [M, rows]: element (j, i) is w[i, j], at i m + j.
-        let of =
-            |part: &[f32], rows: usize| product(n, rows, m, None, (g.storage(), m as isize, 1), (part, 1, m as isize));
-        (of(&w[..ka * m], ka), of(&w[ka * m..], k - ka))
-    }
-
-    fn dense_cat_weight_grad(a: FlexTensor, b: FlexTensor, g: FlexTensor) -> FlexTensor {
-        if !all_f32(&[&a, &b, &g]) {
-            return Flex::float_matmul(Flex::float_swap_dims(Flex::float_cat(vec![a, b], 1), 0, 1), g);
-        }
-        let (a, b, g) = (a.to_contiguous(), b.to_contiguous(), g.to_contiguous());
-        let ([n, ka], kb, m) = (dims2(&a), dims2(&b)[1], dims2(&g)[1]);
-        let mut out = Vec::with_capacity((ka + kb) * m);
-        // SAFETY: `out` has room for (ka + kb) x m values: aᵀ g writes the
-        // first ka rows, bᵀ g the kb after them, each without reading.
-        unsafe {
-            gemm_into(
-                out.as_mut_ptr(),
-                (ka, m, n),
-                false,
-                (a.storage(), 1, ka as isize),
-                (g.storage(), m as isize, 1),
-            );
-            let below = out.as_mut_ptr().add(ka * m);
-            gemm_into(
-                below,
-                (kb, m, n),
-                false,
-                (b.storage(), 1, kb as isize),
-                (g.storage(), m as isize, 1),
-            );
-            out.set_len((ka + kb) * m);
-        }
-        f32_tensor(out, [ka + kb, m])
-    }
 }
 
 fn dims2(t: &FlexTensor) -> [usize; 2] {
@@ -328,6 +194,10 @@ fn product(
     (rhs, rhs_rs, rhs_cs): (&[f32], isize, isize),
 ) -> FlexTensor {
     let len = rows * cols;
+    assert!(
+        lhs.len() >= rows * depth && rhs.len() >= depth * cols,
+        "operands smaller than their shapes"
+    );
     let mut out: Vec<f32> = Vec::with_capacity(len);
     if let Some(bias) = bias {
         assert_eq!(bias.len(), cols, "one bias per output");
@@ -335,64 +205,28 @@ fn product(
             out.extend_from_slice(bias);
         }
     }
-    // SAFETY: `out` has room for rows x cols values; with `read_dst`
-    // false gemm writes every one of them without reading any
-    // (dst = lhs rhs), with it true (the bias rows, all initialised above)
-    // it adds to them. The length is set only after every value is
-    // written.
-    unsafe {
-        gemm_into(
-            out.as_mut_ptr(),
-            (rows, cols, depth),
-            bias.is_some(),
-            (lhs, lhs_rs, lhs_cs),
-            (rhs, rhs_rs, rhs_cs),
-        );
-        out.set_len(len);
-    }
-    f32_tensor(out, [rows, cols])
-}
-
-/// `dst (+)= lhs rhs` for `(rows, cols, depth)`, into `dst` row-major
-/// (row stride cols, column stride 1), each operand given as its values,
-/// row stride and column stride; `read_dst` adds to what `dst` holds.
-///
-/// # Safety
-///
-/// `dst` must be valid for writes of rows x cols values (and hold them,
-/// initialised, if `read_dst`). The operands' sizes are checked: each
-/// holds at least the values its strides address.
-unsafe fn gemm_into(
-    dst: *mut f32,
-    (rows, cols, depth): (usize, usize, usize),
-    read_dst: bool,
-    (lhs, lhs_rs, lhs_cs): (&[f32], isize, isize),
-    (rhs, rhs_rs, rhs_cs): (&[f32], isize, isize),
-) {
-    let last = |r: usize, c: usize, rs: isize, cs: isize| {
-        r.saturating_sub(1) as isize * rs + c.saturating_sub(1) as isize * cs
-    };
-    assert!(
-        (lhs.len() as isize) > last(rows, depth, lhs_rs, lhs_cs)
-            && (rhs.len() as isize) > last(depth, cols, rhs_rs, rhs_cs),
-        "operands smaller than their shapes"
-    );
     let parallelism = if rows.saturating_mul(cols).saturating_mul(depth) >= PARALLEL_THRESHOLD {
         gemm::Parallelism::Rayon(0)
     } else {
         gemm::Parallelism::None
     };
-    // SAFETY: the caller vouches for `dst`; the operands hold the values
-    // their strides address (asserted above).
+    // SAFETY: `out` has room for rows x cols values, written row-major
+    // (row stride cols, column stride 1); with `read_dst` false gemm
+    // writes every one of them without reading any (dst = lhs rhs), with
+    // it true (the bias rows, all initialised above) it adds to them. The
+    // operands hold at least the values their strides address (asserted
+    // above: the largest index is (rows - 1) rs + (depth - 1) cs <
+    // rows depth, and alike for rhs). The length is set only after
+    // every value is written.
     unsafe {
         gemm::gemm(
             rows,
             cols,
             depth,
-            dst,
+            out.as_mut_ptr(),
             1,
             cols as isize,
-            read_dst,
+            bias.is_some(),
             lhs.as_ptr(),
             lhs_cs,
             lhs_rs,
@@ -406,7 +240,9 @@ unsafe fn gemm_into(
             false,
             parallelism,
         );
+        out.set_len(len);
     }
+    f32_tensor(out, [rows, cols])
 }
 
 impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, C> {
@@ -476,48 +312,6 @@ impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, 
                 prep.finish([x, w], y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::dense_bias(x, w, b)),
-        }
-    }
-
-    fn dense_cat(a: FloatTensor<Self>, b: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct DenseCatBackward;
-
-        impl<B: Backend + FusedDense> Backward<B, 3> for DenseCatBackward {
-            /// a, b, w.
-            type State = [FloatTensor<B>; 3];
-
-            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_a, node_b, node_w] = ops.parents.map(|p| p.map(|node| node.id));
-                let grad = grads.consume::<B>(&ops.node);
-                let [a, b, w] = ops.state;
-                let ka = a.shape()[1];
-                if let Some(id) = node_w {
-                    grads.register::<B>(id, B::dense_cat_weight_grad(a, b, grad.clone()));
-                }
-                if node_a.is_some() || node_b.is_some() {
-                    let (grad_a, grad_b) = B::dense_cat_input_grads(grad, w, ka);
-                    if let Some(id) = node_a {
-                        grads.register::<B>(id, grad_a);
-                    }
-                    if let Some(id) = node_b {
-                        grads.register::<B>(id, grad_b);
-                    }
-                }
-            }
-        }
-
-        let ((a, a_node), (b, b_node), (w, w_node)) = (a.into_parts(), b.into_parts(), w.into_parts());
-        match DenseCatBackward
-            .prepare::<C>([a_node, b_node, w_node])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let y = B::dense_cat(a.clone(), b.clone(), w.clone());
-                prep.finish([a, b, w], y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::dense_cat(a, b, w)),
         }
     }
 }

@@ -84,12 +84,6 @@ impl DenseLayer {
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         norm_silu(dense::forward(&self.linear, x), &self.norm)
     }
-
-    /// The layer on the concatenation `[a, b]` of two inputs' columns,
-    /// without concatenating them ([`dense::forward_cat`]).
-    pub fn forward_cat(&self, a: Tensor<2>, b: Tensor<2>) -> Tensor<2> {
-        norm_silu(dense::forward_cat(&self.linear, a, b), &self.norm)
-    }
 }
 
 /// A stack of [`DenseLayer`]s of equal width.

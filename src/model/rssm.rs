@@ -104,7 +104,7 @@ impl NormGru {
     }
 
     pub fn forward(&self, x: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
-        let gates = dense::forward_cat(&self.gates, x, h.clone());
+        let gates = dense::forward(&self.gates, Tensor::cat(vec![x, h.clone()], 1));
         norm_gru(gates, &self.norm, h)
     }
 }
@@ -265,44 +265,31 @@ impl Rssm {
         LatentState { deter, stoch, probs }
     }
 
-    /// h_t and the prior's probabilities from m_{t-1} and a_{t-1}.
+    /// h_t and the prior's probabilities from m_{t-1} and a_{t-1}. Actions
+    /// are clipped to [-1, 1] first, as the reference's `action_clip` does:
+    /// each component scaled by sg(1 / max(1, |a|)), so that an imagined
+    /// action sampled beyond the bounds keeps its gradient.
     fn prior(&self, previous: &LatentState, action: Tensor<2>) -> (Tensor<2>, Tensor<3>) {
-        let deter = self.deter_step(previous, action);
-        let probs = self.prior_probs(deter.clone());
+        let action = clip_action(action);
+        let x = self
+            .img_in
+            .forward(Tensor::cat(vec![previous.stoch.clone(), action], 1));
+        let deter = self.gru.forward(x, previous.deter.clone());
+        let probs = self.probs(dense::forward(&self.prior_logits, self.img_out.forward(deter.clone())));
         (deter, probs)
     }
 
-    /// h_t from m_{t-1} and a_{t-1}: the recurrent half of the prior step.
-    /// Actions are clipped to [-1, 1] first, as the reference's
-    /// `action_clip` does: each component scaled by sg(1 / max(1, |a|)), so
-    /// that an imagined action sampled beyond the bounds keeps its gradient.
-    fn deter_step(&self, previous: &LatentState, action: Tensor<2>) -> Tensor<2> {
-        let action = clip_action(action);
-        let x = self.img_in.forward_cat(previous.stoch.clone(), action);
-        self.gru.forward(x, previous.deter.clone())
-    }
-
-    /// The prior's unimix probabilities [N, stoch, classes] of states h_t
-    /// [N, deter]: the other half of the prior step. It reads h_t alone, so
-    /// training computes it for a whole sequence at once, after the
-    /// posterior's recurrence (one product on T B rows where there were T
-    /// on B).
-    pub fn prior_probs(&self, deter: Tensor<2>) -> Tensor<3> {
-        self.probs(dense::forward(&self.prior_logits, self.img_out.forward(deter)))
-    }
-
-    /// The posterior step: h_t from (m_{t-1}, a_{t-1}), then z_t from h_t
-    /// and the embedded observation. Where `is_first` [B, 1] is 1 the
+    /// The posterior step: the prior from (m_{t-1}, a_{t-1}), then z_t from
+    /// h_t and the embedded observation. Where `is_first` [B, 1] is 1 the
     /// previous state and action are replaced by the initial state and zero.
-    /// The prior's probabilities at h_t are [`Rssm::prior_probs`] of the
-    /// posterior's `deter` (acting never reads them).
+    /// Returns the posterior and the prior's probabilities [B, stoch, classes].
     pub fn obs_step(
         &self,
         previous: &LatentState,
         action: Tensor<2>,
         embed: Tensor<2>,
         is_first: &Tensor<2>,
-    ) -> LatentState {
+    ) -> (LatentState, Tensor<3>) {
         let b = previous.batch();
         let device = embed.device();
         let draw = || Tensor::random([b, self.stoch], Distribution::Uniform(0.0, 1.0), &device);
@@ -326,7 +313,7 @@ impl Rssm {
         embed: Tensor<2>,
         starts: Option<(&Tensor<2>, &LatentState)>,
         post_draws: Tensor<2>,
-    ) -> LatentState {
+    ) -> (LatentState, Tensor<3>) {
         let (previous, action) = match starts {
             Some((is_first, initial)) => (
                 previous.clone().blend(initial, is_first),
@@ -334,11 +321,13 @@ impl Rssm {
             ),
             None => (previous.clone(), action),
         };
-        let deter = self.deter_step(&previous, action);
-        let x = self.obs_out.forward_cat(deter.clone(), embed);
+        // The prior's probabilities only: training reads them (the KL),
+        // never a sample of the prior.
+        let (deter, prior_probs) = self.prior(&previous, action);
+        let x = self.obs_out.forward(Tensor::cat(vec![deter.clone(), embed], 1));
         let probs = self.probs(dense::forward(&self.post_logits, x));
         let stoch = self.sample_with(probs.clone(), post_draws);
-        LatentState { deter, stoch, probs }
+        (LatentState { deter, stoch, probs }, prior_probs)
     }
 }
 

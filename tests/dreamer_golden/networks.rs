@@ -36,8 +36,8 @@ fn batch_major(steps: Vec<Vec<f32>>, b: usize) -> Vec<f32> {
 struct Observed {
     case: Case,
     posts: Vec<LatentState>,
-    /// The priors' probabilities [B T, stoch, classes], batch-major.
-    priors: Tensor<3>,
+    /// The priors' probabilities, one [B, stoch, classes] per step.
+    priors: Vec<Tensor<3>>,
     features: Tensor<2>,
 }
 
@@ -108,7 +108,7 @@ fn posterior_and_prior_steps_match_the_reference_across_resets() {
     );
     assert_close(
         "prior logits (with unimix)",
-        &values(o.priors.clone().log()),
+        &batch_major(o.priors.iter().map(|p| values(p.clone().log())).collect(), b),
         &first_update(&o.case, "prior_logit").values,
         TOLERANCE,
     );
@@ -147,13 +147,15 @@ fn case_agent_world_model(case: &Case) -> delaylab::model::world_model::WorldMod
 #[test]
 fn the_world_model_loss_terms_match_the_reference() {
     let o = observed();
-    // The posteriors in the priors' batch-major order, as the reference's
-    // [B, T].
-    let [_, stoch, classes] = o.priors.dims();
-    let rows = o.priors.dims()[0];
-    let posts =
-        Tensor::stack::<4>(o.posts.iter().map(|s| s.probs.clone()).collect(), 1).reshape([rows, stoch, classes]);
-    let (dynamics, representation, _) = balanced_kl(posts, o.priors.clone(), 1.0);
+    let b = o.case.setting("batch");
+    let stack = |states: &[LatentState]| Tensor::cat(states.iter().map(|s| s.probs.clone()).collect(), 0);
+    // Per step (time-major here), then as the reference's [B, T].
+    let (dynamics, representation, _) = balanced_kl(stack(&o.posts), Tensor::cat(o.priors.clone(), 0), 1.0);
+    let t = o.posts.len();
+    let per_step = |x: Tensor<1>| {
+        let v = values(x);
+        batch_major(v.chunks(b).map(<[f32]>::to_vec).collect::<Vec<_>>()[..t].to_vec(), b)
+    };
     let losses = &o.case.golden["variants"]["undelayed"]["updates"][0]["losses"];
     let want_dyn = Packed::of(&losses["dyn"]).values;
     // Both sides of the free bits occur in the batch.
@@ -161,10 +163,10 @@ fn the_world_model_loss_terms_match_the_reference() {
         want_dyn.contains(&1.0) && want_dyn.iter().any(|&v| v > 1.0),
         "{want_dyn:?}"
     );
-    assert_close("dynamics KL (free bits)", &values(dynamics), &want_dyn, TOLERANCE);
+    assert_close("dynamics KL (free bits)", &per_step(dynamics), &want_dyn, TOLERANCE);
     assert_close(
         "representation KL (free bits)",
-        &values(representation),
+        &per_step(representation),
         &Packed::of(&losses["rep"]).values,
         TOLERANCE,
     );
@@ -314,7 +316,7 @@ fn the_papers_small_world_model_matches_the_reference_forward() {
     );
     assert_close(
         "small: prior logits",
-        &values(priors.log()),
+        &batch_major(priors.iter().map(|p| values(p.clone().log())).collect(), b),
         &want("prior_logit"),
         SMALL_TOLERANCE,
     );

@@ -1,7 +1,6 @@
 use super::*;
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Distribution};
-use std::panic::AssertUnwindSafe;
 
 /// A layer [k, m] with random weights and, if asked, a random bias.
 fn layer(k: usize, m: usize, bias: bool, device: &Device) -> Linear {
@@ -106,79 +105,4 @@ fn untracked_weights_get_no_gradient_and_tracked_inputs_do() {
     let layer = self::layer(8, 4, false, &device);
     let grads = forward(&layer, x.detach()).sum().backward();
     assert!(layer.weight.val().grad(&grads).is_some());
-}
-
-/// [`forward_cat`] against `Linear::forward` of the concatenation, in
-/// value and in the gradients of both inputs and the weight: shapes with
-/// gemm's tails (17 rows, 33 columns), the recurrent cell's split (the
-/// state as the second input), one input of a single column (an action),
-/// and products that take every thread (300 x [128, 128] x 300, forward
-/// and backward).
-fn linear_of_a_concatenation_agrees_with_burn(device: Device) {
-    for (rows, ka, kb, m) in [(17, 24, 16, 33), (5, 1, 9, 8), (300, 128, 128, 300)] {
-        let layer = layer(ka + kb, m, false, &device);
-        let a = Tensor::<2>::random([rows, ka], Distribution::Normal(0.3, 2.0), &device).require_grad();
-        let b = Tensor::<2>::random([rows, kb], Distribution::Normal(-0.2, 1.0), &device).require_grad();
-        let weights = Tensor::<2>::random([rows, m], Distribution::Normal(0.0, 1.0), &device);
-
-        let y = forward_cat(&layer, a.clone(), b.clone());
-        let grads = (y.clone() * weights.clone()).sum().backward();
-        let y_ref = layer.forward(Tensor::cat(vec![a.clone(), b.clone()], 1));
-        let grads_ref = (y_ref.clone() * weights).sum().backward();
-
-        same("y", y, y_ref);
-        same("da", a.grad(&grads).unwrap(), a.grad(&grads_ref).unwrap());
-        same("db", b.grad(&grads).unwrap(), b.grad(&grads_ref).unwrap());
-        let w = layer.weight.val();
-        same("dw", w.grad(&grads).unwrap(), w.grad(&grads_ref).unwrap());
-    }
-}
-
-#[test]
-fn linear_of_a_concatenation_matches_burn_on_flex_with_autodiff() {
-    linear_of_a_concatenation_agrees_with_burn(Device::flex().autodiff());
-}
-
-#[cfg(feature = "ndarray")]
-#[test]
-#[allow(deprecated)]
-fn linear_of_a_concatenation_matches_burn_on_ndarray_with_autodiff() {
-    linear_of_a_concatenation_agrees_with_burn(Device::ndarray().autodiff());
-}
-
-#[test]
-fn a_concatenation_of_views_and_untracked_weights() {
-    // Views (a column slice, a transpose) are read as their values; with
-    // the weight untracked only the inputs get gradients, and with the
-    // inputs detached only the weight.
-    let device = Device::flex().autodiff();
-    let layer = layer(6 + 5, 4, false, &device);
-    let wide = Tensor::<2>::random([3, 20], Distribution::Normal(0.0, 1.0), &device);
-    let a = wide.slice([0..3, 7..13]);
-    let b = Tensor::<2>::random([5, 3], Distribution::Normal(0.0, 1.0), &device).transpose();
-    let y_ref = layer.forward(Tensor::cat(vec![a.clone(), b.clone()], 1));
-    same("views", forward_cat(&layer, a.clone(), b.clone()), y_ref);
-
-    let frozen = layer.clone().no_grad();
-    let (a, b) = (a.require_grad(), b.require_grad());
-    let grads = forward_cat(&frozen, a.clone(), b.clone()).sum().backward();
-    assert!(a.grad(&grads).is_some() && b.grad(&grads).is_some());
-    assert!(frozen.weight.val().grad(&grads).is_none());
-    let grads = forward_cat(&layer, a.clone().detach(), b.detach()).sum().backward();
-    assert!(layer.weight.val().grad(&grads).is_some());
-}
-
-#[test]
-fn a_concatenation_needs_matching_shapes() {
-    let device = Device::flex();
-    let layer = layer(6, 4, false, &device);
-    let a = Tensor::<2>::zeros([3, 2], &device);
-    let wrong = std::panic::catch_unwind(AssertUnwindSafe(|| {
-        forward_cat(&layer, a.clone(), Tensor::zeros([3, 3], &device))
-    }));
-    assert!(wrong.is_err(), "2 + 3 columns for a weight of 6 rows");
-    let rows = std::panic::catch_unwind(AssertUnwindSafe(|| {
-        forward_cat(&layer, a.clone(), Tensor::zeros([2, 4], &device))
-    }));
-    assert!(rows.is_err(), "3 rows and 2");
 }

@@ -141,7 +141,7 @@ impl WorldModel {
     pub fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
         let [b, t, _] = batch.obs.dims();
         let n = b * t;
-        let (posts, prior_probs) = self.observe_with(batch, None, noise);
+        let (posts, priors) = self.observe_with(batch, None, noise);
         // [B, T, ...] in the same (batch-major) order as the batch.
         let stack2 = |parts: Vec<Tensor<2>>, width: usize| Tensor::stack::<3>(parts, 1).reshape([n, width]);
         let features = stack2(
@@ -151,6 +151,7 @@ impl WorldModel {
         let latents = self.rssm.latent_shape();
         let stack3 = |parts: Vec<Tensor<3>>| Tensor::stack::<4>(parts, 1).reshape([n, latents.0, latents.1]);
         let post_probs = stack3(posts.iter().map(|p| p.probs.clone()).collect());
+        let prior_probs = stack3(priors);
 
         let target = self.decoder_target(batch.obs.clone().reshape([n, self.obs_dim]));
         let decoder = squared_error_rows(self.decoder_output(features.clone()), target).mean();

@@ -271,11 +271,10 @@ impl WorldModel {
         crate::model::activation::sigmoid(self.cont.forward(features)).reshape([n])
     }
 
-    /// Runs the posterior over the sequences: returns the posteriors (one
-    /// [B, ...] state per step) and the priors' probabilities
-    /// [B T, stoch, classes], batch-major (row `i T + t` is sequence i's
-    /// step t, the order of the batch's own rows).
-    pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Tensor<3>) {
+    /// Runs the posterior over the sequences: returns the posteriors and
+    /// the priors' probabilities [B, stoch, classes], time-major (one per
+    /// step).
+    pub fn observe(&self, batch: &SequenceBatch, start: Option<LatentState>) -> (Vec<LatentState>, Vec<Tensor<3>>) {
         self.observe_with(batch, start, &ObserveNoise::draw(self, batch))
     }
 
@@ -285,7 +284,7 @@ impl WorldModel {
         batch: &SequenceBatch,
         start: Option<LatentState>,
         noise: &ObserveNoise,
-    ) -> (Vec<LatentState>, Tensor<3>) {
+    ) -> (Vec<LatentState>, Vec<Tensor<3>>) {
         let [b, t, _] = batch.obs.dims();
         let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
         let embed = embed.reshape([b, t, self.embed_size]);
@@ -301,7 +300,7 @@ impl WorldModel {
             .try_to_vec::<f32>()
             .unwrap_or_default();
         let starts_at = |step: usize| (0..b).any(|row| firsts.get(row * t + step).is_none_or(|&f| f != 0.0));
-        let mut posts = Vec::with_capacity(t);
+        let (mut posts, mut priors) = (Vec::with_capacity(t), Vec::with_capacity(t));
         for step in 0..t {
             let previous_action = if step == 0 {
                 Tensor::zeros([b, self.action_dim], &batch.obs.device())
@@ -318,17 +317,14 @@ impl WorldModel {
                 .reshape([b, self.embed_size]);
             let first = batch.is_first.clone().slice([0..b, step..step + 1]);
             let starts = starts_at(step).then_some((&first, &initial));
-            let post = self
+            let (post, prior) = self
                 .rssm
                 .obs_step_with(&state, previous_action, e, starts, noise.step(step));
             state = post.clone();
             posts.push(post);
+            priors.push(prior);
         }
-        // The prior reads h_t alone: all steps' in one pass, after the
-        // recurrence, on the B T rows in the batch's order.
-        let deters = posts.iter().map(|p| p.deter.clone()).collect();
-        let deter = Tensor::stack::<3>(deters, 1).reshape([b * t, self.rssm.deter_size()]);
-        (posts, self.rssm.prior_probs(deter))
+        (posts, priors)
     }
 }
 
@@ -400,47 +396,13 @@ mod tests {
         let device = Device::flex();
         let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(0), &device);
         let (posts, priors) = model.observe(&batch(3, 4, 5, 2, &device), None);
-        assert_eq!(posts.len(), 4);
+        assert_eq!((posts.len(), priors.len()), (4, 4));
         assert_eq!(posts[0].features().dims(), [3, 32 + 16]);
-        assert_eq!(priors.dims(), [3 * 4, 4, 4]);
+        assert_eq!(priors[3].dims(), [3, 4, 4]);
         // Each latent's sample is one-hot.
         let z: Vec<f32> = posts[2].stoch.clone().into_data().try_to_vec::<f32>().unwrap();
         for latent in z.chunks(4) {
             assert_eq!(latent.iter().sum::<f32>(), 1.0);
-        }
-    }
-
-    #[test]
-    fn each_prior_is_the_prior_step_from_the_posterior_before_it() {
-        // observe computes the priors for all steps at once, after the
-        // posterior's recurrence: they must be what the step-by-step prior
-        // (m_{t-1}, a_{t-1}) -> p(z_t | h_t) gives, row by row in the
-        // batch's order.
-        let device = Device::flex();
-        let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(3), &device);
-        let (b, t) = (3, 4);
-        let data = batch(b, t, 5, 2, &device);
-        let (posts, priors) = model.observe(&data, None);
-        let [_, stoch, classes] = priors.dims();
-        let priors = priors.reshape([b, t, stoch, classes]);
-        for step in 1..t {
-            let action = data.action.clone().slice([0..b, step - 1..step]).reshape([b, 2]);
-            let want: Vec<f32> = model
-                .rssm
-                .img_step(&posts[step - 1], action)
-                .probs
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap();
-            let got: Vec<f32> = priors
-                .clone()
-                .slice([0..b, step..step + 1])
-                .reshape([b, stoch, classes])
-                .into_data()
-                .try_to_vec::<f32>()
-                .unwrap();
-            let worst = want.iter().zip(&got).map(|(w, g)| (w - g).abs()).fold(0.0f32, f32::max);
-            assert!(worst < 1e-6, "step {step}: {worst}");
         }
     }
 
