@@ -196,26 +196,50 @@ pub fn straight_through_sample_with(probs: Tensor<2>, uniform: Tensor<2>) -> Ten
     super::latent_ops::straight_through_sample(probs, uniform)
 }
 
-/// KL(p || q) of categoricals given as probabilities [.., classes] (last
-/// dimension), summed over the last `sum_dims` dimensions (DreamerV3 sums
-/// over the 32 latents and their classes).
-pub fn categorical_kl<const D: usize>(p: Tensor<D>, q: Tensor<D>) -> Tensor<D> {
-    // The probabilities come from unimix, so neither side is ever 0.
-    (p.clone() * (p.log() - q.log())).sum_dim(D - 1)
-}
-
 /// DreamerV3's KL loss terms for posterior and prior probabilities
 /// [N, latents, classes]: the dynamics loss KL[sg(post) || prior] and the
 /// representation loss KL[post || sg(prior)], each summed over latents and
 /// clipped below at `free_bits` (free bits). Returns (dynamics,
 /// representation, raw KL) per row [N].
 pub fn balanced_kl(post: Tensor<3>, prior: Tensor<3>, free_bits: f64) -> (Tensor<1>, Tensor<1>, Tensor<1>) {
+    let terms = latent_terms(post, prior, free_bits);
+    (terms.dynamics, terms.representation, terms.kl)
+}
+
+/// What the world model's loss reads off the posterior's and the prior's
+/// probabilities, per row [N]: [`balanced_kl`]'s three terms and the two
+/// distributions' entropies (summed over latents; detached, for the
+/// metrics).
+pub struct LatentTerms {
+    pub dynamics: Tensor<1>,
+    pub representation: Tensor<1>,
+    pub kl: Tensor<1>,
+    pub posterior_entropy: Tensor<1>,
+    pub prior_entropy: Tensor<1>,
+}
+
+/// [`LatentTerms`] of probabilities [N, latents, classes], from one
+/// logarithm of each side. The three KLs have the same value (they differ
+/// in where the gradient stops), so the raw one is the dynamics term's
+/// value before its clip, and each term's gradient is the one its own
+/// logarithms would give: log(post) is differentiated by the
+/// representation term alone, log(prior) by the dynamics term alone.
+pub fn latent_terms(post: Tensor<3>, prior: Tensor<3>, free_bits: f64) -> LatentTerms {
     let n = post.dims()[0];
     let per_row = |t: Tensor<3>| t.sum_dim(1).reshape([n]);
-    let raw = per_row(categorical_kl(post.clone(), prior.clone()));
-    let dynamics = per_row(categorical_kl(post.clone().detach(), prior.clone())).clamp_min(free_bits);
-    let representation = per_row(categorical_kl(post, prior.detach())).clamp_min(free_bits);
-    (dynamics, representation, raw.detach())
+    // The probabilities come from unimix, so neither side is ever 0.
+    let (log_post, log_prior) = (post.clone().log(), prior.clone().log());
+    let kl_of = |p: Tensor<3>, log_p: Tensor<3>, log_q: Tensor<3>| per_row((p * (log_p - log_q)).sum_dim(2));
+    let dynamics = kl_of(post.clone().detach(), log_post.clone().detach(), log_prior.clone());
+    let representation = kl_of(post.clone(), log_post.clone(), log_prior.clone().detach());
+    let entropy = |p: Tensor<3>, log_p: Tensor<3>| per_row((p.detach() * log_p.detach()).sum_dim(2)).neg();
+    LatentTerms {
+        kl: dynamics.clone().detach(),
+        dynamics: dynamics.clamp_min(free_bits),
+        representation: representation.clamp_min(free_bits),
+        posterior_entropy: entropy(post, log_post),
+        prior_entropy: entropy(prior, log_prior),
+    }
 }
 
 pub use super::returns::lambda_returns;
@@ -450,6 +474,44 @@ mod tests {
         let (dynamics, _, raw) = balanced_kl(post, prior, 0.1);
         assert_close(&values(raw), &[kl], 1e-6);
         assert_close(&values(dynamics), &[kl], 1e-6);
+    }
+
+    #[test]
+    fn each_kl_term_differentiates_its_own_side_and_the_entropies_are_by_hand() {
+        // One latent of two classes; post [0.8, 0.2], prior [0.4, 0.6].
+        let (p, q) = ([0.8f32, 0.2], [0.4f32, 0.6]);
+        let leaf = |v: [f32; 2]| {
+            Tensor::<3>::from_data(TensorData::new(v.to_vec(), [1, 1, 2]), &device().autodiff()).require_grad()
+        };
+        let grads_of = |pick: fn(LatentTerms) -> Tensor<1>| {
+            let (post, prior) = (leaf(p), leaf(q));
+            let grads = pick(latent_terms(post.clone(), prior.clone(), 0.0)).sum().backward();
+            let of = |t: &Tensor<3>| t.grad(&grads).map(values);
+            (of(&post), of(&prior))
+        };
+        // Dynamics, KL[sg(post) || prior]: d/d prior_c = -post_c / prior_c; none to the posterior.
+        let (to_post, to_prior) = grads_of(|t| t.dynamics);
+        assert!(to_post.is_none_or(|g| g.iter().all(|v| *v == 0.0)));
+        assert_close(&to_prior.unwrap(), &[-p[0] / q[0], -p[1] / q[1]], 1e-6);
+        // Representation, KL[post || sg(prior)]: d/d post_c = ln(post_c / prior_c) + 1; none to the prior.
+        let (to_post, to_prior) = grads_of(|t| t.representation);
+        assert_close(
+            &to_post.unwrap(),
+            &[(p[0] / q[0]).ln() + 1.0, (p[1] / q[1]).ln() + 1.0],
+            1e-6,
+        );
+        assert!(to_prior.is_none_or(|g| g.iter().all(|v| *v == 0.0)));
+        // The raw KL and the entropies carry no gradient, and have the values by hand.
+        let terms = latent_terms(leaf(p), leaf(q), 0.0);
+        let kl = p[0] * (p[0] / q[0]).ln() + p[1] * (p[1] / q[1]).ln();
+        let entropy = |d: [f32; 2]| -(d[0] * d[0].ln() + d[1] * d[1].ln());
+        assert_close(&values(terms.kl.clone()), &[kl], 1e-6);
+        assert_close(&values(terms.representation), &[kl], 1e-6);
+        assert_close(&values(terms.posterior_entropy.clone()), &[entropy(p)], 1e-6);
+        assert_close(&values(terms.prior_entropy.clone()), &[entropy(q)], 1e-6);
+        for detached in [terms.kl, terms.posterior_entropy, terms.prior_entropy] {
+            assert!(!detached.is_require_grad());
+        }
     }
 
     #[test]

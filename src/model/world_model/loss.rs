@@ -8,7 +8,7 @@ use burn::tensor::Tensor;
 use burn::tensor::activation::log_sigmoid;
 use rayon::prelude::*;
 
-use super::super::dist::balanced_kl;
+use super::super::dist::latent_terms;
 use super::super::optim::{split_rows, sum_gradients};
 use super::super::rssm::LatentState;
 use super::super::squared_error::squared_error_rows;
@@ -167,13 +167,9 @@ impl WorldModel {
             + cont_target.neg().add_scalar(1.0) * log_sigmoid(logits.neg()))
         .mean()
         .neg();
-        let entropy = |p: &Tensor<3>| {
-            let p = p.clone().detach();
-            (p.clone() * p.log()).sum_dim(2).sum_dim(1).mean().neg()
-        };
-        let (posterior_entropy, prior_entropy) = (entropy(&post_probs), entropy(&prior_probs));
-        let (dynamics, representation, kl) = balanced_kl(post_probs, prior_probs, self.free_bits);
-        let (dynamics, representation, kl) = (dynamics.mean(), representation.mean(), kl.mean());
+        let latent = latent_terms(post_probs, prior_probs, self.free_bits);
+        let (dynamics, representation, kl) = (latent.dynamics.mean(), latent.representation.mean(), latent.kl.mean());
+        let (posterior_entropy, prior_entropy) = (latent.posterior_entropy.mean(), latent.prior_entropy.mean());
         let total = decoder.clone()
             + reward.clone()
             + cont.clone()
