@@ -4,8 +4,8 @@
 
 use burn::module::Module;
 use burn::optim::GradientsParams;
-use burn::tensor::Tensor;
 use burn::tensor::activation::log_sigmoid;
+use burn::tensor::{Gradients, Tensor};
 use rayon::prelude::*;
 
 use super::super::dist::latent_terms;
@@ -115,9 +115,20 @@ impl WorldModel {
             .map(|rows| {
                 let model = self.clone().fork(&device);
                 let share = rows.len() as f32 / b as f32;
-                let (loss, posts) = model.loss_with(&batch.rows(rows.clone()), &noise.rows(rows.clone()));
+                let part = batch.rows(rows.clone());
+                let embedding = model.embed_sequences(&part);
+                let steps = StepLeaves::new(&model, &embedding);
+                let (loss, posts) = model.loss_embedded(&part, &steps.leaves, &noise.rows(rows.clone()));
                 let loss = loss.weighted(share);
-                let grads = GradientsParams::from_grads(loss.total.backward(), &model);
+                let mut grads = loss.total.backward();
+                let encoder = steps.backward(embedding, &mut grads);
+                let grads = sum_gradients(
+                    &model,
+                    vec![
+                        GradientsParams::from_grads(grads, &model),
+                        GradientsParams::from_grads(encoder, &model),
+                    ],
+                );
                 let posts = posts.into_iter().map(LatentState::detach).collect();
                 (loss.detach(), grads, posts)
             })
@@ -139,9 +150,21 @@ impl WorldModel {
 
     /// [`WorldModel::loss`] with given draws for the latents.
     pub fn loss_with(&self, batch: &SequenceBatch, noise: &ObserveNoise) -> (WorldModelLoss, Vec<LatentState>) {
+        let steps = self.step_embeddings(self.embed_sequences(batch));
+        self.loss_embedded(batch, &steps, noise)
+    }
+
+    /// [`WorldModel::loss_with`] with the observations' embeddings given,
+    /// one [B, embed] per step.
+    fn loss_embedded(
+        &self,
+        batch: &SequenceBatch,
+        steps: &[Tensor<2>],
+        noise: &ObserveNoise,
+    ) -> (WorldModelLoss, Vec<LatentState>) {
         let [b, t, _] = batch.obs.dims();
         let n = b * t;
-        let (posts, priors) = self.observe_with(batch, None, noise);
+        let (posts, priors) = self.observe_embedded(batch, steps, None, noise);
         // [B, T, ...] in the same (batch-major) order as the batch.
         let stack2 = |parts: Vec<Tensor<2>>, width: usize| Tensor::stack::<3>(parts, 1).reshape([n, width]);
         let features = stack2(
@@ -189,5 +212,108 @@ impl WorldModel {
             },
             posts,
         )
+    }
+}
+
+/// The embeddings of a part's steps as leaves of the loss's graph, and the
+/// encoder differentiated in a second pass from their gradients.
+///
+/// The posterior reads step t's embedding, [B, embed], out of the
+/// sequences' [B, T, embed]. As a slice of the tracked embedding, each
+/// step's backward pass would build a zero-filled [B, T, embed] gradient
+/// and add it to the embedding's (burn's slice backward): T buffers of the
+/// whole embedding for T steps, most of the time the world model's backward
+/// pass spent outside its kernels after the products. Here the steps are
+/// slices of the detached embedding, each a leaf; after the loss's backward
+/// pass their gradients are stacked into the embedding's, and the encoder
+/// is differentiated from it alone. Each element of the embedding's
+/// gradient is its step's (the slices' sums added only zeros to it), so the
+/// gradients are those of the one-pass form.
+struct StepLeaves {
+    leaves: Vec<Tensor<2>>,
+}
+
+impl StepLeaves {
+    fn new(model: &WorldModel, embedding: &Tensor<3>) -> Self {
+        let leaves = model
+            .step_embeddings(embedding.clone().detach())
+            .into_iter()
+            .map(Tensor::require_grad)
+            .collect();
+        Self { leaves }
+    }
+
+    /// The encoder's gradients: the backward pass of `embedding` (the
+    /// tracked [B, T, embed] the leaves were taken from) from the leaves'
+    /// gradients in `grads`, which it takes out of them.
+    fn backward(self, embedding: Tensor<3>, grads: &mut Gradients) -> Gradients {
+        let [b, _, width] = embedding.dims();
+        let device = embedding.device();
+        let steps: Vec<Tensor<2>> = self
+            .leaves
+            .iter()
+            .map(|leaf| match leaf.grad_remove(grads) {
+                Some(grad) => grad,
+                // A step nothing read (none does today): no gradient.
+                None => Tensor::zeros([b, width], &device),
+            })
+            .collect();
+        let grad = Tensor::stack::<3>(steps, 1);
+        (embedding * grad).sum().backward()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::tests::{batch, tiny};
+    use super::*;
+    use crate::env::TaskRng;
+    use burn::module::{ModuleVisitor, Param};
+    use burn::tensor::Device;
+    use rand::SeedableRng;
+
+    /// Every parameter's gradient, flattened, in visiting order (an empty
+    /// entry for a parameter without one).
+    struct Flat<'a> {
+        grads: &'a GradientsParams,
+        values: Vec<Vec<f32>>,
+    }
+
+    impl ModuleVisitor for Flat<'_> {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let grad = self.grads.get::<D>(param.id);
+            self.values.push(
+                grad.map(|g| g.into_data().try_to_vec::<f32>().unwrap())
+                    .unwrap_or_default(),
+            );
+        }
+    }
+
+    #[test]
+    fn the_encoders_second_pass_gives_the_gradients_of_one_pass() {
+        let device = Device::flex().autodiff();
+        let model = WorldModel::new(&tiny(), 5, None, 2, &mut TaskRng::seed_from_u64(6), &device);
+        let data = batch(3, 4, 5, 2, &device);
+        let noise = ObserveNoise::draw(&model, &data);
+        let (_, two_passes, _) = model.loss_and_gradients_with(&data, 1, &noise);
+        // The one-pass form: each step's embedding sliced from the tracked
+        // embedding, everything differentiated by one backward pass.
+        let (loss, _) = model.loss_with(&data, &noise);
+        let one_pass = GradientsParams::from_grads(loss.total.backward(), &model);
+        let flat = |grads: &GradientsParams| {
+            let mut visitor = Flat {
+                grads,
+                values: Vec::new(),
+            };
+            model.visit(&mut visitor);
+            visitor.values
+        };
+        let (a, b) = (flat(&one_pass), flat(&two_passes));
+        assert_eq!(a.len(), b.len());
+        // The encoder's layers come first and have gradients in both.
+        assert!(!a[0].is_empty() && a[0].iter().any(|v| *v != 0.0));
+        for (i, (p, q)) in a.iter().zip(&b).enumerate() {
+            assert_eq!(p, q, "parameter {i}");
+        }
     }
 }

@@ -285,9 +285,41 @@ impl WorldModel {
         start: Option<LatentState>,
         noise: &ObserveNoise,
     ) -> (Vec<LatentState>, Vec<Tensor<3>>) {
+        let steps = self.step_embeddings(self.embed_sequences(batch));
+        self.observe_embedded(batch, &steps, start, noise)
+    }
+
+    /// The sequences' observations embedded, [B, T, embed] (batch-major, as
+    /// the batch).
+    pub(super) fn embed_sequences(&self, batch: &SequenceBatch) -> Tensor<3> {
         let [b, t, _] = batch.obs.dims();
         let embed = self.embed(batch.obs.clone().reshape([b * t, self.obs_dim]));
-        let embed = embed.reshape([b, t, self.embed_size]);
+        embed.reshape([b, t, self.embed_size])
+    }
+
+    /// Each step's embeddings [B, embed] of sequences embedded [B, T, embed].
+    pub(super) fn step_embeddings(&self, embed: Tensor<3>) -> Vec<Tensor<2>> {
+        let [b, t, _] = embed.dims();
+        (0..t)
+            .map(|step| {
+                embed
+                    .clone()
+                    .slice([0..b, step..step + 1])
+                    .reshape([b, self.embed_size])
+            })
+            .collect()
+    }
+
+    /// [`WorldModel::observe_with`] of the embeddings `steps` (one [B,
+    /// embed] per step, [`WorldModel::step_embeddings`]).
+    pub(super) fn observe_embedded(
+        &self,
+        batch: &SequenceBatch,
+        steps: &[Tensor<2>],
+        start: Option<LatentState>,
+        noise: &ObserveNoise,
+    ) -> (Vec<LatentState>, Vec<Tensor<3>>) {
+        let [b, t, _] = batch.obs.dims();
         let initial = self.rssm.initial(b);
         let mut state = start.unwrap_or_else(|| initial.clone());
         // Which steps start an episode in some row: the others skip the
@@ -311,10 +343,7 @@ impl WorldModel {
                     .slice([0..b, step - 1..step])
                     .reshape([b, self.action_dim])
             };
-            let e = embed
-                .clone()
-                .slice([0..b, step..step + 1])
-                .reshape([b, self.embed_size]);
+            let e = steps[step].clone();
             let first = batch.is_first.clone().slice([0..b, step..step + 1]);
             let starts = starts_at(step).then_some((&first, &initial));
             let (post, prior) = self
@@ -336,11 +365,11 @@ mod tests {
     use burn::tensor::{Distribution, TensorData};
     use rand::SeedableRng;
 
-    fn tiny() -> ModelConfig {
+    pub(super) fn tiny() -> ModelConfig {
         ModelConfig::for_tests()
     }
 
-    fn batch(b: usize, t: usize, obs_dim: usize, action_dim: usize, device: &Device) -> SequenceBatch {
+    pub(super) fn batch(b: usize, t: usize, obs_dim: usize, action_dim: usize, device: &Device) -> SequenceBatch {
         let mut first = vec![0.0f32; b * t];
         for row in 0..b {
             first[row * t] = 1.0;
