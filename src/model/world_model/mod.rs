@@ -332,8 +332,9 @@ impl WorldModel {
             .try_to_vec::<f32>()
             .unwrap_or_default();
         let starts_at = |step: usize| (0..b).any(|row| firsts.get(row * t + step).is_none_or(|&f| f != 0.0));
+        assert_eq!(steps.len(), t, "one embedding per step");
         let (mut posts, mut priors) = (Vec::with_capacity(t), Vec::with_capacity(t));
-        for step in 0..t {
+        for (step, e) in steps.iter().enumerate() {
             let previous_action = if step == 0 {
                 Tensor::zeros([b, self.action_dim], &batch.obs.device())
             } else {
@@ -343,7 +344,7 @@ impl WorldModel {
                     .slice([0..b, step - 1..step])
                     .reshape([b, self.action_dim])
             };
-            let e = steps[step].clone();
+            let e = e.clone();
             let first = batch.is_first.clone().slice([0..b, step..step + 1]);
             let starts = starts_at(step).then_some((&first, &initial));
             let (post, prior) = self
