@@ -532,6 +532,59 @@ mod tests {
         }
     }
 
+    /// Each parameter's values, in visiting order.
+    fn parameters<M: Module>(module: &M) -> Vec<Vec<f32>> {
+        struct Values(Vec<Vec<f32>>);
+        impl burn::module::ModuleVisitor for Values {
+            fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+                self.0.push(param.val().into_data().try_to_vec::<f32>().unwrap());
+            }
+        }
+        let mut values = Values(Vec::new());
+        module.visit(&mut values);
+        values.0
+    }
+
+    /// Every parameter of the trained networks moves in the first two
+    /// updates of a fresh agent: none is left out of its loss's gradient (the
+    /// critic's norms were, by burn's lazily initialised parameters:
+    /// `model::nets::layer_norm`).
+    #[test]
+    fn one_update_trains_every_parameter() {
+        let device = Device::flex().autodiff();
+        let config = ModelConfig {
+            horizon: 4,
+            ..ModelConfig::for_tests()
+        };
+        let mut agent = Agent::new(config, shape(Strategy::Agnostic, 0), 0, 1, &device);
+        let mut replay = replay_with_episode(3, 2, 40, 0);
+        let before = agent.nets.clone();
+        // Two updates: in the first the zero-initialised output layers of
+        // the reward head and the critic pass no gradient to their hidden
+        // layers (as in the reference).
+        for _ in 0..2 {
+            agent.update(&replay.sample(4, 8).unwrap()).unwrap();
+        }
+        for (name, old, new) in [
+            (
+                "world model",
+                parameters(&before.world_model),
+                parameters(&agent.nets.world_model),
+            ),
+            ("actor", parameters(&before.actor), parameters(&agent.nets.actor)),
+            ("critic", parameters(&before.critic), parameters(&agent.nets.critic)),
+        ] {
+            assert_eq!(old.len(), new.len());
+            let still: Vec<usize> = (0..old.len()).filter(|&i| old[i] == new[i]).collect();
+            let dims: Vec<usize> = still.iter().map(|&i| old[i].len()).collect();
+            assert!(
+                still.is_empty(),
+                "the {name}'s parameters {still:?} (sizes {dims:?}, of {}) did not move",
+                old.len()
+            );
+        }
+    }
+
     #[test]
     fn a_non_finite_loss_is_named_and_changes_nothing() {
         let device = Device::flex().autodiff();

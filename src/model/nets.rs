@@ -61,9 +61,22 @@ pub fn linear(fan_in: usize, fan_out: usize, bias: bool, outscale: f64, rng: &mu
     }
 }
 
-/// DreamerV3's LayerNorm: eps 1e-3, learned scale and shift.
+/// DreamerV3's LayerNorm: eps 1e-3, learned scale and shift (starting at
+/// 1 and 0).
+///
+/// The scale and shift are made here, as tensors: burn's
+/// `LayerNormConfig::init` leaves them lazily initialised, and a lazy
+/// parameter shares its pending state with its clones, so that
+/// `module.clone().no_grad()` (the behaviour update's frozen copies) turned
+/// off the original's gradients too. Until 2026-12-23 the critic's norms
+/// were never trained that way (the behaviour update froze a clone of the
+/// fresh critic before the critic's own first step);
+/// `agent::tests::one_update_trains_every_parameter` keeps it so.
 pub fn layer_norm(size: usize, device: &Device) -> LayerNorm {
-    LayerNormConfig::new(size).with_epsilon(NORM_EPSILON).init(device)
+    let mut norm = LayerNormConfig::new(size).with_epsilon(NORM_EPSILON).init(device);
+    norm.gamma = Param::from_tensor(Tensor::ones([size], device));
+    norm.beta = Some(Param::from_tensor(Tensor::zeros([size], device)));
+    norm
 }
 
 /// Linear (no bias) -> LayerNorm -> SiLU.
@@ -84,6 +97,11 @@ impl DenseLayer {
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         norm_silu(dense::forward(&self.linear, x), &self.norm)
     }
+
+    /// The linear layer and the norm.
+    pub fn parts(&self) -> (&Linear, &LayerNorm) {
+        (&self.linear, &self.norm)
+    }
 }
 
 /// A stack of [`DenseLayer`]s of equal width.
@@ -102,6 +120,10 @@ impl Mlp {
 
     pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
         self.layers.iter().fold(x, |x, layer| layer.forward(x))
+    }
+
+    pub fn layers(&self) -> &[DenseLayer] {
+        &self.layers
     }
 }
 
