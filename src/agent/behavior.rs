@@ -89,7 +89,6 @@ pub fn behavior_update_with(
     // weight gradients (most of its cost).
     let shared = SharedNets {
         world_model: nets.world_model.clone().no_grad(),
-        critic_on_actor_path: nets.critic.clone().no_grad(),
         slow_critic: nets.slow_critic.clone().no_grad(),
     };
     let ranges = split_rows(n, parts.min(n / MIN_STARTS_PER_PART));
@@ -133,7 +132,6 @@ pub fn behavior_update_with(
 /// What every part of a behaviour update reads without training it.
 struct SharedNets {
     world_model: WorldModel,
-    critic_on_actor_path: Critic,
     slow_critic: Critic,
 }
 
@@ -156,6 +154,10 @@ struct Rollout {
     /// The features of all L + 1 states, time-major [(L + 1) N, F].
     features: Tensor<2>,
     values: Tensor<2>,
+    /// The critic's logits of the first L states [L N, bins], for its own
+    /// loss (from the forward pass that gave `values`; gradients to the
+    /// critic only).
+    critic_logits: Tensor<2>,
     returns: Tensor<2>,
     returns_cpu: Vec<f32>,
     /// w_t [H + 1, N].
@@ -198,6 +200,18 @@ pub fn score(
     imagined: &Imagined,
     first_continue: Tensor<1>,
 ) -> Scores {
+    score_with(config, world_model, imagined, first_continue, |all| critic.value(all))
+}
+
+/// [`score`] with the values V(s_t) [(L + 1) N] of the states' features
+/// [(L + 1) N, F] given by `value`.
+fn score_with(
+    config: &ModelConfig,
+    world_model: &WorldModel,
+    imagined: &Imagined,
+    first_continue: Tensor<1>,
+    value: impl FnOnce(Tensor<2>) -> Tensor<1>,
+) -> Scores {
     let horizon = imagined.states.len() - 1;
     let n = imagined.states[0].batch();
     let all = Tensor::cat(imagined.features.clone(), 0); // [(L + 1) N, F]
@@ -212,7 +226,7 @@ pub fn score(
         vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
         0,
     );
-    let values = critic.value(all.clone()).reshape([horizon + 1, n]);
+    let values = value(all.clone()).reshape([horizon + 1, n]);
     let returns = lambda_returns(
         rewards.clone().slice([1..horizon + 1, 0..n]),
         continues.clone().slice([1..horizon + 1, 0..n]),
@@ -236,19 +250,29 @@ impl Part {
     /// Imagines from the part's starts and computes their lambda returns.
     fn roll_out(self, config: &ModelConfig, shared: &SharedNets) -> Rollout {
         let imagined = self.imagination.imagine(&shared.world_model, &self.actor, &self.noise);
+        // The critic's values for the actor's loss and its logits for its
+        // own, from one forward pass over the L + 1 states (its loss reads
+        // the first L).
+        let loss_rows = (imagined.states.len() - 1) * imagined.states[0].batch();
+        let mut critic_logits = None;
         let Scores {
             features,
             values,
             returns,
             weight,
             ..
-        } = score(
+        } = score_with(
             config,
             &shared.world_model,
-            &shared.critic_on_actor_path,
             &imagined,
             self.first_continue.clone(),
+            |all| {
+                let twice = self.critic.logits_twice(all, loss_rows);
+                critic_logits = Some(twice.params);
+                self.critic.two_hot().mean(twice.inputs)
+            },
         );
+        let critic_logits = critic_logits.expect("score_with reads the values");
         let returns_cpu: Vec<f32> = returns
             .clone()
             .detach()
@@ -260,6 +284,7 @@ impl Part {
             imagined,
             features,
             values,
+            critic_logits,
             returns,
             returns_cpu,
             weight,
@@ -279,6 +304,7 @@ impl Rollout {
             imagined,
             features,
             values,
+            critic_logits,
             returns,
             weight,
             ..
@@ -303,7 +329,7 @@ impl Rollout {
         // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
         let width = features.dims()[1];
         let critic_features = features.slice([0..horizon * n, 0..width]).detach(); // [L N, F]
-        let logits = part.critic.logits(critic_features.clone());
+        let logits = critic_logits;
         let two_hot = part.critic.two_hot();
         let target = returns.detach().reshape([horizon * n]);
         let slow_target = shared.slow_critic.value(critic_features).detach();

@@ -12,6 +12,7 @@ use crate::env::TaskRng;
 use crate::model::ModelConfig;
 use crate::model::dist::TwoHot;
 use crate::model::policy_head::{half_log_two_pi_e, sample_with_entropy};
+use crate::model::shared::{Twice, head_twice};
 use crate::model::world_model::Head;
 
 /// The policy: Normal(tanh(mu), sigma) per action component, with
@@ -125,6 +126,15 @@ impl Critic {
     /// Expected return [B].
     pub fn value(&self, features: Tensor<2>) -> Tensor<1> {
         self.two_hot().mean(self.logits(features))
+    }
+
+    /// The logits of `features` [R, F] for the behaviour update's two
+    /// losses, from one forward pass ([`head_twice`]): for the actor's, the
+    /// gradient reaching the features and not the critic; for the critic's
+    /// own, of the first `rows` rows, the gradient reaching the critic and
+    /// not the features.
+    pub fn logits_twice(&self, features: Tensor<2>, rows: usize) -> Twice {
+        head_twice(&self.head, features, rows)
     }
 }
 

@@ -182,11 +182,12 @@ pub fn update_flops(config: &ModelConfig, shape: &UpdateShape) -> UpdateFlops {
     } else {
         0.0
     };
-    // Rewards, continues and values of the L + 1 states; the critic's
-    // logits and the slow critic's values of the first L.
+    // Rewards, continues and values of the L + 1 states; the slow critic's
+    // values of the first L (the critic's own logits for its loss come from
+    // the values' forward pass, `model::shared`).
     let states = (steps + 1) * starts;
     let scored = forward(states, &reward) + forward(states, &cont) + forward(states, &critic);
-    let critic_loss = 2.0 * forward(steps * starts, &critic);
+    let critic_loss = forward(steps * starts, &critic);
     let behaviour_forward = imagine + decide + roll + scored + critic_loss;
 
     // The actor's loss: input gradients through the rewards and values of
@@ -252,6 +253,21 @@ mod tests {
         let heads = 2.0 * 6.0 * (40 + 30 + 24 + 21 + 24 + 3) as f64;
         assert_eq!(flops.world_model_forward, encoder + 3.0 * step + heads);
         assert_eq!(flops.world_model_backward, 2.0 * flops.world_model_forward - encoder);
+    }
+
+    #[test]
+    fn the_behaviour_forward_by_hand() {
+        // F = 8, starts S = 6, horizon H = 2, one action; Agnostic: L = 2.
+        let flops = update_flops(&config(), &shape(Strategy::Agnostic, 0));
+        // Prior per row (5x3, 7x12, 4x3, 3x4), L steps of S rows.
+        let imagine = 2.0 * 6.0 * 2.0 * (15 + 84 + 12 + 12) as f64;
+        // The actor (8x3, 3x2), H decisions of S rows.
+        let decide = 2.0 * 6.0 * 2.0 * (24 + 6) as f64;
+        // Reward (8x3, 3x7), continue (8x3, 3x1) and critic (8x3, 3x7) on
+        // the (L + 1) S states; the slow critic on the L S.
+        let scored = 18.0 * 2.0 * (45 + 27 + 45) as f64;
+        let slow = 12.0 * 2.0 * 45.0;
+        assert_eq!(flops.behaviour_forward, imagine + decide + scored + slow);
     }
 
     /// 8 x 8 pictures: one stage of 4 x 4 positions, depth 2. The encoder

@@ -52,6 +52,21 @@ pub fn forward<const D: usize>(layer: &Linear, x: Tensor<D>) -> Tensor<D> {
     y.reshape(out)
 }
 
+/// [`forward`] of `layer` on `x` [N, K] whose value `y` [N, M] is already
+/// known (the same layer's `forward` of the same numbers): `y`, recorded
+/// as the layer's node of whatever graph `x` and the layer's parameters
+/// belong to, so that its backward pass is `forward`'s without the product
+/// computed again. For a forward pass shared by two graphs
+/// ([`crate::model::nets::SharedForward`]).
+pub fn given(layer: &Linear, x: Tensor<2>, y: Tensor<2>) -> Tensor<2> {
+    let weight = layer.weight.val().into_dispatch();
+    let (x, y) = (x.into_dispatch(), y.into_dispatch());
+    Tensor::from_dispatch(match &layer.bias {
+        Some(bias) => <Dispatch as FusedDense>::dense_bias_given(x, weight, bias.val().into_dispatch(), y),
+        None => <Dispatch as FusedDense>::dense_given(x, weight, y),
+    })
+}
+
 /// `x w` for matrices `x` [N, K] and `w` [K, M] as one tracked operation
 /// (the convolutions' products, `model::patches`).
 pub fn matmul(x: Tensor<2>, w: Tensor<2>) -> Tensor<2> {
@@ -95,6 +110,27 @@ pub trait FusedDense: Backend {
     fn dense_bias_grad(g: FloatTensor<Self>) -> FloatTensor<Self> {
         let m = g.shape()[1];
         Self::float_reshape(Self::float_sum_dim(g, 0), [m].into())
+    }
+
+    /// [`FusedDense::dense`] of `x` and `w` whose value `y` is already
+    /// known (`dense` of the same numbers, computed once for two graphs):
+    /// `y` itself, and under autodiff the product's node, whose backward
+    /// pass is `dense`'s.
+    fn dense_given(x: FloatTensor<Self>, w: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
+        let _ = (x, w);
+        y
+    }
+
+    /// [`FusedDense::dense_bias`] whose value `y` is already known, as
+    /// [`FusedDense::dense_given`].
+    fn dense_bias_given(
+        x: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let _ = (x, w, b);
+        y
     }
 }
 
@@ -245,28 +281,51 @@ fn product(
     f32_tensor(out, [rows, cols])
 }
 
+#[derive(Debug)]
+struct LinearBackward;
+
+impl<B: Backend + FusedDense> Backward<B, 2> for LinearBackward {
+    /// x, w.
+    type State = [FloatTensor<B>; 2];
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_w] = ops.parents.map(|p| p.map(|node| node.id));
+        let grad = grads.consume::<B>(&ops.node);
+        let [x, w] = ops.state;
+        if let Some(id) = node_w {
+            grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
+        }
+        if let Some(id) = node_x {
+            grads.register::<B>(id, B::dense_input_grad(grad, w));
+        }
+    }
+}
+
+#[derive(Debug)]
+struct LinearBiasBackward;
+
+impl<B: Backend + FusedDense> Backward<B, 3> for LinearBiasBackward {
+    /// x, w.
+    type State = [FloatTensor<B>; 2];
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_w, node_b] = ops.parents.map(|p| p.map(|node| node.id));
+        let grad = grads.consume::<B>(&ops.node);
+        let [x, w] = ops.state;
+        if let Some(id) = node_b {
+            grads.register::<B>(id, B::dense_bias_grad(grad.clone()));
+        }
+        if let Some(id) = node_w {
+            grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
+        }
+        if let Some(id) = node_x {
+            grads.register::<B>(id, B::dense_input_grad(grad, w));
+        }
+    }
+}
+
 impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, C> {
     fn dense(x: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct LinearBackward;
-
-        impl<B: Backend + FusedDense> Backward<B, 2> for LinearBackward {
-            /// x, w.
-            type State = [FloatTensor<B>; 2];
-
-            fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_x, node_w] = ops.parents.map(|p| p.map(|node| node.id));
-                let grad = grads.consume::<B>(&ops.node);
-                let [x, w] = ops.state;
-                if let Some(id) = node_w {
-                    grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
-                }
-                if let Some(id) = node_x {
-                    grads.register::<B>(id, B::dense_input_grad(grad, w));
-                }
-            }
-        }
-
         let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
         match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
             OpsKind::Tracked(prep) => {
@@ -278,29 +337,6 @@ impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, 
     }
 
     fn dense_bias(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct LinearBiasBackward;
-
-        impl<B: Backend + FusedDense> Backward<B, 3> for LinearBiasBackward {
-            /// x, w.
-            type State = [FloatTensor<B>; 2];
-
-            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_x, node_w, node_b] = ops.parents.map(|p| p.map(|node| node.id));
-                let grad = grads.consume::<B>(&ops.node);
-                let [x, w] = ops.state;
-                if let Some(id) = node_b {
-                    grads.register::<B>(id, B::dense_bias_grad(grad.clone()));
-                }
-                if let Some(id) = node_w {
-                    grads.register::<B>(id, B::dense_weight_grad(x, grad.clone()));
-                }
-                if let Some(id) = node_x {
-                    grads.register::<B>(id, B::dense_input_grad(grad, w));
-                }
-            }
-        }
-
         let ((x, x_node), (w, w_node), (b, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
         match LinearBiasBackward
             .prepare::<C>([x_node, w_node, b_node])
@@ -312,6 +348,34 @@ impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, 
                 prep.finish([x, w], y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::dense_bias(x, w, b)),
+        }
+    }
+
+    fn dense_given(x: FloatTensor<Self>, w: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
+        let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
+        // The value is a constant of this graph: its own node, if any, is not a parent.
+        let y = y.into_primitive();
+        match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => prep.finish([x, w], y),
+            OpsKind::UnTracked(prep) => prep.finish(y),
+        }
+    }
+
+    fn dense_bias_given(
+        x: FloatTensor<Self>,
+        w: FloatTensor<Self>,
+        b: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let ((x, x_node), (w, w_node), (_, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
+        let y = y.into_primitive();
+        match LinearBiasBackward
+            .prepare::<C>([x_node, w_node, b_node])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish([x, w], y),
+            OpsKind::UnTracked(prep) => prep.finish(y),
         }
     }
 }

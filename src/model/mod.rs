@@ -16,6 +16,7 @@ pub mod policy_head;
 pub mod preset;
 pub mod returns;
 pub mod rssm;
+pub mod shared;
 pub mod squared_error;
 pub mod world_model;
 

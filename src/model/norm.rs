@@ -25,7 +25,7 @@ use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::LayerNorm;
 use burn::tensor::{DType, Tensor};
 use burn_flex::{FlexTensor, Layout};
@@ -63,7 +63,7 @@ pub fn norm_gru(gates: Tensor<2>, norm: &LayerNorm, h: Tensor<2>) -> Tensor<2> {
     ))
 }
 
-fn scale_and_shift(norm: &LayerNorm) -> (Tensor<1>, Tensor<1>) {
+pub(super) fn scale_and_shift(norm: &LayerNorm) -> (Tensor<1>, Tensor<1>) {
     let gamma = norm.gamma.val();
     let beta = match &norm.beta {
         Some(beta) => beta.val(),
@@ -120,6 +120,42 @@ pub trait FusedNorms: Backend {
         grad: FloatTensor<Self>,
     ) -> (FloatTensor<Self>, FloatTensor<Self>, FloatTensor<Self>) {
         composed::norm_silu_backward::<Self>(xhat, s, rstd, gamma, beta, grad)
+    }
+
+    /// [`FusedNorms::norm_silu_train`]'s numbers as constants: under
+    /// autodiff the inner backend's, recorded in no graph (the forward pass
+    /// that [`FusedNorms::norm_silu_given`] then records in one or more).
+    #[allow(clippy::type_complexity)]
+    fn norm_silu_values(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f64,
+    ) -> (
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+    ) {
+        Self::norm_silu_train(x, gamma, beta, eps)
+    }
+
+    /// [`FusedNorms::norm_silu`] of `x` whose value `y` and saved numbers
+    /// (`norm_silu_values` of the same numbers) are already known: `y`, and
+    /// under autodiff the operation's node, whose backward pass is
+    /// `norm_silu`'s.
+    #[allow(clippy::too_many_arguments)]
+    fn norm_silu_given(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        xhat: FloatTensor<Self>,
+        s: FloatTensor<Self>,
+        rstd: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let _ = (x, gamma, beta, xhat, s, rstd);
+        y
     }
 
     fn norm_gru(
@@ -429,6 +465,22 @@ fn register<B: Backend, const N: usize>(grads: &mut Gradients, parents: [(Option
     }
 }
 
+#[derive(Debug)]
+struct NormSiluBackward;
+
+impl<B: Backend + FusedNorms> Backward<B, 3> for NormSiluBackward {
+    /// xhat, s, rstd, gamma, beta.
+    type State = [FloatTensor<B>; 5];
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
+        let [node_x, node_gamma, node_beta] = ops.parents.map(|p| p.map(|node| node.id));
+        let grad = grads.consume::<B>(&ops.node);
+        let [xhat, s, rstd, gamma, beta] = ops.state;
+        let (dx, dgamma, dbeta) = B::norm_silu_backward(xhat, s, rstd, gamma, beta, grad);
+        register::<B, 3>(grads, [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta)]);
+    }
+}
+
 impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, C> {
     fn norm_silu(
         x: FloatTensor<Self>,
@@ -436,22 +488,6 @@ impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, 
         beta: FloatTensor<Self>,
         eps: f64,
     ) -> FloatTensor<Self> {
-        #[derive(Debug)]
-        struct NormSiluBackward;
-
-        impl<B: Backend + FusedNorms> Backward<B, 3> for NormSiluBackward {
-            /// xhat, s, rstd, gamma, beta.
-            type State = [FloatTensor<B>; 5];
-
-            fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _: &mut Checkpointer) {
-                let [node_x, node_gamma, node_beta] = ops.parents.map(|p| p.map(|node| node.id));
-                let grad = grads.consume::<B>(&ops.node);
-                let [xhat, s, rstd, gamma, beta] = ops.state;
-                let (dx, dgamma, dbeta) = B::norm_silu_backward(xhat, s, rstd, gamma, beta, grad);
-                register::<B, 3>(grads, [(node_x, dx), (node_gamma, dgamma), (node_beta, dbeta)]);
-            }
-        }
-
         let ((x, x_node), (gamma, gamma_node), (beta, beta_node)) =
             (x.into_parts(), gamma.into_parts(), beta.into_parts());
         match NormSiluBackward
@@ -464,6 +500,45 @@ impl<B: Backend + FusedNorms, C: CheckpointStrategy> FusedNorms for Autodiff<B, 
                 prep.finish([xhat, s, rstd, gamma, beta], y)
             }
             OpsKind::UnTracked(prep) => prep.finish(B::norm_silu(x, gamma, beta, eps)),
+        }
+    }
+
+    fn norm_silu_values(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f64,
+    ) -> (
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+        FloatTensor<Self>,
+    ) {
+        let (y, xhat, s, rstd) =
+            B::norm_silu_values(x.into_primitive(), gamma.into_primitive(), beta.into_primitive(), eps);
+        let constant = <Self as AutodiffBackend>::from_inner;
+        (constant(y), constant(xhat), constant(s), constant(rstd))
+    }
+
+    fn norm_silu_given(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        y: FloatTensor<Self>,
+        xhat: FloatTensor<Self>,
+        s: FloatTensor<Self>,
+        rstd: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        let ((_, x_node), (gamma, gamma_node), (beta, beta_node)) =
+            (x.into_parts(), gamma.into_parts(), beta.into_parts());
+        let [y, xhat, s, rstd] = [y, xhat, s, rstd].map(|t| t.into_primitive());
+        match NormSiluBackward
+            .prepare::<C>([x_node, gamma_node, beta_node])
+            .compute_bound()
+            .stateful()
+        {
+            OpsKind::Tracked(prep) => prep.finish([xhat, s, rstd, gamma, beta], y),
+            OpsKind::UnTracked(prep) => prep.finish(y),
         }
     }
 

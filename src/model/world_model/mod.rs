@@ -13,7 +13,7 @@ use burn::tensor::{Device, Tensor};
 use super::ModelConfig;
 use super::conv::{ConvDecoder, ConvEncoder};
 use super::dist::{TwoHot, symexp, symlog};
-use super::nets::{Mlp, linear};
+use super::nets::{DenseLayer, Mlp, linear};
 use super::rssm::{LatentState, Rssm, RssmSizes};
 use crate::env::{FrameShape, TaskRng};
 
@@ -78,6 +78,11 @@ impl Head {
 
     pub fn forward(&self, x: Tensor<2>) -> Tensor<2> {
         dense::forward(&self.out, self.body.forward(x))
+    }
+
+    /// The hidden layers and the output layer.
+    pub fn parts(&self) -> (&[DenseLayer], &Linear) {
+        (self.body.layers(), &self.out)
     }
 }
 
