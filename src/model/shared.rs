@@ -176,6 +176,7 @@ mod tests {
     }
 
     #[cfg(feature = "ndarray")]
+    #[allow(deprecated)]
     #[test]
     fn both_graphs_are_the_two_forward_passes_to_the_bit_on_ndarray() {
         both_graphs_are_the_two_forward_passes(Device::ndarray().autodiff());
