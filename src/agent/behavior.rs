@@ -356,7 +356,7 @@ mod tests {
     use super::*;
     use crate::agent::nets::ActorInput;
     use crate::env::TaskRng;
-    use crate::model::optim::global_norm;
+    use crate::model::optim::{flat, global_norm};
     use burn::tensor::{Device, Distribution};
     use rand::SeedableRng;
 
@@ -473,14 +473,7 @@ mod tests {
             assert!(close(a, b), "{what}: {a} in one part, {b} in three");
         }
         // Parameter by parameter, not only in norm.
-        let flat = |grads: &GradientsParams| -> Vec<f32> {
-            let mut values = Vec::new();
-            actor.visit(&mut CollectGrads {
-                grads,
-                values: &mut values,
-            });
-            values
-        };
+        let flat = |grads: &GradientsParams| flat::gradients(&actor, grads).concat();
         let (a, b) = (flat(&one.actor_grads), flat(&three.actor_grads));
         assert_eq!(a.len(), b.len());
         let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
@@ -489,20 +482,5 @@ mod tests {
             worst <= 1e-4 * largest.max(1e-6),
             "largest difference {worst} of {largest}"
         );
-    }
-
-    /// Every gradient of a module, flattened in visiting order.
-    struct CollectGrads<'a> {
-        grads: &'a GradientsParams,
-        values: &'a mut Vec<f32>,
-    }
-
-    impl burn::module::ModuleVisitor for CollectGrads<'_> {
-        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-            if let Some(grad) = self.grads.get::<D>(param.id) {
-                self.values
-                    .extend(grad.into_data().try_to_vec::<f32>().expect("f32 gradients"));
-            }
-        }
     }
 }

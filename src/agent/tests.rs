@@ -1,5 +1,6 @@
 use super::*;
 use crate::delay::Transition;
+use crate::model::optim::flat;
 use crate::replay::{Replay, ReplayConfig};
 
 pub(super) fn shape(strategy: Strategy, max_delay: usize) -> Shape {
@@ -91,19 +92,6 @@ fn updates_are_finite_counted_and_move_every_network_for_every_strategy() {
     }
 }
 
-/// Each parameter's values, in visiting order.
-fn parameters<M: Module>(module: &M) -> Vec<Vec<f32>> {
-    struct Values(Vec<Vec<f32>>);
-    impl burn::module::ModuleVisitor for Values {
-        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
-            self.0.push(param.val().into_data().try_to_vec::<f32>().unwrap());
-        }
-    }
-    let mut values = Values(Vec::new());
-    module.visit(&mut values);
-    values.0
-}
-
 /// Every parameter of the trained networks moves in the first two
 /// updates of a fresh agent: none is left out of its loss's gradient (the
 /// critic's norms were, by burn's lazily initialised parameters:
@@ -127,11 +115,19 @@ fn one_update_trains_every_parameter() {
     for (name, old, new) in [
         (
             "world model",
-            parameters(&before.world_model),
-            parameters(&agent.nets.world_model),
+            flat::parameters(&before.world_model),
+            flat::parameters(&agent.nets.world_model),
         ),
-        ("actor", parameters(&before.actor), parameters(&agent.nets.actor)),
-        ("critic", parameters(&before.critic), parameters(&agent.nets.critic)),
+        (
+            "actor",
+            flat::parameters(&before.actor),
+            flat::parameters(&agent.nets.actor),
+        ),
+        (
+            "critic",
+            flat::parameters(&before.critic),
+            flat::parameters(&agent.nets.critic),
+        ),
     ] {
         assert_eq!(old.len(), new.len());
         let still: Vec<usize> = (0..old.len()).filter(|&i| old[i] == new[i]).collect();

@@ -324,41 +324,57 @@ impl<B: Backend + FusedDense> Backward<B, 3> for LinearBiasBackward {
     }
 }
 
+/// `x W`, its value from `value(x, W)`, recorded in x's and W's graph
+/// with the layer's backward pass (which saves x and W).
+fn record_linear<B: Backend + FusedDense, C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<B, C>>,
+    w: FloatTensor<Autodiff<B, C>>,
+    value: impl FnOnce(FloatTensor<B>, FloatTensor<B>) -> FloatTensor<B>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
+    match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => {
+            let y = value(x.clone(), w.clone());
+            prep.finish([x, w], y)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(value(x, w)),
+    }
+}
+
+/// `x W + b`, as `record_linear` records `x W`: `value` gets x, W and b.
+fn record_linear_bias<B: Backend + FusedDense, C: CheckpointStrategy>(
+    x: FloatTensor<Autodiff<B, C>>,
+    w: FloatTensor<Autodiff<B, C>>,
+    b: FloatTensor<Autodiff<B, C>>,
+    value: impl FnOnce(FloatTensor<B>, FloatTensor<B>, FloatTensor<B>) -> FloatTensor<B>,
+) -> FloatTensor<Autodiff<B, C>> {
+    let ((x, x_node), (w, w_node), (b, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
+    match LinearBiasBackward
+        .prepare::<C>([x_node, w_node, b_node])
+        .compute_bound()
+        .stateful()
+    {
+        OpsKind::Tracked(prep) => {
+            let y = value(x.clone(), w.clone(), b);
+            prep.finish([x, w], y)
+        }
+        OpsKind::UnTracked(prep) => prep.finish(value(x, w, b)),
+    }
+}
+
 impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, C> {
     fn dense(x: FloatTensor<Self>, w: FloatTensor<Self>) -> FloatTensor<Self> {
-        let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
-        match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => {
-                let y = B::dense(x.clone(), w.clone());
-                prep.finish([x, w], y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::dense(x, w)),
-        }
+        record_linear::<B, C>(x, w, B::dense)
     }
 
     fn dense_bias(x: FloatTensor<Self>, w: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
-        let ((x, x_node), (w, w_node), (b, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
-        match LinearBiasBackward
-            .prepare::<C>([x_node, w_node, b_node])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => {
-                let y = B::dense_bias(x.clone(), w.clone(), b);
-                prep.finish([x, w], y)
-            }
-            OpsKind::UnTracked(prep) => prep.finish(B::dense_bias(x, w, b)),
-        }
+        record_linear_bias::<B, C>(x, w, b, B::dense_bias)
     }
 
+    // The value is a constant of this graph: its own node, if any, is not
+    // a parent.
     fn dense_given(x: FloatTensor<Self>, w: FloatTensor<Self>, y: FloatTensor<Self>) -> FloatTensor<Self> {
-        let ((x, x_node), (w, w_node)) = (x.into_parts(), w.into_parts());
-        // The value is a constant of this graph: its own node, if any, is not a parent.
-        let y = y.into_primitive();
-        match LinearBackward.prepare::<C>([x_node, w_node]).compute_bound().stateful() {
-            OpsKind::Tracked(prep) => prep.finish([x, w], y),
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        }
+        record_linear::<B, C>(x, w, |_, _| y.into_primitive())
     }
 
     fn dense_bias_given(
@@ -367,16 +383,7 @@ impl<B: Backend + FusedDense, C: CheckpointStrategy> FusedDense for Autodiff<B, 
         b: FloatTensor<Self>,
         y: FloatTensor<Self>,
     ) -> FloatTensor<Self> {
-        let ((x, x_node), (w, w_node), (_, b_node)) = (x.into_parts(), w.into_parts(), b.into_parts());
-        let y = y.into_primitive();
-        match LinearBiasBackward
-            .prepare::<C>([x_node, w_node, b_node])
-            .compute_bound()
-            .stateful()
-        {
-            OpsKind::Tracked(prep) => prep.finish([x, w], y),
-            OpsKind::UnTracked(prep) => prep.finish(y),
-        }
+        record_linear_bias::<B, C>(x, w, b, |_, _, _| y.into_primitive())
     }
 }
 

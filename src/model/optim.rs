@@ -113,7 +113,6 @@ pub fn ema_update<M: Module>(slow: M, fast: &M, mix: f32) -> M {
     slow.map(&mut mapper)
 }
 
-/// The fast module's parameters, flattened, in visiting order.
 /// How many of `module`'s weights are NaN or infinite, of how many.
 pub fn non_finite_weights<M: Module>(module: &M) -> (usize, usize) {
     let mut count = CountNonFinite { bad: 0, all: 0 };
@@ -137,6 +136,7 @@ impl ModuleVisitor for CountNonFinite {
     }
 }
 
+/// The fast module's parameters, flattened, in visiting order.
 struct Collect {
     values: Vec<Tensor<1>>,
 }
@@ -164,6 +164,52 @@ impl<I: Iterator<Item = Tensor<1>>> ModuleMapper for Blend<I> {
         let shape = value.shape();
         let blended = value.clone().detach().mul_scalar(1.0 - self.mix) + fast.reshape(shape).mul_scalar(self.mix);
         Param::from_mapped_value(id, blended, mapper)
+    }
+}
+
+/// Test helpers: a module's parameters or gradients as numbers, one entry
+/// per parameter in visiting order, for tests that compare two forms of a
+/// computation parameter by parameter.
+#[cfg(test)]
+pub(crate) mod flat {
+    use super::*;
+
+    /// Each parameter's gradient in `grads`, flattened (an empty entry for a
+    /// parameter without one).
+    pub(crate) fn gradients<M: Module>(module: &M, grads: &GradientsParams) -> Vec<Vec<f32>> {
+        struct Gradients<'a> {
+            grads: &'a GradientsParams,
+            values: Vec<Vec<f32>>,
+        }
+        impl ModuleVisitor for Gradients<'_> {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                let grad = self.grads.get::<D>(param.id);
+                self.values.push(grad.map(numbers).unwrap_or_default());
+            }
+        }
+        let mut visitor = Gradients {
+            grads,
+            values: Vec::new(),
+        };
+        module.visit(&mut visitor);
+        visitor.values
+    }
+
+    /// Each parameter's values, flattened.
+    pub(crate) fn parameters<M: Module>(module: &M) -> Vec<Vec<f32>> {
+        struct Values(Vec<Vec<f32>>);
+        impl ModuleVisitor for Values {
+            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+                self.0.push(numbers(param.val()));
+            }
+        }
+        let mut visitor = Values(Vec::new());
+        module.visit(&mut visitor);
+        visitor.0
+    }
+
+    fn numbers<const D: usize>(tensor: Tensor<D>) -> Vec<f32> {
+        tensor.into_data().try_to_vec::<f32>().expect("f32 parameters")
     }
 }
 

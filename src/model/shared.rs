@@ -137,34 +137,10 @@ pub struct Twice {
 mod tests {
     use super::*;
     use crate::env::TaskRng;
-    use burn::module::{ModuleVisitor, Param};
+    use crate::model::optim::flat;
     use burn::optim::GradientsParams;
     use burn::tensor::{Device, Distribution};
     use rand::SeedableRng;
-
-    /// Every parameter's gradient, flattened, in visiting order (empty for
-    /// a parameter without one).
-    fn flat(head: &Head, grads: &GradientsParams) -> Vec<Vec<f32>> {
-        struct Flat<'a> {
-            grads: &'a GradientsParams,
-            values: Vec<Vec<f32>>,
-        }
-        impl ModuleVisitor for Flat<'_> {
-            fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-                let grad = self.grads.get::<D>(param.id);
-                self.values.push(
-                    grad.map(|g| g.into_data().try_to_vec::<f32>().unwrap())
-                        .unwrap_or_default(),
-                );
-            }
-        }
-        let mut visitor = Flat {
-            grads,
-            values: Vec::new(),
-        };
-        head.visit(&mut visitor);
-        visitor.values
-    }
 
     fn values(t: Tensor<2>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().unwrap()
@@ -200,7 +176,7 @@ mod tests {
                 (inputs_ref.clone() * on_inputs.clone()).sum() + (params_ref.clone() * on_params.clone()).sum();
             let mut grads_ref = loss_ref.backward();
             let x_grad_ref = values(x_ref.grad_remove(&mut grads_ref).unwrap());
-            let params_grads_ref = flat(&head, &GradientsParams::from_grads(grads_ref, &head));
+            let params_grads_ref = flat::gradients(&head, &GradientsParams::from_grads(grads_ref, &head));
 
             let x_twice = x.clone().require_grad();
             let twice = head_twice(&head, x_twice.clone(), rows);
@@ -209,7 +185,7 @@ mod tests {
             let loss = (twice.inputs * on_inputs).sum() + (twice.params * on_params).sum();
             let mut grads = loss.backward();
             assert_eq!(values(x_twice.grad_remove(&mut grads).unwrap()), x_grad_ref);
-            let params_grads = flat(&head, &GradientsParams::from_grads(grads, &head));
+            let params_grads = flat::gradients(&head, &GradientsParams::from_grads(grads, &head));
             assert!(params_grads.iter().all(|g| !g.is_empty()));
             assert_eq!(params_grads, params_grads_ref);
         }
@@ -224,7 +200,7 @@ mod tests {
         let mut grads = head_twice(&head, x.clone(), 3).inputs.sum().backward();
         assert!(x.grad_remove(&mut grads).is_some());
         assert!(
-            flat(&head, &GradientsParams::from_grads(grads, &head))
+            flat::gradients(&head, &GradientsParams::from_grads(grads, &head))
                 .iter()
                 .all(Vec::is_empty)
         );
@@ -232,7 +208,7 @@ mod tests {
         let mut grads = head_twice(&head, x.clone(), 3).params.sum().backward();
         assert!(x.grad_remove(&mut grads).is_none());
         assert!(
-            flat(&head, &GradientsParams::from_grads(grads, &head))
+            flat::gradients(&head, &GradientsParams::from_grads(grads, &head))
                 .iter()
                 .all(|g| !g.is_empty())
         );

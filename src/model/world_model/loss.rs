@@ -268,26 +268,9 @@ mod tests {
     use super::super::tests::{batch, tiny};
     use super::*;
     use crate::env::TaskRng;
-    use burn::module::{ModuleVisitor, Param};
+    use crate::model::optim::flat;
     use burn::tensor::Device;
     use rand::SeedableRng;
-
-    /// Every parameter's gradient, flattened, in visiting order (an empty
-    /// entry for a parameter without one).
-    struct Flat<'a> {
-        grads: &'a GradientsParams,
-        values: Vec<Vec<f32>>,
-    }
-
-    impl ModuleVisitor for Flat<'_> {
-        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-            let grad = self.grads.get::<D>(param.id);
-            self.values.push(
-                grad.map(|g| g.into_data().try_to_vec::<f32>().unwrap())
-                    .unwrap_or_default(),
-            );
-        }
-    }
 
     #[test]
     fn the_encoders_second_pass_gives_the_gradients_of_one_pass() {
@@ -300,15 +283,7 @@ mod tests {
         // embedding, everything differentiated by one backward pass.
         let (loss, _) = model.loss_with(&data, &noise);
         let one_pass = GradientsParams::from_grads(loss.total.backward(), &model);
-        let flat = |grads: &GradientsParams| {
-            let mut visitor = Flat {
-                grads,
-                values: Vec::new(),
-            };
-            model.visit(&mut visitor);
-            visitor.values
-        };
-        let (a, b) = (flat(&one_pass), flat(&two_passes));
+        let (a, b) = (flat::gradients(&model, &one_pass), flat::gradients(&model, &two_passes));
         assert_eq!(a.len(), b.len());
         // The encoder's layers come first and have gradients in both.
         assert!(!a[0].is_empty() && a[0].iter().any(|v| *v != 0.0));
