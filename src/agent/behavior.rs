@@ -200,18 +200,21 @@ pub fn score(
     imagined: &Imagined,
     first_continue: Tensor<1>,
 ) -> Scores {
-    score_with(config, world_model, imagined, first_continue, |all| critic.value(all))
+    let (scores, ()) = score_with(config, world_model, imagined, first_continue, |all| {
+        (critic.value(all), ())
+    });
+    scores
 }
 
 /// [`score`] with the values V(s_t) [(L + 1) N] of the states' features
-/// [(L + 1) N, F] given by `value`.
-fn score_with(
+/// [(L + 1) N, F] given by `value`, and whatever else `value` returns.
+fn score_with<T>(
     config: &ModelConfig,
     world_model: &WorldModel,
     imagined: &Imagined,
     first_continue: Tensor<1>,
-    value: impl FnOnce(Tensor<2>) -> Tensor<1>,
-) -> Scores {
+    value: impl FnOnce(Tensor<2>) -> (Tensor<1>, T),
+) -> (Scores, T) {
     let horizon = imagined.states.len() - 1;
     let n = imagined.states[0].batch();
     let all = Tensor::cat(imagined.features.clone(), 0); // [(L + 1) N, F]
@@ -226,7 +229,8 @@ fn score_with(
         vec![first_continue.reshape([1, n]), continues.slice([1..horizon + 1, 0..n])],
         0,
     );
-    let values = value(all.clone()).reshape([horizon + 1, n]);
+    let (values, other) = value(all.clone());
+    let values = values.reshape([horizon + 1, n]);
     let returns = lambda_returns(
         rewards.clone().slice([1..horizon + 1, 0..n]),
         continues.clone().slice([1..horizon + 1, 0..n]),
@@ -236,14 +240,15 @@ fn score_with(
     ); // [L, N]
     let discounts = continues.clone().mul_scalar(config.gamma);
     let weight = discounts.cumprod(0).div_scalar(config.gamma).detach();
-    Scores {
+    let scores = Scores {
         features: all,
         rewards,
         continues,
         values,
         returns,
         weight,
-    }
+    };
+    (scores, other)
 }
 
 impl Part {
@@ -254,25 +259,25 @@ impl Part {
         // own, from one forward pass over the L + 1 states (its loss reads
         // the first L).
         let loss_rows = (imagined.states.len() - 1) * imagined.states[0].batch();
-        let mut critic_logits = None;
-        let Scores {
-            features,
-            values,
-            returns,
-            weight,
-            ..
-        } = score_with(
+        let (
+            Scores {
+                features,
+                values,
+                returns,
+                weight,
+                ..
+            },
+            critic_logits,
+        ) = score_with(
             config,
             &shared.world_model,
             &imagined,
             self.first_continue.clone(),
             |all| {
                 let twice = self.critic.logits_twice(all, loss_rows);
-                critic_logits = Some(twice.params);
-                self.critic.two_hot().mean(twice.inputs)
+                (self.critic.two_hot().mean(twice.inputs), twice.params)
             },
         );
-        let critic_logits = critic_logits.expect("score_with reads the values");
         let returns_cpu: Vec<f32> = returns
             .clone()
             .detach()
@@ -329,12 +334,11 @@ impl Rollout {
         // Critic: two-hot log-likelihood of the returns and of the slow critic's values.
         let width = features.dims()[1];
         let critic_features = features.slice([0..horizon * n, 0..width]).detach(); // [L N, F]
-        let logits = critic_logits;
         let two_hot = part.critic.two_hot();
         let target = returns.detach().reshape([horizon * n]);
         let slow_target = shared.slow_critic.value(critic_features).detach();
         let w = weight_h.reshape([horizon * n]);
-        let critic_loss = (w * two_hot.log_prob_of_both(logits, target, slow_target).neg())
+        let critic_loss = (w * two_hot.log_prob_of_both(critic_logits, target, slow_target).neg())
             .mean()
             .mul_scalar(part.share);
         let actor_value = actor_loss.clone().into_scalar::<f32>();

@@ -53,17 +53,19 @@ impl NormSiluValues {
 
     /// The first `rows` rows.
     pub fn first_rows(&self, rows: usize) -> Self {
-        let first = |t: &Tensor<2>| {
-            let width = t.dims()[1];
-            t.clone().slice([0..rows, 0..width])
-        };
         Self {
-            y: first(&self.y),
-            xhat: first(&self.xhat),
-            s: first(&self.s),
-            rstd: first(&self.rstd),
+            y: first_rows(&self.y, rows),
+            xhat: first_rows(&self.xhat, rows),
+            s: first_rows(&self.s, rows),
+            rstd: first_rows(&self.rstd, rows),
         }
     }
+}
+
+/// The first `rows` rows of `t` [R, C].
+fn first_rows(t: &Tensor<2>, rows: usize) -> Tensor<2> {
+    let columns = t.dims()[1];
+    t.clone().slice([0..rows, 0..columns])
 }
 
 /// [`norm_silu`] of `x` whose forward pass is `values` (computed from the
@@ -87,16 +89,12 @@ pub fn norm_silu_given(x: Tensor<2>, norm: &LayerNorm, values: &NormSiluValues) 
 /// parameters, and `params`, of the first `rows` rows (`rows` <= R) and
 /// from `x` detached, whose backward pass reaches the parameters alone.
 /// Each is, to the bit, what `head.clone().no_grad().forward(x)` and
-/// `head.forward(x.detach()` first `rows` rows`)` compute and differentiate.
+/// `head.forward` of the first `rows` rows of `x.detach()` compute and
+/// differentiate.
 pub fn head_twice(head: &Head, x: Tensor<2>, rows: usize) -> Twice {
     let constant = head.clone().no_grad();
     let (body, out) = head.parts();
     let (constant_body, constant_out) = constant.parts();
-    let width = x.dims()[1];
-    let first = |t: &Tensor<2>| {
-        let columns = t.dims()[1];
-        t.clone().slice([0..rows, 0..columns])
-    };
     // The forward pass, in no graph: the constant head on the detached input.
     let mut h = x.clone().detach();
     let mut saved = Vec::with_capacity(body.len());
@@ -116,12 +114,16 @@ pub fn head_twice(head: &Head, x: Tensor<2>, rows: usize) -> Twice {
     }
     let inputs = dense::given(constant_out, inputs, logits.clone());
     // The parameters' graph: the head's own layers over the first rows of `x`, detached.
-    let mut params = x.detach().slice([0..rows, 0..width]);
+    let mut params = first_rows(&x.detach(), rows);
     for (layer, (pre, values)) in body.iter().zip(&saved) {
         let (linear, norm) = layer.parts();
-        params = norm_silu_given(dense::given(linear, params, first(pre)), norm, &values.first_rows(rows));
+        params = norm_silu_given(
+            dense::given(linear, params, first_rows(pre, rows)),
+            norm,
+            &values.first_rows(rows),
+        );
     }
-    let params = dense::given(out, params, first(&logits));
+    let params = dense::given(out, params, first_rows(&logits, rows));
     Twice { inputs, params }
 }
 
