@@ -24,11 +24,11 @@ use burn::backend::ops::{ActivationOps, FloatTensorOps};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::tensor::{DType, Tensor};
-use burn_flex::{FlexTensor, Layout};
+use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
 use std::mem::MaybeUninit;
 
-use super::norm::Output;
+use super::flex::{Output, contiguous, f32_like, f32_tensor, row_shape};
 
 /// `1 / (1 + exp(-x))`, element-wise, with a fused backward pass.
 pub fn sigmoid<const D: usize>(x: Tensor<D>) -> Tensor<D> {
@@ -267,24 +267,24 @@ impl FusedActivations for Flex {
         if x.dtype() != DType::F32 {
             return burn_ops::silu_with_sigmoid::<Flex>(x);
         }
-        let x = x.to_contiguous();
+        let x = contiguous(x);
         let n = x.layout().num_elements();
         let (mut y, mut s) = (Output::new(n), Output::new(n));
         kernels::silu_with_sigmoid(x.storage(), y.slots(), s.slots());
         // SAFETY: the kernel wrote every number of its outputs (or panicked).
         let (y, s) = unsafe { (y.written(), s.written()) };
-        (f32_tensor(y, &x), f32_tensor(s, &x))
+        (f32_like(y, &x), f32_like(s, &x))
     }
 
     fn silu_backward(x: FlexTensor, s: FlexTensor, grad: FlexTensor) -> FlexTensor {
         if [&x, &s, &grad].iter().any(|t| t.dtype() != DType::F32) {
             return burn_ops::silu_backward::<Flex>(x, s, grad);
         }
-        let (x, s, grad) = (x.to_contiguous(), s.to_contiguous(), grad.to_contiguous());
+        let [x, s, grad] = [x, s, grad].map(contiguous);
         let mut out = Output::new(x.layout().num_elements());
         kernels::silu_backward(x.storage(), s.storage(), grad.storage(), out.slots());
         // SAFETY: the kernel wrote every number of its output (or panicked).
-        f32_tensor(unsafe { out.written() }, &x)
+        f32_like(unsafe { out.written() }, &x)
     }
 
     fn fused_tanh(x: FlexTensor) -> FlexTensor {
@@ -330,17 +330,14 @@ impl FusedActivations for Flex {
         let (Some(row), DType::F32) = (f32_rows(&x), values.dtype()) else {
             return burn_ops::softmax_expectation_train::<Flex>(x, values);
         };
-        let (x, values) = (x.to_contiguous(), values.to_contiguous());
+        let [x, values] = [x, values].map(contiguous);
         let rows = x.layout().num_elements() / row;
         let (mut mean, mut lse) = (Output::new(rows), Output::new(rows));
         kernels::softmax_expectation_rows(x.storage(), values.storage(), mean.slots(), lse.slots());
         // SAFETY: the kernel wrote every number of its outputs (or panicked).
         let (mean, lse) = unsafe { (mean.written(), lse.written()) };
-        let per_row = super::norm::row_shape(&x);
-        (
-            super::norm::f32_tensor(mean, per_row.clone()),
-            super::norm::f32_tensor(lse, per_row),
-        )
+        let per_row = row_shape(&x);
+        (f32_tensor(mean, per_row.clone()), f32_tensor(lse, per_row))
     }
 
     fn softmax_expectation_backward(
@@ -354,7 +351,7 @@ impl FusedActivations for Flex {
         let (Some(_), true) = (f32_rows(&x), others_f32) else {
             return burn_ops::softmax_expectation_backward::<Flex>(x, values, mean, lse, grad);
         };
-        let [x, values, mean, lse, grad] = [x, values, mean, lse, grad].map(|t| t.to_contiguous());
+        let [x, values, mean, lse, grad] = [x, values, mean, lse, grad].map(contiguous);
         let mut out = Output::new(x.layout().num_elements());
         kernels::softmax_expectation_backward_rows(
             x.storage(),
@@ -365,7 +362,7 @@ impl FusedActivations for Flex {
             out.slots(),
         );
         // SAFETY: the kernel wrote every number of its output (or panicked).
-        f32_tensor(unsafe { out.written() }, &x)
+        f32_like(unsafe { out.written() }, &x)
     }
 }
 
@@ -391,11 +388,11 @@ fn map_rows(
     let Some(row) = f32_rows(&x) else {
         return otherwise(x);
     };
-    let x = x.to_contiguous();
+    let x = contiguous(x);
     let mut out = Output::new(x.layout().num_elements());
     kernel(x.storage(), out.slots(), row);
     // SAFETY: the kernel wrote every number of its output (or panicked).
-    f32_tensor(unsafe { out.written() }, &x)
+    f32_like(unsafe { out.written() }, &x)
 }
 
 /// `kernel` over two f32 tensors of one shape, row by row, or `otherwise`
@@ -410,11 +407,11 @@ fn zip_f32(
     let (Some(row), DType::F32) = (f32_rows(&a), b.dtype()) else {
         return otherwise(a, b);
     };
-    let (a, b) = (a.to_contiguous(), b.to_contiguous());
+    let [a, b] = [a, b].map(contiguous);
     let mut out = Output::new(a.layout().num_elements());
     kernel(a.storage(), b.storage(), out.slots(), row);
     // SAFETY: the kernel wrote every number of its output (or panicked).
-    f32_tensor(unsafe { out.written() }, &a)
+    f32_like(unsafe { out.written() }, &a)
 }
 
 /// The row length (the last dimension) of an f32 tensor with rows;
@@ -422,15 +419,6 @@ fn zip_f32(
 fn f32_rows(x: &FlexTensor) -> Option<usize> {
     let row = x.shape().last().copied()?;
     (x.dtype() == DType::F32 && row > 0).then_some(row)
-}
-
-/// A contiguous f32 flex tensor of `like`'s shape holding `values`.
-pub(super) fn f32_tensor(values: Vec<f32>, like: &FlexTensor) -> FlexTensor {
-    FlexTensor::new(
-        burn::tensor::Bytes::from_elems(values),
-        Layout::contiguous(like.layout().shape().clone()),
-        DType::F32,
-    )
 }
 
 impl<B: Backend + FusedActivations, C: CheckpointStrategy> FusedActivations for Autodiff<B, C> {

@@ -30,7 +30,7 @@ use burn::nn::Linear;
 use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
-use super::norm::{all_f32, f32_tensor};
+use super::flex::{all_f32, contiguous, f32_tensor};
 
 /// `layer` applied to the last dimension of `x`: `x W (+ b)`, as
 /// `Linear::forward` computes it.
@@ -141,22 +141,16 @@ impl FusedDense for NdArray {}
 impl FusedDense for burn::backend::Cube {}
 
 /// Flex: `gemm` into buffers it writes without reading (no zero fill), for
-/// contiguous f32 operands; anything else takes burn's path.
+/// f32 operands read where they lie (a transpose, a slice of rows: gemm
+/// takes any strides, so views are not copied first); anything else takes
+/// burn's path.
 impl FusedDense for Flex {
     fn dense(x: FlexTensor, w: FlexTensor) -> FlexTensor {
         if !all_f32(&[&x, &w]) {
             return Flex::float_matmul(x, w);
         }
-        let (x, w) = (x.to_contiguous(), w.to_contiguous());
-        let ([n, k], m) = (dims2(&x), dims2(&w)[1]);
-        product(
-            n,
-            m,
-            k,
-            None,
-            (x.storage(), k as isize, 1),
-            (w.storage(), m as isize, 1),
-        )
+        let (x, w) = (strided(x), strided(w));
+        product(None, Matrix::of(&x), Matrix::of(&w))
     }
 
     fn dense_bias(x: FlexTensor, w: FlexTensor, b: FlexTensor) -> FlexTensor {
@@ -164,76 +158,97 @@ impl FusedDense for Flex {
             let m = b.shape().num_elements();
             return Flex::float_add(Flex::float_matmul(x, w), Flex::float_reshape(b, [1, m].into()));
         }
-        let (x, w, b) = (x.to_contiguous(), w.to_contiguous(), b.to_contiguous());
-        let ([n, k], m) = (dims2(&x), dims2(&w)[1]);
-        product(
-            n,
-            m,
-            k,
-            Some(b.storage()),
-            (x.storage(), k as isize, 1),
-            (w.storage(), m as isize, 1),
-        )
+        let (x, w, b) = (strided(x), strided(w), contiguous(b));
+        product(Some(b.storage()), Matrix::of(&x), Matrix::of(&w))
     }
 
     fn dense_input_grad(g: FlexTensor, w: FlexTensor) -> FlexTensor {
         if !all_f32(&[&g, &w]) {
             return Flex::float_matmul(g, Flex::float_swap_dims(w, 0, 1));
         }
-        let (g, w) = (g.to_contiguous(), w.to_contiguous());
-        let ([n, m], k) = (dims2(&g), dims2(&w)[0]);
-        // wᵀ [M, K]: element (j, i) is w[i, j], at i m + j.
-        product(
-            n,
-            k,
-            m,
-            None,
-            (g.storage(), m as isize, 1),
-            (w.storage(), 1, m as isize),
-        )
+        let (g, w) = (strided(g), strided(w));
+        product(None, Matrix::of(&g), Matrix::of(&w).transposed())
     }
 
     fn dense_weight_grad(x: FlexTensor, g: FlexTensor) -> FlexTensor {
         if !all_f32(&[&x, &g]) {
             return Flex::float_matmul(Flex::float_swap_dims(x, 0, 1), g);
         }
-        let (x, g) = (x.to_contiguous(), g.to_contiguous());
-        let ([n, k], m) = (dims2(&x), dims2(&g)[1]);
-        // xᵀ [K, N]: element (i, r) is x[r, i], at r k + i.
-        product(
-            k,
-            m,
-            n,
-            None,
-            (x.storage(), 1, k as isize),
-            (g.storage(), m as isize, 1),
-        )
+        let (x, g) = (strided(x), strided(g));
+        product(None, Matrix::of(&x).transposed(), Matrix::of(&g))
     }
 }
 
-fn dims2(t: &FlexTensor) -> [usize; 2] {
-    let shape = t.shape();
-    [shape[0], shape[1]]
+/// `t` as gemm can read it: itself when it is a 2-D view with strides of
+/// no sign (gemm reads those where they lie), else a contiguous copy.
+fn strided(t: FlexTensor) -> FlexTensor {
+    let layout = t.layout();
+    if layout.num_dims() == 2 && layout.has_positive_strides() {
+        t
+    } else {
+        t.to_contiguous()
+    }
+}
+
+/// A 2-D f32 operand as gemm reads it: the values from its first one on,
+/// and how far apart its rows and its columns lie in them.
+#[derive(Clone, Copy)]
+struct Matrix<'a> {
+    values: &'a [f32],
+    rows: usize,
+    cols: usize,
+    row_stride: isize,
+    col_stride: isize,
+}
+
+impl<'a> Matrix<'a> {
+    /// A tensor that [`strided`] returned.
+    fn of(t: &'a FlexTensor) -> Self {
+        let layout = t.layout();
+        let (rows, cols, row_stride, col_stride) = layout.as_2d_strides().expect("a 2-D operand");
+        assert!(row_stride >= 0 && col_stride >= 0, "strides of no sign");
+        let values = &t.storage::<f32>()[layout.start_offset()..];
+        let matrix = Self {
+            values,
+            rows,
+            cols,
+            row_stride,
+            col_stride,
+        };
+        assert!(matrix.fits(), "a view beyond its buffer");
+        matrix
+    }
+
+    /// Whether every value the strides address lies in `values`.
+    fn fits(&self) -> bool {
+        if self.rows == 0 || self.cols == 0 {
+            return true;
+        }
+        let last = (self.rows - 1) * self.row_stride as usize + (self.cols - 1) * self.col_stride as usize;
+        last < self.values.len()
+    }
+
+    /// The transpose: the same values, rows and columns swapped.
+    fn transposed(self) -> Self {
+        Self {
+            rows: self.cols,
+            cols: self.rows,
+            row_stride: self.col_stride,
+            col_stride: self.row_stride,
+            ..self
+        }
+    }
 }
 
 /// Products this large use every thread (flex's own threshold).
 const PARALLEL_THRESHOLD: usize = 192 * 192 * 192;
 
-/// `lhs rhs (+ bias)` [rows, cols] over `depth`, each operand given as its
-/// values, row stride and column stride.
-fn product(
-    rows: usize,
-    cols: usize,
-    depth: usize,
-    bias: Option<&[f32]>,
-    (lhs, lhs_rs, lhs_cs): (&[f32], isize, isize),
-    (rhs, rhs_rs, rhs_cs): (&[f32], isize, isize),
-) -> FlexTensor {
+/// `lhs rhs (+ bias)`, [lhs rows, rhs columns], into a fresh contiguous
+/// tensor.
+fn product(bias: Option<&[f32]>, lhs: Matrix, rhs: Matrix) -> FlexTensor {
+    assert_eq!(lhs.cols, rhs.rows, "the operands' inner dimensions differ");
+    let (rows, cols, depth) = (lhs.rows, rhs.cols, lhs.cols);
     let len = rows * cols;
-    assert!(
-        lhs.len() >= rows * depth && rhs.len() >= depth * cols,
-        "operands smaller than their shapes"
-    );
     let mut out: Vec<f32> = Vec::with_capacity(len);
     if let Some(bias) = bias {
         assert_eq!(bias.len(), cols, "one bias per output");
@@ -250,10 +265,9 @@ fn product(
     // (row stride cols, column stride 1); with `read_dst` false gemm
     // writes every one of them without reading any (dst = lhs rhs), with
     // it true (the bias rows, all initialised above) it adds to them. The
-    // operands hold at least the values their strides address (asserted
-    // above: the largest index is (rows - 1) rs + (depth - 1) cs <
-    // rows depth, and alike for rhs). The length is set only after
-    // every value is written.
+    // operands' strides address only values inside their slices
+    // (`Matrix::of` checked the last one, and the strides have no sign).
+    // The length is set only after every value is written.
     unsafe {
         gemm::gemm(
             rows,
@@ -263,12 +277,12 @@ fn product(
             1,
             cols as isize,
             bias.is_some(),
-            lhs.as_ptr(),
-            lhs_cs,
-            lhs_rs,
-            rhs.as_ptr(),
-            rhs_cs,
-            rhs_rs,
+            lhs.values.as_ptr(),
+            lhs.col_stride,
+            lhs.row_stride,
+            rhs.values.as_ptr(),
+            rhs.col_stride,
+            rhs.row_stride,
             1.0,
             1.0,
             false,

@@ -24,8 +24,8 @@ use burn::tensor::{DType, Slice, Tensor};
 use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
 
-use super::activation::{f32_tensor, map_f32};
-use super::norm::Output;
+use super::activation::map_f32;
+use super::flex::{Output, contiguous, f32_like};
 
 /// A one-hot sample of each row of `probs` [N, K] for uniform draws
 /// `uniform` [N, 1] in [0, 1) (the first class whose cumulative probability
@@ -107,11 +107,11 @@ impl LatentOps for Flex {
         if probs.dtype() != DType::F32 || uniform.dtype() != DType::F32 || shape.num_dims() != 2 || shape[1] == 0 {
             return composed::one_hot_sample::<Flex>(probs, uniform);
         }
-        let (probs, uniform) = (probs.to_contiguous(), uniform.to_contiguous());
+        let [probs, uniform] = [probs, uniform].map(contiguous);
         let mut out = Output::new(probs.layout().num_elements());
         kernels::one_hot_sample_rows(probs.storage(), uniform.storage(), out.slots(), shape[1]);
         // SAFETY: the kernel wrote every number of its output (or panicked).
-        f32_tensor(unsafe { out.written() }, &probs)
+        f32_like(unsafe { out.written() }, &probs)
     }
 
     fn action_scale(a: FlexTensor) -> FlexTensor {

@@ -7,6 +7,7 @@ pub mod conv;
 pub mod dense;
 pub mod device;
 pub mod dist;
+mod flex;
 pub mod latent_ops;
 pub mod nets;
 pub mod norm;

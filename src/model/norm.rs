@@ -27,10 +27,11 @@ use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, TensorMetadata, backend_extension};
 use burn::nn::LayerNorm;
-use burn::tensor::{DType, Tensor};
-use burn_flex::{FlexTensor, Layout};
+use burn::tensor::Tensor;
+use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
-use std::mem::MaybeUninit;
+
+use super::flex::{Output, all_f32, contiguous, f32_tensor, row_shape, zeros};
 
 /// The epsilon of DreamerV3's LayerNorm (`nets::layer_norm` builds them
 /// with it; burn's `LayerNorm` keeps its own copy private).
@@ -216,75 +217,12 @@ impl FusedNorms for NdArray {}
 #[cfg(any(feature = "cuda", feature = "wgpu"))]
 impl FusedNorms for burn::backend::Cube {}
 
-/// Whether every tensor is f32 (the kernels' type).
-pub(super) fn all_f32(tensors: &[&FlexTensor]) -> bool {
-    tensors.iter().all(|t| t.dtype() == DType::F32)
-}
-
-/// A zeroed f32 buffer of `n` values (for the kernels' outputs that they
-/// add to: a norm's scale and shift gradients).
-fn zeros(n: usize) -> Vec<f32> {
-    vec![0.0f32; n]
-}
-
-/// A fresh buffer of `len` f32s for a kernel that writes every one of them
-/// (`delaylab-kernels`' outputs, each of the size the kernel checks):
-/// unlike `vec![0.0; len]` not zero-filled first, a pass over memory that
-/// the kernel then overwrites.
-pub(super) struct Output {
-    values: Vec<f32>,
-    len: usize,
-}
-
-impl Output {
-    pub(super) fn new(len: usize) -> Self {
-        Self {
-            values: Vec::with_capacity(len),
-            len,
-        }
-    }
-
-    /// The numbers for the kernel to write.
-    pub(super) fn slots(&mut self) -> &mut [MaybeUninit<f32>] {
-        &mut self.values.spare_capacity_mut()[..self.len]
-    }
-
-    /// The numbers, once the kernel has written them.
-    ///
-    /// # Safety
-    /// Every element of [`Output::slots`] has been written.
-    pub(super) unsafe fn written(mut self) -> Vec<f32> {
-        // SAFETY: the capacity is at least `len` and the caller has
-        // initialised the first `len` elements.
-        unsafe { self.values.set_len(self.len) };
-        self.values
-    }
-}
-
-/// A contiguous f32 flex tensor of the given shape holding `values`.
-pub(super) fn f32_tensor(values: Vec<f32>, shape: impl Into<burn::tensor::Shape>) -> FlexTensor {
-    FlexTensor::new(
-        burn::tensor::Bytes::from_elems(values),
-        Layout::contiguous(shape.into()),
-        DType::F32,
-    )
-}
-
-/// The shape of `x` with its last dimension 1 (the per-row statistics).
-pub(super) fn row_shape(x: &FlexTensor) -> burn::tensor::Shape {
-    let mut dims = x.shape().to_vec();
-    if let Some(last) = dims.last_mut() {
-        *last = 1;
-    }
-    dims.into()
-}
-
 impl FusedNorms for Flex {
     fn norm_silu(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, eps: f64) -> FlexTensor {
         if !all_f32(&[&x, &gamma, &beta]) {
             return composed::norm_silu_train::<Flex>(x, gamma, beta, eps).0;
         }
-        let (x, gamma, beta) = (x.to_contiguous(), gamma.to_contiguous(), beta.to_contiguous());
+        let [x, gamma, beta] = [x, gamma, beta].map(contiguous);
         let mut y = Output::new(x.layout().num_elements());
         kernels::norm_silu_rows(x.storage(), gamma.storage(), beta.storage(), eps as f32, y.slots());
         // SAFETY: the kernel wrote every number of its output (or panicked).
@@ -300,7 +238,7 @@ impl FusedNorms for Flex {
         if !all_f32(&[&x, &gamma, &beta]) {
             return composed::norm_silu_train::<Flex>(x, gamma, beta, eps);
         }
-        let (x, gamma, beta) = (x.to_contiguous(), gamma.to_contiguous(), beta.to_contiguous());
+        let [x, gamma, beta] = [x, gamma, beta].map(contiguous);
         let n = x.layout().num_elements();
         let rows = n / gamma.layout().num_elements().max(1);
         let [mut y, mut xhat, mut s] = [(); 3].map(|_| Output::new(n));
@@ -337,7 +275,7 @@ impl FusedNorms for Flex {
         if !all_f32(&[&xhat, &s, &rstd, &gamma, &beta, &grad]) {
             return composed::norm_silu_backward::<Flex>(xhat, s, rstd, gamma, beta, grad);
         }
-        let [xhat, s, rstd, gamma, beta, grad] = [xhat, s, rstd, gamma, beta, grad].map(|t| t.to_contiguous());
+        let [xhat, s, rstd, gamma, beta, grad] = [xhat, s, rstd, gamma, beta, grad].map(contiguous);
         let (n, row) = (xhat.layout().num_elements(), gamma.layout().num_elements());
         let (mut dx, mut dgamma, mut dbeta) = (Output::new(n), zeros(row), zeros(row));
         kernels::norm_silu_backward_rows(
@@ -364,7 +302,7 @@ impl FusedNorms for Flex {
         if !all_f32(&[&x, &gamma, &beta, &h]) {
             return composed::norm_gru_train::<Flex>(x, gamma, beta, h, eps).0;
         }
-        let [x, gamma, beta, h] = [x, gamma, beta, h].map(|t| t.to_contiguous());
+        let [x, gamma, beta, h] = [x, gamma, beta, h].map(contiguous);
         let mut out = Output::new(h.layout().num_elements());
         kernels::norm_gru_rows(
             x.storage(),
@@ -388,7 +326,7 @@ impl FusedNorms for Flex {
         if !all_f32(&[&x, &gamma, &beta, &h]) {
             return composed::norm_gru_train::<Flex>(x, gamma, beta, h, eps);
         }
-        let [x, gamma, beta, h] = [x, gamma, beta, h].map(|t| t.to_contiguous());
+        let [x, gamma, beta, h] = [x, gamma, beta, h].map(contiguous);
         let n = x.layout().num_elements();
         let rows = n / gamma.layout().num_elements().max(1);
         let mut out = Output::new(h.layout().num_elements());
@@ -427,8 +365,7 @@ impl FusedNorms for Flex {
         if !all_f32(&[&xhat, &rstd, &gates, &gamma, &beta, &h, &grad]) {
             return composed::norm_gru_backward::<Flex>(xhat, rstd, gates, gamma, beta, h, grad);
         }
-        let [xhat, rstd, gates, gamma, beta, h, grad] =
-            [xhat, rstd, gates, gamma, beta, h, grad].map(|t| t.to_contiguous());
+        let [xhat, rstd, gates, gamma, beta, h, grad] = [xhat, rstd, gates, gamma, beta, h, grad].map(contiguous);
         let (n, row) = (xhat.layout().num_elements(), gamma.layout().num_elements());
         let (mut dx, mut dh) = (Output::new(n), Output::new(h.layout().num_elements()));
         let (mut dgamma, mut dbeta) = (zeros(row), zeros(row));

@@ -40,7 +40,7 @@ pub use delaylab_kernels::patches::Patches;
 use rayon::prelude::*;
 
 use super::dense;
-use super::norm::{all_f32, f32_tensor};
+use super::flex::{all_f32, contiguous, f32_tensor};
 
 /// `conv`'s convolution of `x` [N, H, W, C] with the geometry `geometry`
 /// (its kernel must be `geometry.kernel` square; its own stride and
@@ -132,7 +132,7 @@ impl ImagePatches for Flex {
         if !all_f32(&[&x]) {
             return composed::im2col::<Flex>(x, geometry);
         }
-        let x = x.to_contiguous();
+        let x = contiguous(x);
         let [n, h, w, c] = dims4(&x);
         let per_picture = geometry.len([h, w, c]);
         let rows = n * geometry.positions(h) * geometry.positions(w);
@@ -153,7 +153,7 @@ impl ImagePatches for Flex {
         if !all_f32(&[&cols]) {
             return composed::col2im::<Flex>(cols, dims, geometry);
         }
-        let cols = cols.to_contiguous();
+        let cols = contiguous(cols);
         let [n, h, w, c] = dims;
         let per_picture = geometry.len([h, w, c]);
         assert_eq!(

@@ -34,7 +34,7 @@ use burn::tensor::{Slice, Tensor};
 use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
 
-use super::norm::{Output, all_f32, f32_tensor};
+use super::flex::{Output, all_f32, contiguous, f32_tensor};
 
 /// The shift of the standard deviation's logit.
 const SHIFT: f64 = 2.0;
@@ -165,7 +165,7 @@ impl PolicyHeadOps for Flex {
         if !all_f32(&[&raw, &noise]) {
             return composed::sample_keeping::<Flex>(raw, noise);
         }
-        let (raw, noise) = (raw.to_contiguous(), noise.to_contiguous());
+        let [raw, noise] = [raw, noise].map(contiguous);
         let (n, a) = (raw.shape()[0], raw.shape()[1] / 2);
         let (raw, eps) = (raw.storage::<f32>(), noise.storage::<f32>());
         // The head's two halves, the second shifted, for the kernels.
@@ -202,7 +202,7 @@ impl PolicyHeadOps for Flex {
         if !all_f32(&[&mean, &s, &noise, &grad]) {
             return composed::sample_backward::<Flex>(mean, s, noise, grad);
         }
-        let tensors = [mean, s, noise, grad].map(|x| x.to_contiguous());
+        let tensors = [mean, s, noise, grad].map(contiguous);
         let (n, a) = (tensors[0].shape()[0], tensors[0].shape()[1]);
         let [mean, s, eps, grad] = [0, 1, 2, 3].map(|i| tensors[i].storage::<f32>());
         let mut out = vec![0.0f32; n * 2 * a];

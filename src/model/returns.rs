@@ -29,7 +29,7 @@ use burn::backend::{Autodiff, Backend, Dispatch, Flex, TensorMetadata, backend_e
 use burn::tensor::Tensor;
 use burn_flex::FlexTensor;
 
-use super::norm::{all_f32, f32_tensor};
+use super::flex::{all_f32, contiguous, f32_tensor};
 
 /// The lambda returns [T, N] of `rewards` [T, N] (the reward on arriving in
 /// each state 1..=T), `continues` [T, N] (each state's, times gamma its
@@ -218,7 +218,7 @@ impl FusedReturns for Flex {
         if !all_f32(&[&rewards, &continues, &values]) {
             return composed::lambda_returns::<Flex>(rewards, continues, values, discount);
         }
-        let [r, c, v] = [rewards, continues, values].map(|x| x.to_contiguous());
+        let [r, c, v] = [rewards, continues, values].map(contiguous);
         let shape = r.shape();
         let (t, n) = (shape[0], shape[1]);
         let (r, c, v) = (r.storage::<f32>(), c.storage::<f32>(), v.storage::<f32>());
@@ -245,7 +245,7 @@ impl FusedReturns for Flex {
         if !all_f32(&[&continues, &values, &returns, &grad]) {
             return composed::lambda_returns_backward::<Flex>(continues, values, returns, grad, discount);
         }
-        let tensors = [continues, values, returns, grad].map(|x| x.to_contiguous());
+        let tensors = [continues, values, returns, grad].map(contiguous);
         let shape = tensors[3].shape();
         let (t, n) = (shape[0], shape[1]);
         let [c, v, big_r, g] = [0, 1, 2, 3].map(|i| tensors[i].storage::<f32>());

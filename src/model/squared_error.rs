@@ -26,7 +26,7 @@ use burn::tensor::{DType, Tensor};
 use burn_flex::FlexTensor;
 use delaylab_kernels as kernels;
 
-use super::norm::{Output, f32_tensor};
+use super::flex::{Output, contiguous, f32_tensor};
 
 /// `sum_j (pred_ij - target_ij)^2` for each row `i` of `pred` and `target`
 /// [N, D]: [N].
@@ -112,7 +112,7 @@ impl FusedSquaredError for Flex {
         let Some(row) = f32_rows(&pred, &target) else {
             return composed::squared_error_rows::<Flex>(pred, target);
         };
-        let (pred, target) = (pred.to_contiguous(), target.to_contiguous());
+        let [pred, target] = [pred, target].map(contiguous);
         let rows = pred.shape()[0];
         let mut sums = Output::new(rows);
         kernels::squared_error_rows(pred.storage(), target.storage(), sums.slots(), row);
@@ -124,7 +124,7 @@ impl FusedSquaredError for Flex {
         let (Some(row), DType::F32) = (f32_rows(&pred, &target), grad.dtype()) else {
             return composed::squared_error_rows_backward::<Flex>(pred, target, grad);
         };
-        let [pred, target, grad] = [pred, target, grad].map(|t| t.to_contiguous());
+        let [pred, target, grad] = [pred, target, grad].map(contiguous);
         let shape = pred.shape();
         let mut out = Output::new(shape.num_elements());
         kernels::squared_error_backward_rows(pred.storage(), target.storage(), grad.storage(), out.slots(), row);

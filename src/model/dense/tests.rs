@@ -90,6 +90,43 @@ fn without_autodiff_and_on_views_the_values_are_burns() {
     );
 }
 
+/// The products read views where they lie (no copy first): the values and
+/// every gradient, through a slice of rows at an offset, a slice of
+/// columns and a transpose, are burn's.
+#[test]
+fn with_autodiff_through_views_the_values_and_gradients_are_burns() {
+    let device = Device::flex().autodiff();
+    let layer = layer(16, 9, true, &device);
+    let whole = Tensor::<2>::random([12, 40], Distribution::Normal(0.0, 1.0), &device).require_grad();
+    let tall = Tensor::<2>::random([16, 7], Distribution::Normal(0.0, 1.0), &device).require_grad();
+    // Each backward pass consumes the graph's steps, the view's included:
+    // each pass gets a view of its own.
+    let views: [(&str, &dyn Fn() -> Tensor<2>); 3] = [
+        ("rows 5..12, columns 8..24", &|| whole.clone().slice([5..12, 8..24])),
+        ("rows 0..3, columns 0..16", &|| whole.clone().slice([0..3, 0..16])),
+        ("transposed", &|| tall.clone().transpose()),
+    ];
+    for (what, view) in views {
+        let weights = Tensor::<2>::random([view().dims()[0], 9], Distribution::Normal(0.0, 1.0), &device);
+        let y = forward(&layer, view());
+        let grads = (y.clone() * weights.clone()).sum().backward();
+        let y_ref = layer.forward(view());
+        let grads_ref = (y_ref.clone() * weights).sum().backward();
+        same(what, y, y_ref);
+        for (name, input) in [("whole", &whole), ("tall", &tall)] {
+            if let Some(g) = input.grad(&grads_ref) {
+                same(&format!("{what}: d{name}"), input.grad(&grads).unwrap(), g);
+            }
+        }
+        let w = layer.weight.val();
+        same(
+            &format!("{what}: dw"),
+            w.grad(&grads).unwrap(),
+            w.grad(&grads_ref).unwrap(),
+        );
+    }
+}
+
 #[test]
 fn untracked_weights_get_no_gradient_and_tracked_inputs_do() {
     // The actor reads the world model without parameter gradients: the
