@@ -179,8 +179,8 @@ impl FusedDense for Flex {
     }
 }
 
-/// `t` as gemm can read it: itself when it is a 2-D view with strides of
-/// no sign (gemm reads those where they lie), else a contiguous copy.
+/// `t` as gemm can read it: itself when it is a 2-D view with
+/// non-negative strides (gemm reads those where they lie), else a contiguous copy.
 fn strided(t: FlexTensor) -> FlexTensor {
     let layout = t.layout();
     if layout.num_dims() == 2 && layout.has_positive_strides() {
@@ -206,7 +206,7 @@ impl<'a> Matrix<'a> {
     fn of(t: &'a FlexTensor) -> Self {
         let layout = t.layout();
         let (rows, cols, row_stride, col_stride) = layout.as_2d_strides().expect("a 2-D operand");
-        assert!(row_stride >= 0 && col_stride >= 0, "strides of no sign");
+        assert!(row_stride >= 0 && col_stride >= 0, "non-negative strides");
         let values = &t.storage::<f32>()[layout.start_offset()..];
         let matrix = Self {
             values,
@@ -266,7 +266,7 @@ fn product(bias: Option<&[f32]>, lhs: Matrix, rhs: Matrix) -> FlexTensor {
     // writes every one of them without reading any (dst = lhs rhs), with
     // it true (the bias rows, all initialised above) it adds to them. The
     // operands' strides address only values inside their slices
-    // (`Matrix::of` checked the last one, and the strides have no sign).
+    // (`Matrix::of` checked the last one, and no stride is negative).
     // The length is set only after every value is written.
     unsafe {
         gemm::gemm(
