@@ -384,6 +384,10 @@ pub enum BenchCommand {
         /// number (default: the preset's).
         #[arg(long, value_name = "all|N")]
         starts: Option<String>,
+        /// The reward and critic heads' two-hot bins (default: the
+        /// preset's, DreamerV3's 255).
+        #[arg(long, value_name = "N")]
+        bins: Option<usize>,
         /// The strategy trained (Extended and Memoryless imagine
         /// horizon + delay steps; the reference's figures are Extended at d = 5).
         #[arg(long, default_value = "agnostic")]

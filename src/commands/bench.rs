@@ -18,6 +18,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
             updates,
             width,
             starts,
+            bins,
             strategy,
             delay,
             pixels,
@@ -102,6 +103,11 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 if let Some(s) = starts {
                     config.imagination_starts = s;
                 }
+                if let Some(bins) = bins {
+                    anyhow::ensure!(bins >= 2, "--bins {bins}: the two-hot needs at least 2");
+                    config.bins = bins;
+                    label = format!("{label}-b{bins}");
+                }
                 if let Some(depth) = cnn_depth {
                     anyhow::ensure!(depth > 0, "--cnn-depth must be at least 1");
                     config.cnn_depth = depth;
@@ -160,6 +166,7 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                                     "seq_len": seq_len,
                                     "starts": cost.starts,
                                     "horizon": horizon,
+                                    "bins": config.bins,
                                     "imagined_steps": strategy.imagined_steps(horizon, delay),
                                     "pixels": pixels,
                                     "parts": cost.parts,

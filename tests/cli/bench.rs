@@ -120,6 +120,14 @@ fn bench_update_reports_flops_against_the_gemm_limit_as_json_lines() {
     assert!(nodes > 100 && allocations > nodes, "{out}");
     let err = stderr_of_failure(&["bench", "update", "--gemm-size", "3"]);
     assert!(err.contains("--gemm-size"), "{err}");
+    // Fewer two-hot bins: the heads' last layers are narrower, so fewer FLOPs.
+    assert_eq!(line["bins"].as_u64(), Some(255));
+    let narrow: Vec<&str> = args.iter().copied().chain(["--bins", "31"]).collect();
+    let narrow: serde_json::Value = serde_json::from_str(stdout_of(&narrow).trim()).unwrap();
+    assert_eq!(narrow["bins"].as_u64(), Some(31));
+    assert!(narrow["gflop_per_update"].as_f64().unwrap() < gflop, "{narrow}");
+    let err = stderr_of_failure(&["bench", "update", "--bins", "1"]);
+    assert!(err.contains("--bins 1"), "{err}");
 }
 
 #[test]
