@@ -60,6 +60,17 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                 batch > 0 && seq_len > 0 && horizon > 0,
                 "--batch, --seq-len and --horizon must be at least 1"
             );
+            if let Some(n) = bins {
+                // The range a scenario file may set `model.bins` to.
+                let field = delaylab::model::MODEL_FIELDS
+                    .iter()
+                    .find(|field| field.name == "bins")
+                    .expect("bins is a model field");
+                field
+                    .range
+                    .check("model.bins", n as f64, &n)
+                    .map_err(|message| anyhow::anyhow!("--bins {n}: {message}"))?;
+            }
             let starts = match starts.as_deref() {
                 None => None,
                 Some("all") => Some(None),
@@ -104,7 +115,6 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     config.imagination_starts = s;
                 }
                 if let Some(bins) = bins {
-                    anyhow::ensure!(bins >= 2, "--bins {bins}: the two-hot needs at least 2");
                     config.bins = bins;
                     label = format!("{label}-b{bins}");
                 }
