@@ -48,7 +48,11 @@ impl LatentState {
     }
 
     /// The states of several parts of a batch, one after the other.
-    pub fn cat(parts: Vec<LatentState>) -> Self {
+    pub fn cat(mut parts: Vec<LatentState>) -> Self {
+        if parts.len() == 1 {
+            // One part is the whole: no copy.
+            return parts.pop().expect("one part");
+        }
         let (mut deter, mut stoch, mut probs) = (Vec::new(), Vec::new(), Vec::new());
         for part in parts {
             deter.push(part.deter);
