@@ -68,7 +68,13 @@ fn the_tiny_agent_learns_the_pendulum() {
 /// SAC's learning test: plain SAC (small networks, for a debug build)
 /// trained briefly on the undelayed pendulum beats the random policy by
 /// the same margin. Stable-Baselines3's SAC swings the pendulum up within
-/// a few thousand steps; so does this one.
+/// a few thousand steps; so does this one. 6000 agent steps (5500
+/// updates): at 4000, seed 1 on an AVX-512 machine (whose kernels round
+/// differently from the AVX2 ones the test was written on) ended half
+/// learnt, swinging up from some starts and not others (-912.8 +- 529.5,
+/// 9 short of the margin), as seed 3 did less badly (-410.7 +- 436.9); at
+/// 6000 seeds 1 to 5 there ended at -124 to -178 (docs/performance.md,
+/// "Learning").
 #[test]
 fn sac_learns_the_pendulum() {
     let tmp = tempfile::tempdir().unwrap();
@@ -81,7 +87,7 @@ fn sac_learns_the_pendulum() {
         )
         .set(
             "train",
-            "(env_steps: 4000, prefill: 500, envs: 1, batch: 128, seq_len: 2, train_ratio: 128, checkpoint_every: 0)",
+            "(env_steps: 6000, prefill: 500, envs: 1, batch: 128, seq_len: 2, train_ratio: 128, checkpoint_every: 0)",
         )
         .set("eval", &format!("(episodes: {EPISODES}, every: 0, mode: Mean)"))
         .out_dir(tmp.path())
