@@ -6,10 +6,13 @@
 //! The scenario trains the Latent strategy on the pendulum with
 //! observations 2 steps late, with a budget small enough for a minute or
 //! two on a laptop (so the agent learns little; raise `env_steps` to see
-//! it learn). Everything goes to a temporary directory, removed at the end.
-//! The same file runs from the command line:
+//! it learn). Everything goes to a folder that is kept for the class to
+//! look at: the one given (`cargo run --release --example
+//! write_and_run_scenario -- DIR`), else `write-and-run-scenario/` in the
+//! current folder (`-2`, `-3`, ... when that one is taken). The same file
+//! runs from the command line:
 //!
-//!     delaylab scenario check FILE && delaylab train FILE && delaylab eval --checkpoint RUN_DIR --delay 5
+//!     delaylab scenario check FILE && delaylab train FILE && delaylab eval --checkpoint RUN_DIR --delay 0,2,5,10
 
 use std::sync::atomic::AtomicBool;
 
@@ -36,8 +39,13 @@ impl TrainObserver for Print {
 }
 
 fn main() -> anyhow::Result<()> {
-    let dir = tempfile::tempdir()?;
-    let path = dir.path().join("latent-pendulum.ron");
+    let dir = match std::env::args_os().nth(1) {
+        Some(dir) => std::path::PathBuf::from(dir),
+        None => free_folder("write-and-run-scenario"),
+    };
+    std::fs::create_dir_all(&dir)?;
+    let dir = dir.canonicalize()?;
+    let path = dir.join("latent-pendulum.ron");
     let text = format!(
         r#"// Written by examples/write_and_run_scenario.rs.
 Train(
@@ -52,7 +60,7 @@ Train(
     eval: (episodes: 3, every: 500, mode: Mean),
 )
 "#,
-        dir.path().join("runs").display()
+        dir.join("runs").display()
     );
     std::fs::write(&path, &text)?;
     println!("wrote {}:\n{text}", path.display());
@@ -97,5 +105,24 @@ Train(
         };
         println!("  delay {d:>2}: {:>8.1} +- {:.1}{note}", r.mean_return, r.std_return);
     }
+    println!(
+        "\neverything is kept in {}: the scenario, the run's metrics.csv and its checkpoint/ \
+         (`delaylab --checkpoint {}` opens it in the TUI)",
+        dir.display(),
+        run.dir.display()
+    );
     Ok(())
+}
+
+/// `name`, or `name-2`, `name-3`, ...: the first that does not exist or is
+/// empty, so that a second run of the example keeps the first one's files.
+fn free_folder(name: &str) -> std::path::PathBuf {
+    let taken = |p: &std::path::Path| std::fs::read_dir(p).is_ok_and(|mut d| d.next().is_some());
+    let mut candidate = std::path::PathBuf::from(name);
+    let mut n = 1;
+    while taken(&candidate) {
+        n += 1;
+        candidate = std::path::PathBuf::from(format!("{name}-{n}"));
+    }
+    candidate
 }

@@ -71,6 +71,14 @@ pub enum CliCommand {
         #[arg(long, default_value_t = 10)]
         random_episodes: usize,
     },
+    /// Print the shell's completion script for delaylab, made from these
+    /// same definitions: `delaylab completions bash > ~/.local/share/bash-completion/completions/delaylab`
+    /// (zsh: a file `_delaylab` on $fpath; fish: ~/.config/fish/completions/delaylab.fish).
+    Completions {
+        /// bash, zsh, fish, elvish or powershell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -78,54 +86,54 @@ pub struct StudyArgs {
     /// The scenario file (RON): a Study (or a Train) file.
     pub scenario: PathBuf,
     /// Run only run I (as `delaylab scenario check` numbers them).
-    #[arg(long, value_name = "I", conflicts_with = "shard")]
+    #[arg(help_heading = "Which runs", long, value_name = "I", conflicts_with = "shard")]
     pub run_index: Option<usize>,
     /// Run shard I of N: the runs whose index is I modulo N (I from 0), for
     /// job arrays.
-    #[arg(long, value_name = "I/N")]
+    #[arg(help_heading = "Which runs", long, value_name = "I/N")]
     pub shard: Option<String>,
     /// Run the run whose index the job array gives this task:
     /// SLURM_ARRAY_TASK_ID, JOB_COMPLETION_INDEX (Kubernetes Indexed Jobs)
     /// or AWS_BATCH_JOB_ARRAY_INDEX, the first that is set.
-    #[arg(long, conflicts_with_all = ["run_index", "shard"])]
+    #[arg(help_heading = "Which runs", long, conflicts_with_all = ["run_index", "shard"])]
     pub from_array: bool,
     /// Print every run's state (finished, running where and how far,
     /// interrupted, failed with its error, changed, not started), read from
     /// the run folders alone, and train nothing.
-    #[arg(long, conflicts_with_all = ["dry_run", "child"])]
+    #[arg(help_heading = "Their state (--status)", long, conflicts_with_all = ["dry_run", "child"])]
     pub status: bool,
     /// Print a SLURM batch script that trains the study as a job array, one
     /// task per run (`sbatch` it as it is), and train nothing.
-    #[arg(long, conflicts_with_all = ["status", "dry_run", "child", "from_array", "run_index", "shard"])]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, conflicts_with_all = ["status", "dry_run", "child", "from_array", "run_index", "shard"])]
     pub sbatch: bool,
     /// Print a Kubernetes Indexed Job manifest that trains the study, one
     /// completion index per run, in containers of IMAGE (with delaylab on
     /// its PATH, and the scenario and the runs folder's volume at the same
     /// paths as here), and train nothing. Takes --cpus, --mem, --gpus and
     /// --max-parallel as --sbatch does.
-    #[arg(long, value_name = "IMAGE", conflicts_with_all = ["sbatch", "status", "dry_run", "child", "from_array", "run_index", "shard"])]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, value_name = "IMAGE", conflicts_with_all = ["sbatch", "status", "dry_run", "child", "from_array", "run_index", "shard"])]
     pub kubernetes: Option<String>,
     /// --sbatch: CPU cores per task (each run's thread count).
-    #[arg(long, default_value_t = 2)]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, default_value_t = 2)]
     pub cpus: usize,
     /// --sbatch: memory per task, as SLURM writes it (8G, 16000M; for
     /// --kubernetes the G becomes Gi).
-    #[arg(long, default_value = "8G")]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, default_value = "8G")]
     pub mem: String,
     /// --sbatch: time limit per task, as SLURM writes it (D-HH:MM:SS).
-    #[arg(long, default_value = "1-00:00:00", requires = "sbatch")]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, default_value = "1-00:00:00", requires = "sbatch")]
     pub time: String,
     /// --sbatch: GPUs per task (then pass --device cuda or wgpu too).
-    #[arg(long)]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long)]
     pub gpus: Option<usize>,
     /// --sbatch: the partition to submit to.
-    #[arg(long, requires = "sbatch")]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, requires = "sbatch")]
     pub partition: Option<String>,
     /// --sbatch: at most this many tasks at once (the array's %K).
-    #[arg(long)]
+    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long)]
     pub max_parallel: Option<usize>,
     /// The format of --status: a table, or one JSON object per line and run.
-    #[arg(long, value_enum, default_value_t = ListFormat::Table, requires = "status")]
+    #[arg(help_heading = "Their state (--status)", long, value_enum, default_value_t = ListFormat::Table, requires = "status")]
     pub format: ListFormat,
     /// Runs trained at the same time. With more than one, each run trains
     /// in its own process (so each is reproducible on its own) with an
@@ -151,11 +159,11 @@ pub struct StudyArgs {
     /// meta.ron, the networks and the logs: runs small enough to keep in
     /// version control or share (scripts/keep-runs). Trains nothing; a run
     /// not finished, or being trained, is left as it is.
-    #[arg(long, conflicts_with_all = ["status", "sbatch", "kubernetes", "dry_run", "child"])]
+    #[arg(help_heading = "Keeping finished runs small (--slim)", long, conflicts_with_all = ["status", "sbatch", "kubernetes", "dry_run", "child"])]
     pub slim: bool,
     /// With --slim: the networks go too, leaving meta.ron and the logs,
     /// enough for `delaylab report` and --status but not for evaluating.
-    #[arg(long, requires = "slim")]
+    #[arg(help_heading = "Keeping finished runs small (--slim)", long, requires = "slim")]
     pub drop_weights: bool,
     /// Internal: train the one run of --run-index as a child of a parallel
     /// study, reporting progress as lines on standard output and stopping
@@ -172,11 +180,15 @@ pub struct EvalArgs {
     /// The checkpoint directory (a run's `checkpoint/`, or the run directory).
     #[arg(long, value_name = "DIR")]
     pub checkpoint: Option<PathBuf>,
-    /// Constant delay D (default: the delay the checkpoint was evaluated at in training).
-    #[arg(long, value_name = "D", conflicts_with = "delay_dist")]
-    pub delay: Option<usize>,
-    /// A random delay: uniform:MIN-MAX, weights:D=W,D=W,... or hist:FILE.
-    #[arg(long, value_name = "SPEC")]
+    /// The delays to evaluate at, separated by commas, one evaluation each:
+    /// D, A-B (every delay from A to B), A-B/S (in steps of S),
+    /// uniform:MIN-MAX, weights:D=W,D=W,..., hist:FILE, or a scenario's form
+    /// such as Uniform(min: 0, max: 10). Default: the delay the checkpoint
+    /// was evaluated at in training.
+    #[arg(long, value_name = "DELAYS", conflicts_with_all = ["delay_dist", "scenario"])]
+    pub delay: Option<String>,
+    /// The older name of --delay for one random delay.
+    #[arg(long, value_name = "SPEC", hide = true, conflicts_with = "scenario")]
     pub delay_dist: Option<String>,
     /// extended, memoryless, latent, agnostic, sac, sac-augmented or dcac (default: the checkpoint's own; one its networks allow).
     #[arg(long)]
@@ -275,6 +287,21 @@ pub enum EnvCommand {
     Rollout(Box<RolloutArgs>),
     /// A short demonstration: one random-action episode of every task.
     Demo,
+    /// The paper's hardness example: a three-state MDP where one step of
+    /// delay can make the optimal value arbitrarily worse; its values
+    /// undelayed and delayed (value iteration), against the paper's closed
+    /// forms, for a grid of gamma and delta or the values given.
+    Hardness {
+        /// Discount factor, in [0, 1) (default: 0.9, 0.95 and 0.99).
+        #[arg(long)]
+        gamma: Option<f64>,
+        /// The MDP's stochasticity, in [0, 1/2] (default: 0 to 0.5).
+        #[arg(long)]
+        delta: Option<f64>,
+        /// Observation delay of the delayed value, in steps (0 to 8).
+        #[arg(long, default_value_t = 1)]
+        delay: usize,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -306,13 +333,15 @@ pub struct RolloutArgs {
     /// environments allow) instead of stopping there. Not with a delay.
     #[arg(long, conflicts_with_all = ["delay", "delay_dist"])]
     pub past_end: bool,
-    /// Observations arrive D steps late (0 = undelayed, shown with the
-    /// delay fields). The first D actions are random, as in the paper.
-    #[arg(long, value_name = "D")]
-    pub delay: Option<usize>,
-    /// A random delay per observation: uniform:MIN-MAX, weights:D=W,D=W,...
-    /// or hist:FILE (lines of `delay count`). Observations arrive in order.
-    #[arg(long, value_name = "SPEC", conflicts_with = "delay")]
+    /// Observations arrive late: D steps (0 = undelayed, shown with the
+    /// delay fields; the first D actions are random, as in the paper), or a
+    /// random delay per observation: uniform:MIN-MAX, weights:D=W,D=W,...,
+    /// hist:FILE (lines of `delay count`) or a scenario's form such as
+    /// Uniform(min: 0, max: 10). Observations arrive in order.
+    #[arg(long, value_name = "DELAY")]
+    pub delay: Option<String>,
+    /// The older name of --delay for a random delay.
+    #[arg(long, value_name = "SPEC", hide = true, conflicts_with = "delay")]
     pub delay_dist: Option<String>,
     /// Remove a fraction RHO of the velocity components from the
     /// observation (the paper's partial-observability study).
@@ -435,7 +464,8 @@ pub enum BenchCommand {
         presets: Vec<String>,
         #[arg(long, value_delimiter = ',', default_values_t = [1, 4, 16])]
         batches: Vec<usize>,
-        #[arg(long, value_delimiter = ',', default_values_t = [2, 5, 10, 20])]
+        /// The delays, separated by commas (`--delays` is the older name).
+        #[arg(long = "delay", alias = "delays", value_name = "DELAYS", value_delimiter = ',', default_values_t = [2, 5, 10, 20])]
         delays: Vec<usize>,
         /// Policy steps timed per case (after 5 warm-up steps).
         #[arg(long, default_value_t = 50)]
@@ -452,7 +482,8 @@ pub enum BenchCommand {
     Delay {
         #[arg(long, default_value = "toy/pendulum")]
         task: String,
-        #[arg(long, value_delimiter = ',', default_values_t = [0, 5, 20])]
+        /// The delays, separated by commas (`--delays` is the older name).
+        #[arg(long = "delay", alias = "delays", value_name = "DELAYS", value_delimiter = ',', default_values_t = [0, 5, 20])]
         delays: Vec<usize>,
         #[arg(long, default_value_t = 200_000)]
         steps: usize,

@@ -16,13 +16,16 @@ pub const COMMANDS: [(&str, &str); 16] = [
     ),
     (
         "delay",
-        "delay D: observations arrive D steps late from the next step on",
+        "delay D|+N|-N: observations arrive D steps late from the next step on (+N, -N: N steps more or fewer)",
     ),
     (
         "strategy",
-        "strategy NAME: act as extended, memoryless, latent, agnostic, sac, sac-augmented or dcac (those the checkpoint allows)",
+        "strategy NAME|next: act as extended, memoryless, latent, agnostic, sac, sac-augmented or dcac (those the checkpoint allows; next: the next one it allows)",
     ),
-    ("mode", "mode sample|mean: sample actions or take the policy's mean"),
+    (
+        "mode",
+        "mode sample|mean|toggle: sample actions or take the policy's mean (toggle: the other one)",
+    ),
     ("reset", "reset [SEED]: start a new episode"),
     ("step", "step [N]: take N steps of the live episode (default 1)"),
     ("run", "run N: play N whole episodes and print their returns"),
@@ -43,7 +46,7 @@ pub const COMMANDS: [(&str, &str); 16] = [
     ),
     (
         "imagine",
-        "imagine follow|freeze|off: set the world model's imagination against the truth (follow the delivered observation, or hold it while the episode goes on)",
+        "imagine follow|freeze|off|toggle|toggle-freeze: set the world model's imagination against the truth (follow the delivered observation, or hold it while the episode goes on; toggle: on or off, toggle-freeze: frozen or following)",
     ),
     ("help", "help: this list"),
     ("quit", "quit: leave (running sessions are cancelled cleanly)"),
@@ -53,8 +56,16 @@ pub const COMMANDS: [(&str, &str); 16] = [
 pub enum Command {
     Load(PathBuf),
     Delay(usize),
+    /// The delay changed by this many steps (never below 0): a key's
+    /// change, applied to the session's delay whatever it is by then.
+    DelayBy(i64),
     Strategy(Strategy),
+    /// The next strategy, in `Strategy::ALL`'s order, that the checkpoint
+    /// can act as.
+    NextStrategy,
     Mode(ActMode),
+    /// Sampling if the session takes the mean, and the other way round.
+    ToggleMode,
     Reset(Option<u64>),
     Step(usize),
     Run(usize),
@@ -66,6 +77,9 @@ pub enum Command {
     Wait(Option<usize>),
     Cancel(usize),
     Imagine(ImagineMode),
+    /// `Follow`: imagination on (following) if off, else off. `Freeze`:
+    /// frozen if not, else following.
+    ToggleImagine(ImagineMode),
     Help,
     Quit,
 }
@@ -170,6 +184,17 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
         }
         "delay" => {
             arity(1, 1)?;
+            if let Some(change) = args[0].strip_prefix('+').or_else(|| args[0].strip_prefix('-')) {
+                let steps: usize = number(name, "number of steps", change)?;
+                if steps > crate::delay::MAX_DELAY {
+                    return Err(error(format!(
+                        "delay: {steps} exceeds the maximum delay {}",
+                        crate::delay::MAX_DELAY
+                    )));
+                }
+                let steps = steps as i64;
+                return Ok(Some(Command::DelayBy(if args[0].starts_with('-') { -steps } else { steps })));
+            }
             let d: usize = number(name, "delay (a whole number of steps)", args[0])?;
             if d > crate::delay::MAX_DELAY {
                 return Err(error(format!(
@@ -181,6 +206,9 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
         }
         "strategy" => {
             arity(1, 1)?;
+            if args[0] == "next" {
+                return Ok(Some(Command::NextStrategy));
+            }
             Command::Strategy(
                 args[0]
                     .parse()
@@ -192,7 +220,8 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
             Command::Mode(match args[0] {
                 "sample" => ActMode::Sample,
                 "mean" => ActMode::Mean,
-                other => return Err(error(format!("mode: `{other}`: expected sample or mean"))),
+                "toggle" => return Ok(Some(Command::ToggleMode)),
+                other => return Err(error(format!("mode: `{other}`: expected sample, mean or toggle"))),
             })
         }
         "reset" => {
@@ -256,8 +285,12 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
                 "follow" | "on" => ImagineMode::Follow,
                 "freeze" => ImagineMode::Freeze,
                 "off" => ImagineMode::Off,
+                "toggle" => return Ok(Some(Command::ToggleImagine(ImagineMode::Follow))),
+                "toggle-freeze" => return Ok(Some(Command::ToggleImagine(ImagineMode::Freeze))),
                 other => {
-                    return Err(error(format!("imagine: `{other}`: expected follow, freeze or off")));
+                    return Err(error(format!(
+                        "imagine: `{other}`: expected follow, freeze, off, toggle or toggle-freeze"
+                    )));
                 }
             })
         }
@@ -286,6 +319,52 @@ pub fn complete(prefix: &str) -> Vec<&'static str> {
         .collect()
 }
 
+/// What the word being typed can be, by the command before it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Completion {
+    /// Nothing is offered (a number, a second argument, an unknown command).
+    Nothing,
+    /// One of these words (command names, strategies, modes).
+    Words(Vec<&'static str>),
+    /// A path on disk: a checkpoint's directory (`load`) or a scenario file
+    /// (`train`, `eval`). The interface lists the file system.
+    Path(PathKind),
+}
+
+/// The kind of path an argument names.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PathKind {
+    /// A directory (a run or its `checkpoint/`).
+    Checkpoint,
+    /// A `.ron` file (or a directory on the way to one).
+    Scenario,
+}
+
+/// What may complete the last word of `before` (the line up to the
+/// cursor), with the byte offset where that word starts.
+pub fn completion(before: &str) -> (usize, Completion) {
+    let start = before.rfind(char::is_whitespace).map_or(0, |i| i + 1);
+    let word = &before[start..];
+    let previous: Vec<&str> = before[..start].split_whitespace().collect();
+    let words = |all: &[&'static str]| Completion::Words(all.iter().copied().filter(|w| w.starts_with(word)).collect());
+    let found = match previous.as_slice() {
+        [] => Completion::Words(complete(word)),
+        ["strategy"] => {
+            let mut names = Strategy::ALL.map(Strategy::name).to_vec();
+            names.push("next");
+            words(&names)
+        }
+        ["mode"] => words(&["sample", "mean", "toggle"]),
+        ["imagine"] => words(&["follow", "freeze", "off", "toggle", "toggle-freeze"]),
+        ["load"] => Completion::Path(PathKind::Checkpoint),
+        ["train"] => Completion::Path(PathKind::Scenario),
+        // `eval 5` is a number of episodes; anything else a scenario.
+        ["eval"] if word.parse::<usize>().is_err() => Completion::Path(PathKind::Scenario),
+        _ => Completion::Nothing,
+    };
+    (start, found)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -300,6 +379,19 @@ mod tests {
         assert_eq!(parse("step").unwrap(), Some(Command::Step(1)));
         assert_eq!(parse("step 20").unwrap(), Some(Command::Step(20)));
         assert_eq!(parse("mode mean").unwrap(), Some(Command::Mode(ActMode::Mean)));
+        assert_eq!(parse("mode toggle").unwrap(), Some(Command::ToggleMode));
+        assert_eq!(parse("delay +1").unwrap(), Some(Command::DelayBy(1)));
+        assert_eq!(parse("delay -3").unwrap(), Some(Command::DelayBy(-3)));
+        assert!(parse("delay +-3").is_err());
+        assert_eq!(parse("strategy next").unwrap(), Some(Command::NextStrategy));
+        assert_eq!(
+            parse("imagine toggle").unwrap(),
+            Some(Command::ToggleImagine(ImagineMode::Follow))
+        );
+        assert_eq!(
+            parse("imagine toggle-freeze").unwrap(),
+            Some(Command::ToggleImagine(ImagineMode::Freeze))
+        );
         assert_eq!(parse("reset 3").unwrap(), Some(Command::Reset(Some(3))));
         assert_eq!(parse("load runs/x").unwrap(), Some(Command::Load("runs/x".into())));
         assert_eq!(
@@ -310,7 +402,7 @@ mod tests {
             parse("imagine later")
                 .unwrap_err()
                 .to_string()
-                .contains("follow, freeze or off")
+                .contains("follow, freeze, off, toggle or toggle-freeze")
         );
         assert_eq!(
             parse("eval scenarios/x.ron").unwrap(),
@@ -365,5 +457,27 @@ mod tests {
         assert_eq!(complete("st"), vec!["strategy", "step"]);
         assert_eq!(complete("q"), vec!["quit"]);
         assert!(complete("x").is_empty());
+    }
+
+    #[test]
+    fn completion_offers_each_commands_arguments() {
+        assert_eq!(completion("st"), (0, Completion::Words(vec!["strategy", "step"])));
+        assert_eq!(
+            completion("strategy la"),
+            (9, Completion::Words(vec!["latent"]))
+        );
+        assert_eq!(
+            completion("strategy sac"),
+            (9, Completion::Words(vec!["sac", "sac-augmented"]))
+        );
+        assert_eq!(completion("mode m"), (5, Completion::Words(vec!["mean"])));
+        assert_eq!(completion("imagine f"), (8, Completion::Words(vec!["follow", "freeze"])));
+        assert_eq!(completion("load runs/"), (5, Completion::Path(PathKind::Checkpoint)));
+        assert_eq!(completion("train scen"), (6, Completion::Path(PathKind::Scenario)));
+        assert_eq!(completion("eval scenarios/"), (5, Completion::Path(PathKind::Scenario)));
+        // A number of episodes and a second argument have nothing to offer.
+        assert_eq!(completion("eval 5"), (5, Completion::Nothing));
+        assert_eq!(completion("load a b"), (7, Completion::Nothing));
+        assert_eq!(completion("delay "), (6, Completion::Nothing));
     }
 }

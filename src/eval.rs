@@ -57,6 +57,14 @@ pub struct EvalResult {
     /// The delay goes beyond what the actor was trained for (Extended:
     /// longer than its maximum; the others: another delay than trained).
     pub outside_training: bool,
+    /// The build that evaluated ([`crate::checkpoint::build_id`]: version
+    /// and commit); `not recorded` in files from before it was kept.
+    #[serde(default = "not_recorded")]
+    pub build: String,
+}
+
+fn not_recorded() -> String {
+    "not recorded".into()
 }
 
 /// Plays `request.episodes` episodes of the checkpoint at `dir` (in
@@ -128,6 +136,7 @@ pub fn evaluate_checkpoint(dir: &std::path::Path, request: &EvalRequest) -> Resu
         mean_return,
         std_return,
         outside_training,
+        build: checkpoint::build_id(),
     })
 }
 
@@ -200,4 +209,240 @@ pub fn evaluate_runs(
         results.push(result);
     }
     Ok(results)
+}
+
+/// Rows grouped by task, delay, strategy and observability; each cell is
+/// the mean over its evaluations (seeds) +- the standard error (over the
+/// seeds' means when there are several, else over the episodes).
+pub fn format_table(results: &[EvalResult]) -> String {
+    /// (task, delay, strategy, observability)
+    type Key = (String, String, Strategy, String);
+    let mut groups: Vec<(Key, Vec<&EvalResult>)> = Vec::new();
+    for r in results {
+        let key = (r.task.clone(), r.delay.clone(), r.strategy, r.observability.clone());
+        match groups.iter_mut().find(|(k, _)| *k == key) {
+            Some((_, members)) => members.push(r),
+            None => groups.push((key, vec![r])),
+        }
+    }
+    let mut out = format!(
+        "{:<24} {:<14} {:<10} {:<14} {:>22} {:>6}  {}\n",
+        "task", "delay", "strategy", "observability", "return (mean +- s.e.)", "seeds", "note"
+    );
+    for ((task, delay, strategy, obs), members) in groups {
+        let (mean, se) = mean_se(&members);
+        let mut notes = Vec::new();
+        if members.iter().any(|m| m.outside_training) {
+            notes.push(format!(
+                "outside training (trained at delay {})",
+                members[0].trained_delay
+            ));
+        }
+        if members.iter().any(|m| m.trained_strategy != strategy) {
+            notes.push(format!("trained as {}", members[0].trained_strategy.name()));
+        }
+        out.push_str(&format!(
+            "{:<24} {:<14} {:<10} {:<14} {:>22} {:>6}  {}\n",
+            task,
+            delay,
+            strategy.name(),
+            obs,
+            format!("{mean:.1} +- {se:.1}"),
+            members.len(),
+            notes.join("; ")
+        ));
+    }
+    out
+}
+
+fn mean_se(members: &[&EvalResult]) -> (f64, f64) {
+    if let [one] = members {
+        let n = one.returns.len() as f64;
+        return (one.mean_return, one.std_return / (n - 1.0).max(1.0).sqrt());
+    }
+    // Over the seeds' means: the sample standard deviation over sqrt(n).
+    let means: Vec<f64> = members.iter().map(|m| m.mean_return).collect();
+    let (mean, std) = mean_std(&means);
+    let n = means.len() as f64;
+    (mean, std * (n / (n - 1.0)).sqrt() / n.sqrt())
+}
+
+/// The file evaluations are kept in, beside the runs they evaluate: a JSON
+/// list of [`EvalResult`], each evaluation appended to what is there.
+pub const RESULTS_FILE: &str = "eval.json";
+/// Its table twin, rewritten from the whole list each time.
+pub const RESULTS_TABLE: &str = "eval.csv";
+/// The largest results file read (hundreds of thousands of evaluations).
+pub const MAX_RESULTS_BYTES: u64 = 256 << 20;
+
+/// A results file that could not be read or written.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {message}", path = path.display())]
+pub struct ResultsFileError {
+    pub path: std::path::PathBuf,
+    pub message: String,
+}
+
+/// Reads a results file: a regular file, at most [`MAX_RESULTS_BYTES`].
+pub fn read_results(path: &std::path::Path) -> Result<Vec<EvalResult>, ResultsFileError> {
+    use std::io::Read as _;
+    let fail = |message: String| ResultsFileError {
+        path: path.to_path_buf(),
+        message,
+    };
+    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
+    if !meta.is_file() {
+        return Err(fail("not a regular file".into()));
+    }
+    let mut text = String::new();
+    std::fs::File::open(path)
+        .and_then(|f| f.take(MAX_RESULTS_BYTES + 1).read_to_string(&mut text))
+        .map_err(|e| fail(e.to_string()))?;
+    if text.len() as u64 > MAX_RESULTS_BYTES {
+        return Err(fail(format!("larger than {MAX_RESULTS_BYTES} bytes")));
+    }
+    serde_json::from_str(&text).map_err(|e| fail(format!("not an evaluation list: {e}")))
+}
+
+/// Appends `new` to the evaluations kept in `dir` ([`RESULTS_FILE`], and
+/// [`RESULTS_TABLE`] rewritten from all of them), each file replaced in one
+/// rename, so a crash leaves the old list or the new one. A results file
+/// that cannot be read is left as it is and named in the error: nothing
+/// recorded before is overwritten.
+pub fn append_results(
+    dir: &std::path::Path,
+    new: &[EvalResult],
+) -> Result<(std::path::PathBuf, std::path::PathBuf), ResultsFileError> {
+    let fail = |path: &std::path::Path, message: String| ResultsFileError {
+        path: path.to_path_buf(),
+        message,
+    };
+    std::fs::create_dir_all(dir).map_err(|e| fail(dir, format!("cannot create: {e}")))?;
+    let json = dir.join(RESULTS_FILE);
+    let mut all = if json.exists() {
+        read_results(&json).map_err(|e| ResultsFileError {
+            message: format!(
+                "{}; the new evaluations were not recorded (move the file aside and evaluate again)",
+                e.message
+            ),
+            ..e
+        })?
+    } else {
+        Vec::new()
+    };
+    all.extend_from_slice(new);
+    let replace = |path: &std::path::Path, text: &[u8]| {
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, text)
+            .and_then(|()| std::fs::rename(&tmp, path))
+            .map_err(|e| fail(path, format!("cannot write: {e}")))
+    };
+    let text = serde_json::to_string_pretty(&all).map_err(|e| fail(&json, e.to_string()))?;
+    replace(&json, text.as_bytes())?;
+    let csv = dir.join(RESULTS_TABLE);
+    replace(&csv, results_csv(&all).as_bytes())?;
+    Ok((csv, json))
+}
+
+/// The results as CSV, a row each with everything that makes two
+/// comparable (delay, observability, action mode, episodes, environment
+/// seed, the build).
+pub fn results_csv(results: &[EvalResult]) -> String {
+    let mut text = String::from(
+        "checkpoint,task,strategy,trained_strategy,trained_delay,delay,observability,mode,seed,env_steps,episodes,mean_return,std_return,outside_training,build\n",
+    );
+    let quoted = |s: &str| {
+        if s.contains([',', '"', '\n']) {
+            format!("\"{}\"", s.replace('"', "\"\""))
+        } else {
+            s.to_string()
+        }
+    };
+    for r in results {
+        text.push_str(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+            quoted(&r.checkpoint.display().to_string()),
+            quoted(&r.task),
+            r.strategy.name(),
+            r.trained_strategy.name(),
+            quoted(&r.trained_delay),
+            quoted(&r.delay),
+            quoted(&r.observability),
+            format!("{:?}", r.mode).to_lowercase(),
+            r.seed,
+            r.env_steps,
+            r.returns.len(),
+            r.mean_return,
+            r.std_return,
+            r.outside_training,
+            quoted(&r.build)
+        ));
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(mean: f64, mode: ActMode) -> EvalResult {
+        EvalResult {
+            checkpoint: "runs/x/0000-a/checkpoint".into(),
+            task: "toy/pendulum".into(),
+            strategy: Strategy::Latent,
+            trained_strategy: Strategy::Latent,
+            trained_delay: "2".into(),
+            delay: "uniform 0-4".into(),
+            observability: "mask rho=0.5".into(),
+            mode,
+            seed: 3,
+            env_steps: 100,
+            returns: vec![mean; 4],
+            mean_return: mean,
+            std_return: 0.0,
+            outside_training: true,
+            build: crate::checkpoint::build_id(),
+        }
+    }
+
+    #[test]
+    fn evaluations_are_appended_and_the_table_follows() {
+        let tmp = tempfile::tempdir().unwrap();
+        let (csv, json) = append_results(tmp.path(), &[result(-10.0, ActMode::Sample)]).unwrap();
+        append_results(tmp.path(), &[result(-20.0, ActMode::Mean), result(-30.0, ActMode::Mean)]).unwrap();
+        let all = read_results(&json).unwrap();
+        assert_eq!(
+            all.iter().map(|r| r.mean_return).collect::<Vec<_>>(),
+            [-10.0, -20.0, -30.0]
+        );
+        let table = std::fs::read_to_string(csv).unwrap();
+        let lines: Vec<&str> = table.lines().collect();
+        assert_eq!(lines.len(), 4, "{table}");
+        assert!(lines[0].ends_with(",episodes,mean_return,std_return,outside_training,build"));
+        assert!(
+            lines[1].starts_with("runs/x/0000-a/checkpoint,toy/pendulum,latent,latent,2,uniform 0-4,mask rho=0.5,sample,3,100,4,-10,"),
+            "{}",
+            lines[1]
+        );
+        assert!(lines[2].contains(",mean,"), "{}", lines[2]);
+    }
+
+    #[test]
+    fn a_broken_results_file_is_kept_and_named() {
+        let tmp = tempfile::tempdir().unwrap();
+        let json = tmp.path().join(RESULTS_FILE);
+        std::fs::write(&json, "[1, 2").unwrap();
+        let e = append_results(tmp.path(), &[result(-10.0, ActMode::Sample)])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not an evaluation list") && e.contains("not recorded"), "{e}");
+        assert_eq!(std::fs::read_to_string(&json).unwrap(), "[1, 2");
+        // Old files, without the build, read.
+        let old = r#"[{"checkpoint":"c","task":"t","strategy":"Latent","trained_strategy":"Latent","trained_delay":"2","delay":"uniform 0..=4","observability":"full","mode":"Mean","seed":0,"env_steps":1,"returns":[1.0],"mean_return":1.0,"std_return":0.0,"outside_training":false}]"#;
+        std::fs::write(&json, old).unwrap();
+        assert_eq!(read_results(&json).unwrap()[0].build, "not recorded");
+        std::fs::remove_file(&json).unwrap();
+        std::fs::create_dir(&json).unwrap();
+        assert!(read_results(&json).unwrap_err().to_string().contains("not a regular file"));
+    }
 }

@@ -16,6 +16,7 @@ pub mod eval;
 pub mod input;
 pub mod learner;
 pub mod model;
+pub mod names;
 pub mod repl;
 pub mod replay;
 pub mod report;

@@ -15,7 +15,20 @@ static ALLOCATOR: delaylab::bench::counters::CountingAllocator<mimalloc::MiMallo
 
 fn main() -> std::process::ExitCode {
     delaylab::keep_freed_memory();
-    let cli = cli::Cli::parse();
+    // One exit status for every error, the command line's own included
+    // (clap's default for those is 2): 0 on success, 1 on any error
+    // (man/delaylab.1, EXIT STATUS). Help and the version are successes.
+    let cli = match cli::Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(error) => {
+            let _ = error.print();
+            return if error.use_stderr() {
+                std::process::ExitCode::FAILURE
+            } else {
+                std::process::ExitCode::SUCCESS
+            };
+        }
+    };
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 /// The library's top-level modules, lowest first: each may import only
 /// modules before it. docs/design.md has the same list with what each holds.
 const LAYERS: &[&str] = &[
+    "names",
     "env",
     "input",
     "delay",
@@ -397,4 +398,86 @@ fn the_man_page_names_every_model_and_baseline_field() {
         .collect();
     assert!(missing.is_empty(), "man/delaylab-scenario.5 does not name {missing:?}");
     assert!(contains_word("a lambda, b", "lambda") && !contains_word("return_ema_decay", "decay"));
+}
+
+/// The paths the README's layout block names (`src/...`, `tests/`, ...).
+fn layout_paths() -> Vec<String> {
+    let readme = fs::read_to_string(root().join("README.md")).unwrap();
+    let start = readme.find("## Layout").expect("a Layout section");
+    let block = &readme[start..];
+    let open = block.find("```\n").expect("the layout block") + 4;
+    let close = open + block[open..].find("```").expect("its end");
+    let roots = [
+        "src/", "scripts/", "tests/", "docs/", "man/", "assets/", "scenarios/", "checkpoints/", "examples/", "benches/",
+        "crates/",
+    ];
+    let mut paths = Vec::new();
+    for word in block[open..close].split(|c: char| c.is_whitespace() || c == ',' || c == ';' || c == '(' || c == ')') {
+        let word = word.trim_end_matches(['.', ':']);
+        if roots.iter().any(|r| word.starts_with(r)) {
+            paths.push(word.to_string());
+        }
+    }
+    paths
+}
+
+#[test]
+fn the_readmes_layout_names_only_paths_that_exist_and_every_module() {
+    let paths = layout_paths();
+    assert!(paths.len() > 20, "{paths:?}");
+    let missing: Vec<&String> = paths.iter().filter(|p| !root().join(p).exists()).collect();
+    assert!(missing.is_empty(), "README.md's layout names paths that do not exist: {missing:?}");
+    let lib = fs::read_to_string(root().join("src/lib.rs")).unwrap();
+    let unnamed: Vec<&str> = lib
+        .lines()
+        .filter_map(|l| l.strip_prefix("pub mod ")?.strip_suffix(';'))
+        .filter(|m| {
+            let (file, dir) = (format!("src/{m}.rs"), format!("src/{m}/"));
+            !paths.iter().any(|p| *p == file || *p == dir)
+        })
+        .collect();
+    assert!(unnamed.is_empty(), "README.md's layout leaves out the modules {unnamed:?}");
+}
+
+/// Each package's features, as `cargo tree` lists them with `edges`.
+fn features(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let out = std::process::Command::new(env!("CARGO"))
+        .args(["tree", "--offline", "--prefix", "none", "--format", "{p} {f}", "-e", edges])
+        .current_dir(root())
+        .output()
+        .expect("cargo runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut by = BTreeMap::<String, BTreeSet<String>>::new();
+    for line in String::from_utf8_lossy(&out.stdout).lines() {
+        let words: Vec<&str> = line.split_whitespace().collect();
+        if words.len() < 2 || !words[1].starts_with('v') {
+            continue;
+        }
+        let features = by.entry(format!("{} {}", words[0], words[1])).or_default();
+        if let Some(list) = words.get(2).filter(|w| !w.starts_with('(')) {
+            features.extend(list.split(',').map(String::from));
+        }
+    }
+    by
+}
+
+/// The dev-dependencies turn on no feature of a package the library builds
+/// with: otherwise `cargo run --release --example ...` after `cargo build
+/// --release` rebuilds burn (10 minutes). Cargo.toml's feature pins keep
+/// them equal; this says which one to add.
+#[test]
+fn examples_and_tests_reuse_the_release_builds_dependencies() {
+    let normal = features("normal,build");
+    let all = features("normal,build,dev");
+    let differ: Vec<String> = normal
+        .iter()
+        .filter_map(|(package, features)| {
+            let extra: Vec<&String> = all.get(package)?.difference(features).collect();
+            (!extra.is_empty()).then(|| format!("{package}: {extra:?}"))
+        })
+        .collect();
+    assert!(
+        differ.is_empty(),
+        "the dev-dependencies turn on features the release build lacks (pin them in Cargo.toml): {differ:?}"
+    );
 }

@@ -251,7 +251,7 @@ const BROKEN: &[(&str, usize, usize, &str)] = &[
         "train.train_ratio is 1e300: it must be a positive number of at most 100000",
     ),
     ("unclosed.ron", 5, 1, "unexpected end of the file"),
-    ("uniform-empty.ron", 4, 12, "uniform delay range 8..=2 is empty"),
+    ("uniform-empty.ron", 4, 12, "uniform delay range 8 to 2 is empty"),
     ("uniform-too-large.ron", 4, 33, "delay 5000 is out of range"),
     (
         "unknown-field.ron",

@@ -147,6 +147,55 @@ fn the_picker_loads_a_checkpoint_and_the_delay_and_strategy_change() {
     render(&app, 20, 6);
 }
 
+/// Keys pressed faster than the worker answers: each is a change applied
+/// in order to the session's own state, so none is lost (six quick `]`
+/// once took the delay from 0 to 1).
+#[test]
+fn a_burst_of_keys_without_a_redraw_takes_every_step() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    load_cartpole(&mut app);
+    let burst = |app: &mut App, keys: &str| {
+        for c in keys.chars() {
+            app.handle_key(KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
+        }
+        app.settle();
+    };
+    burst(&mut app, "]]]]]]");
+    assert_eq!(app.snapshot.delay, 6);
+    burst(&mut app, "]]");
+    burst(&mut app, "[[[[[[[[[[[[");
+    // Twelve steps down from 8 stop at 0, not below.
+    assert_eq!(app.snapshot.delay, 0);
+    burst(&mut app, "]]]][");
+    assert_eq!(app.snapshot.delay, 3);
+
+    // Strategy cycling: the Agnostic checkpoint acts as Agnostic,
+    // Memoryless and Latent; three quick `s` go round to where they began.
+    let start = app.snapshot.strategy;
+    let allowed = app.snapshot.strategies.iter().filter(|(_, ok)| ok.is_ok()).count();
+    burst(&mut app, &"s".repeat(allowed));
+    assert_eq!(app.snapshot.strategy, start);
+    burst(&mut app, "s");
+    assert_ne!(app.snapshot.strategy, start);
+
+    // Toggles: an even number of presses leaves the state as it was.
+    let mode = app.snapshot.mode;
+    burst(&mut app, "vvvv");
+    assert_eq!(app.snapshot.mode, mode);
+    burst(&mut app, "vvv");
+    assert_ne!(app.snapshot.mode, mode);
+    burst(&mut app, "iii");
+    assert_eq!(app.snapshot.imagine, delaylab::command::ImagineMode::Follow);
+
+    // Speed is the screen's own: two quick `+` are two steps up.
+    let speed = app.speed;
+    burst(&mut app, "++");
+    assert_eq!(app.speed, speed + 2);
+    burst(&mut app, "--");
+    assert_eq!(app.speed, speed);
+}
+
 #[test]
 fn the_latent_screen_sets_imagination_against_the_truth() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -216,6 +265,19 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
     press(&mut app, "3");
     insta::assert_snapshot!("sessions", render(&app, 80, 24));
 
+    // Enter asks first: the runs, the steps, no estimate before any run
+    // has trained; any other key does not start it.
+    key(&mut app, KeyCode::Enter);
+    let confirm = app.confirm.clone().expect("a confirmation");
+    assert!(confirm.text.contains("1 run, 100000 environment steps each"), "{}", confirm.text);
+    assert!(confirm.text.contains("no estimate yet"), "{}", confirm.text);
+    insta::assert_snapshot!(
+        "sessions_confirm",
+        render(&app, 80, 24).replace(&dir.path().display().to_string(), "<tmp>")
+    );
+    key(&mut app, KeyCode::Esc);
+    assert!(app.confirm.is_none() && app.jobs.is_empty());
+    key(&mut app, KeyCode::Enter);
     key(&mut app, KeyCode::Enter);
     wait_for(&mut app, "training to pass its prefill", |app| {
         app.jobs
@@ -249,6 +311,74 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
     insta::with_settings!({filters => vec![(r"\d+", "N")]}, {
         insta::assert_snapshot!("sessions_cancelled", top.join("\n"));
     });
+    // What the screen leaves said when it closes: where the checkpoint is
+    // and the command that continues it.
+    let farewell = app.farewell().join("\n");
+    assert!(
+        farewell.contains("checkpoint kept in") && farewell.contains("delaylab study"),
+        "{farewell}"
+    );
+    // The scenario now has an interrupted run: started again, it resumes
+    // from the checkpoint, with an estimate from the run's own speed.
+    app.rescan();
+    app.settle();
+    press(&mut app, "3");
+    key(&mut app, KeyCode::Left);
+    key(&mut app, KeyCode::Enter);
+    let confirm = app.confirm.clone().expect("a confirmation");
+    assert!(confirm.text.contains("1 interrupted (resumed"), "{}", confirm.text);
+    assert!(confirm.text.contains("about "), "{}", confirm.text);
+    key(&mut app, KeyCode::Char('y'));
+    let before = kept[0].meta.as_ref().unwrap().env_steps;
+    wait_for(&mut app, "the second session to resume", |app| {
+        app.jobs
+            .get(1)
+            .and_then(|j| j.status.steps)
+            .is_some_and(|(done, _)| done > before)
+    });
+    press(&mut app, "c");
+    wait_for(&mut app, "the second cancel", |app| {
+        matches!(app.jobs[1].status.state, JobState::Cancelled(_))
+    });
+}
+
+/// Every message is kept: the status line shows the last one cut to the
+/// screen, `m` opens them all, whole, and scrolls; so does the help at a
+/// small terminal.
+#[test]
+fn messages_and_help_are_kept_whole_and_scroll() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    let long = format!("strategy {}", "x".repeat(150));
+    press(&mut app, &format!(":{long}"));
+    key(&mut app, KeyCode::Enter);
+    assert!(app.message.error);
+    press(&mut app, "m");
+    assert!(app.log_open);
+    let whole = app.log.last().unwrap().text.clone();
+    assert!(whole.len() > 150, "{whole}");
+    let screen = render(&app, 80, 24);
+    // Wrapped, the whole message is on the screen: its end too.
+    assert!(screen.contains("expected one of"), "{screen}");
+    insta::assert_snapshot!("messages", render(&app, 80, 24));
+    key(&mut app, KeyCode::Esc);
+    assert!(!app.log_open);
+
+    press(&mut app, "?");
+    let top = render(&app, 60, 15);
+    insta::assert_snapshot!("help_60x15", top);
+    assert!(top.contains("scroll"), "{top}");
+    for _ in 0..40 {
+        key(&mut app, KeyCode::Down);
+    }
+    assert!(app.help, "the arrows scroll, they do not close");
+    let bottom = render(&app, 60, 15);
+    assert!(bottom.contains("Esc"), "the last key is reached: {bottom}");
+    assert!(!bottom.contains("1 2 3 4, Tab"), "{bottom}");
+    key(&mut app, KeyCode::Home);
+    assert!(render(&app, 60, 15).contains("1 2 3 4, Tab"));
+    press(&mut app, "x");
+    assert!(!app.help);
 }
 
 #[test]

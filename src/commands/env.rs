@@ -17,6 +17,10 @@ pub fn run(command: EnvCommand, out: &mut impl Write) -> anyhow::Result<()> {
         EnvCommand::List { format } => list(format, out),
         EnvCommand::Rollout(args) => rollout(&args, out),
         EnvCommand::Demo => demo(out),
+        EnvCommand::Hardness { gamma, delta, delay } => {
+            let text = delaylab::env::toy::hardness_report(gamma, delta, delay).map_err(anyhow::Error::msg)?;
+            Ok(write!(out, "{text}")?)
+        }
     }
 }
 
@@ -159,9 +163,9 @@ fn save_frame(args: &RolloutArgs, t: usize, frame: &[u8]) -> anyhow::Result<()> 
 
 /// The delay the flags ask for, if any.
 fn delay_sampler(args: &RolloutArgs) -> anyhow::Result<Option<DelaySampler>> {
-    let spec = match (args.delay, &args.delay_dist) {
-        (Some(d), _) => DelaySpec::Constant(d),
-        (None, Some(text)) => DelaySpec::parse_cli(text).context("--delay-dist")?,
+    let spec = match (&args.delay, &args.delay_dist) {
+        (Some(text), _) => DelaySpec::parse_one(text).context("--delay")?,
+        (None, Some(text)) => DelaySpec::parse_one(text).context("--delay-dist")?,
         (None, None) => return Ok(None),
     };
     let spec = spec.load(std::path::Path::new(".")).context("--delay")?;

@@ -47,6 +47,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             out: dir,
             random_episodes,
         } => report::run(&dirs, &dir, random_episodes, &mut out),
+        CliCommand::Completions { shell } => {
+            let mut command = <Cli as clap::CommandFactory>::command();
+            clap_complete::generate(shell, &mut command, "delaylab", &mut out);
+            Ok(())
+        }
     }
     .and_then(|()| Ok(out.flush()?));
     match result {
@@ -57,11 +62,21 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
+/// Whether the error comes from writing to a reader that went away: an
+/// `io::Error` of that kind anywhere in the chain, or its text in a message
+/// (a library error that wraps it transparently, or that kept only its
+/// text, hides it from the chain).
 fn is_broken_pipe(error: &anyhow::Error) -> bool {
+    let text = io::Error::from(io::ErrorKind::BrokenPipe).to_string();
+    let os_text = io::Error::from_raw_os_error(libc::EPIPE).to_string();
     error.chain().any(|cause| {
         cause
             .downcast_ref::<io::Error>()
             .is_some_and(|e| e.kind() == io::ErrorKind::BrokenPipe)
+            || {
+                let message = cause.to_string();
+                message.ends_with(&os_text) || message == text
+            }
     })
 }
 
@@ -77,11 +92,15 @@ fn tui(checkpoint: Option<std::path::PathBuf>, device: &str) -> anyhow::Result<(
     if !(io::stdout().is_terminal() && io::stdin().is_terminal()) {
         return text_rollout(checkpoint.as_deref(), device);
     }
-    delaylab::tui::run(delaylab::tui::TuiOptions {
+    let farewell = delaylab::tui::run(delaylab::tui::TuiOptions {
         device,
         checkpoint,
         places: delaylab::tui::Places::default(),
     })?;
+    let mut stdout = io::stdout().lock();
+    for line in farewell {
+        let _ = writeln!(stdout, "{line}");
+    }
     Ok(())
 }
 

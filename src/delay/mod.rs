@@ -7,7 +7,7 @@ pub mod spec;
 
 pub use delayed::{ActionHistory, DelayError, DelayedEnv, DelayedStep, Transition};
 pub use sampler::DelaySampler;
-pub use spec::{DelaySpec, DelaySpecError, MAX_DELAY, Observability};
+pub use spec::{DelaySpec, DelaySpecError, MAX_DELAY, Observability, modern_label};
 
 use crate::env::{MaskError, VelocityMask};
 

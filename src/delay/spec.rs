@@ -30,12 +30,17 @@ pub enum DelaySpec {
 pub enum DelaySpecError {
     #[error("delay {got} is out of range: at most {MAX_DELAY}")]
     TooLarge { got: usize },
-    #[error("uniform delay range {min}..={max} is empty (min > max)")]
+    #[error("uniform delay range {min} to {max} is empty (min > max)")]
     EmptyRange { min: usize, max: usize },
     #[error("delay weights must be finite and non-negative, with a positive total; got {0:?}")]
     BadWeights(Vec<(usize, f64)>),
-    #[error("`{text}` is not a delay: expected D (constant), uniform:MIN-MAX, weights:D=W,D=W,... or hist:FILE")]
+    #[error(
+        "`{text}` is not a delay: expected D (constant), A-B (every delay from A to B), A-B/S (every S-th), \
+         uniform:MIN-MAX, weights:D=W,D=W,..., hist:FILE, or a scenario's form such as Uniform(min: 0, max: 10)"
+    )]
     Syntax { text: String },
+    #[error("`{text}`: {message}")]
+    List { text: String, message: String },
     #[error(transparent)]
     File(#[from] InputError),
 }
@@ -126,6 +131,149 @@ impl DelaySpec {
         }
         Ok(spec)
     }
+}
+
+impl DelaySpec {
+    /// A short label, as tables, figures and file names' readers see it:
+    /// `5`, `uniform 2-8`, `weighted 2-5`, `hist FILE`.
+    pub fn label(&self) -> String {
+        match self {
+            DelaySpec::Constant(d) => d.to_string(),
+            DelaySpec::Uniform { min, max } => format!("uniform {min}-{max}"),
+            DelaySpec::Weighted(pairs) => {
+                let min = pairs.iter().map(|(d, _)| *d).min().unwrap_or(0);
+                let max = pairs.iter().map(|(d, _)| *d).max().unwrap_or(0);
+                format!("weighted {min}-{max}")
+            }
+            DelaySpec::Histogram(path) => format!("hist {}", path.display()),
+        }
+    }
+}
+
+/// A label written by an older delaylab (`uniform 2..=8`, Rust's range
+/// syntax) as [`DelaySpec::label`] writes it now (`uniform 2-8`), so that
+/// evaluations recorded before and after compare.
+pub fn modern_label(label: &str) -> String {
+    label.replace("..=", "-")
+}
+
+/// The most delays one list on the command line may name (every delay
+/// from 0 to [`MAX_DELAY`]).
+pub const MAX_DELAY_LIST: usize = MAX_DELAY + 1;
+
+impl DelaySpec {
+    /// Parses a list of delays as the command line, the REPL and the TUI
+    /// take them: items separated by commas, each a constant `D`, a range
+    /// `A-B` (every constant delay from A to B) or `A-B/S` (from A to B in
+    /// steps of S), a random delay in the command-line form
+    /// (`uniform:MIN-MAX`, `weights:D=W,D=W,...`, `hist:FILE`), or the
+    /// scenario's form (`Constant(5)`, `Uniform(min: 0, max: 10)`,
+    /// `Weighted([(2, 1.0), (8, 3.0)])`, `Histogram("FILE")`). A delay named
+    /// twice is refused, as in a scenario's axis.
+    pub fn parse_list(text: &str) -> Result<Vec<DelaySpec>, DelaySpecError> {
+        let list_error = |message: String| DelaySpecError::List {
+            text: text.to_string(),
+            message,
+        };
+        let mut items: Vec<String> = Vec::new();
+        let (mut depth, mut current) = (0i32, String::new());
+        for c in text.chars() {
+            match c {
+                '(' | '[' => depth += 1,
+                ')' | ']' => depth -= 1,
+                _ => {}
+            }
+            if c == ',' && depth == 0 {
+                items.push(std::mem::take(&mut current));
+            } else {
+                current.push(c);
+            }
+        }
+        items.push(current);
+        // `weights:2=1,8=3` goes on past its commas.
+        let mut merged: Vec<String> = Vec::new();
+        for item in items {
+            let pair = item.contains('=') && !item.contains(':') && !item.contains('(');
+            match merged.last_mut() {
+                Some(last) if pair && last.trim_start().starts_with("weights:") => {
+                    last.push(',');
+                    last.push_str(&item);
+                }
+                _ => merged.push(item),
+            }
+        }
+        let mut out: Vec<DelaySpec> = Vec::new();
+        for item in merged {
+            let item = item.trim();
+            if item.is_empty() {
+                return Err(list_error("an empty item (two commas, or one at an end)".into()));
+            }
+            for spec in parse_item(item)? {
+                if out.contains(&spec) {
+                    return Err(list_error(format!(
+                        "{} is named twice",
+                        spec.label()
+                    )));
+                }
+                out.push(spec);
+                if out.len() > MAX_DELAY_LIST {
+                    return Err(list_error(format!("more than {MAX_DELAY_LIST} delays")));
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Parses exactly one delay in any of [`DelaySpec::parse_list`]'s forms
+    /// (a range or a list is refused: one delay is wanted here).
+    pub fn parse_one(text: &str) -> Result<DelaySpec, DelaySpecError> {
+        let mut list = DelaySpec::parse_list(text)?;
+        if list.len() != 1 {
+            return Err(DelaySpecError::List {
+                text: text.to_string(),
+                message: format!("names {} delays; one is wanted here", list.len()),
+            });
+        }
+        Ok(list.remove(0))
+    }
+}
+
+/// One item of a list: one delay, or a range's constant delays.
+fn parse_item(item: &str) -> Result<Vec<DelaySpec>, DelaySpecError> {
+    let syntax = || DelaySpecError::Syntax { text: item.to_string() };
+    if item.starts_with(|c: char| c.is_ascii_uppercase()) {
+        let spec: DelaySpec = ron::from_str(item).map_err(|e| DelaySpecError::List {
+            text: item.to_string(),
+            message: format!("not a scenario delay: {}", e.code),
+        })?;
+        if !matches!(spec, DelaySpec::Histogram(_)) {
+            spec.validate()?;
+        }
+        return Ok(vec![spec]);
+    }
+    if item.contains(':') {
+        return Ok(vec![DelaySpec::parse_cli(item)?]);
+    }
+    let Some((from, rest)) = item.split_once('-') else {
+        return Ok(vec![DelaySpec::parse_cli(item)?]);
+    };
+    let (to, step) = rest.split_once('/').unwrap_or((rest, "1"));
+    let number = |s: &str| s.trim().parse::<usize>().map_err(|_| syntax());
+    let (from, to, step) = (number(from)?, number(to)?, number(step)?);
+    if step == 0 || from > to {
+        return Err(DelaySpecError::List {
+            text: item.to_string(),
+            message: if step == 0 {
+                "a range's step must be at least 1".into()
+            } else {
+                format!("the range is empty ({from} is above {to})")
+            },
+        });
+    }
+    if to > MAX_DELAY {
+        return Err(DelaySpecError::TooLarge { got: to });
+    }
+    Ok((from..=to).step_by(step).map(DelaySpec::Constant).collect())
 }
 
 /// Reads `delay count` pairs, one per line.
@@ -223,6 +371,45 @@ pub enum Observability {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lists_take_constants_ranges_and_random_delays_in_both_forms() {
+        let c = DelaySpec::Constant;
+        assert_eq!(DelaySpec::parse_list("0,4,8").unwrap(), [c(0), c(4), c(8)]);
+        assert_eq!(DelaySpec::parse_list("2-5").unwrap(), [c(2), c(3), c(4), c(5)]);
+        assert_eq!(DelaySpec::parse_list("0-20/5").unwrap(), [c(0), c(5), c(10), c(15), c(20)]);
+        let uniform = DelaySpec::Uniform { min: 0, max: 10 };
+        assert_eq!(DelaySpec::parse_list("1, uniform:0-10").unwrap(), [c(1), uniform.clone()]);
+        assert_eq!(
+            DelaySpec::parse_list("Uniform(min: 0, max: 10),Constant(3)").unwrap(),
+            [uniform.clone(), c(3)]
+        );
+        assert_eq!(
+            DelaySpec::parse_list("weights:2=1,8=3,5").unwrap(),
+            [DelaySpec::Weighted(vec![(2, 1.0), (8, 3.0)]), c(5)]
+        );
+        assert_eq!(
+            DelaySpec::parse_list("Weighted([(2, 1.0), (8, 3.0)])").unwrap(),
+            [DelaySpec::Weighted(vec![(2, 1.0), (8, 3.0)])]
+        );
+        assert_eq!(DelaySpec::parse_one("uniform:0-10").unwrap(), uniform);
+    }
+
+    #[test]
+    fn bad_lists_say_what_is_wrong() {
+        let e = |t: &str| DelaySpec::parse_list(t).unwrap_err().to_string();
+        assert!(e("0,,4").contains("an empty item"), "{}", e("0,,4"));
+        assert!(e("0,4,4").contains("4 is named twice"), "{}", e("0,4,4"));
+        assert!(e("2-5,3").contains("3 is named twice"));
+        assert!(e("8-2").contains("the range is empty"), "{}", e("8-2"));
+        assert!(e("0-8/0").contains("step must be at least 1"));
+        assert!(e("0-2000").contains("at most 1000"), "{}", e("0-2000"));
+        assert!(e("seven").contains("`seven` is not a delay"), "{}", e("seven"));
+        assert!(e("Uniform(min: 0)").contains("not a scenario delay"), "{}", e("Uniform(min: 0)"));
+        assert!(e("Uniform(min: 5, max: 1)").contains("empty"), "{}", e("Uniform(min: 5, max: 1)"));
+        let one = DelaySpec::parse_one("0,4").unwrap_err().to_string();
+        assert!(one.contains("names 2 delays; one is wanted here"), "{one}");
+    }
 
     #[test]
     fn a_histogram_quotes_only_a_prefix_of_a_bad_line_and_has_a_size_limit() {

@@ -46,7 +46,11 @@ pub fn stream_seed(seed: u64, stream: u64) -> u64 {
 /// Everything that can go wrong when making or driving an environment.
 #[derive(Debug, thiserror::Error)]
 pub enum EnvError {
-    #[error("unknown task `{name}`; known tasks: {}", known.join(", "))]
+    #[error(
+        "unknown task `{name}`{}; known tasks: {} (`delaylab env list` describes them)",
+        crate::names::did_you_mean(name, &known.iter().map(String::as_str).collect::<Vec<_>>()),
+        known.join(", ")
+    )]
     UnknownTask { name: String, known: Vec<String> },
     #[error("task `{task}` has no parameter `{param}`{}", if valid.is_empty() { " (it takes none)".to_string() } else { format!("; valid: {}", valid.join(", ")) })]
     UnknownParam {

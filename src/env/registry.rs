@@ -87,6 +87,7 @@ mod tests {
     fn unknown_task_lists_the_known_ones() {
         let err = make("gym/HalfCheetah-v5").err().unwrap().to_string();
         assert!(err.contains("unknown task `gym/HalfCheetah-v5`"), "{err}");
+        assert!(err.contains("did you mean `gym/HalfCheetah-v4`?"), "{err}");
         for name in task_names() {
             assert!(err.contains(name), "{err} lacks {name}");
         }

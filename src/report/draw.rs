@@ -13,6 +13,7 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
+use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint};
 use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
 
@@ -220,7 +221,8 @@ fn lines<DB: DrawingBackend>(
     let (cols, rows) = grid(panels.len());
     let areas = body.split_evenly((rows, cols));
     let ((x0, x1), (y0, y1)) = line_ranges(panels, spread, &figure.references);
-    let (xd, yd) = (style::tick_decimals(x1 - x0), style::tick_decimals(y1 - y0));
+    let y_axis = style::axis(y0, y1);
+    let (xd, yd) = (style::tick_decimals(x1 - x0), y_axis.decimals);
     let (x_format, y_format) = (move |v: &f64| style::tick(*v, xd), move |v: &f64| style::tick(*v, yd));
     for (area, panel) in areas.iter().zip(panels) {
         let mut chart = ChartBuilder::on(area)
@@ -230,7 +232,7 @@ fn lines<DB: DrawingBackend>(
             .margin_right(26)
             .x_label_area_size(36)
             .y_label_area_size(56)
-            .build_cartesian_2d(x0..x1, y0..y1)
+            .build_cartesian_2d(x0..x1, TickedAxis::new(&y_axis))
             .map_err(e)?;
         chart
             .configure_mesh()
@@ -240,7 +242,7 @@ fn lines<DB: DrawingBackend>(
             .max_light_lines(0)
             .bold_line_style(RGBColor(225, 225, 225))
             .x_labels(style::TICKS)
-            .y_labels(style::TICKS)
+            .y_labels(y_axis.ticks.len())
             .x_label_formatter(&x_format)
             .y_label_formatter(&y_format)
             .draw()
@@ -306,10 +308,49 @@ fn lines<DB: DrawingBackend>(
     Ok(())
 }
 
+/// A value axis with our ticks ([`style::axis`]) rather than plotters' own
+/// (which gave three for returns up to 1000).
+struct TickedAxis {
+    inner: RangedCoordf64,
+    ticks: Vec<f64>,
+}
+
+impl TickedAxis {
+    fn new(axis: &style::Axis) -> Self {
+        Self {
+            inner: (axis.lo..axis.hi).into(),
+            ticks: axis.ticks.clone(),
+        }
+    }
+}
+
+impl Ranged for TickedAxis {
+    // The labels come from the chart's formatter; this only makes the
+    // axis one plotters can label.
+    type FormatOption = DefaultFormatting;
+    type ValueType = f64;
+
+    fn map(&self, value: &f64, limit: (i32, i32)) -> i32 {
+        self.inner.map(value, limit)
+    }
+
+    fn key_points<Hint: KeyPointHint>(&self, hint: Hint) -> Vec<f64> {
+        if hint.weight().allow_light_points() {
+            Vec::new()
+        } else {
+            self.ticks.clone()
+        }
+    }
+
+    fn range(&self) -> std::ops::Range<f64> {
+        self.inner.range()
+    }
+}
+
 /// The figure's lines of reference across a chart, each in its dash (the
 /// legend names them).
 fn references<DB: DrawingBackend>(
-    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, RangedCoordf64>>,
+    chart: &mut ChartContext<'_, DB, Cartesian2d<RangedCoordf64, TickedAxis>>,
     references: &[Reference],
     (x0, x1): (f64, f64),
 ) -> Drawn {
@@ -339,14 +380,19 @@ fn bar_chart<DB: DrawingBackend>(
     let e = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     let n = bars.categories.len();
     let (y0, y1) = bar_range(bars, &figure.references);
-    let yd = style::tick_decimals(y1 - y0);
+    let y_axis = style::axis(y0, y1);
+    let (y0, y1) = (y_axis.lo, y_axis.hi);
+    let yd = y_axis.decimals;
     let y_format = move |v: &f64| style::tick(*v, yd);
+    // Bars rise from the axis' floor (0 for positive returns), so that a
+    // longer bar is always a better agent, negative returns included.
+    let floor = y0.min(0.0);
     let (x0, x1) = (-0.5, n as f64 - 0.5);
     let mut chart = ChartBuilder::on(body)
         .margin(12)
         .x_label_area_size(46)
         .y_label_area_size(64)
-        .build_cartesian_2d(x0..x1, y0..y1)
+        .build_cartesian_2d(x0..x1, TickedAxis::new(&y_axis))
         .map_err(e)?;
     chart
         .configure_mesh()
@@ -357,7 +403,7 @@ fn bar_chart<DB: DrawingBackend>(
         .label_style((FAMILY, style::TEXT_SIZE))
         .max_light_lines(0)
         .bold_line_style(RGBColor(225, 225, 225))
-        .y_labels(style::TICKS)
+        .y_labels(y_axis.ticks.len())
         .y_label_formatter(&y_format)
         .draw()
         .map_err(e)?;
@@ -371,7 +417,7 @@ fn bar_chart<DB: DrawingBackend>(
             let right = left + width * 0.9;
             chart
                 .draw_series(std::iter::once(Rectangle::new(
-                    [(left, 0.0), (right, mean)],
+                    [(left, floor), (right, mean)],
                     c.filled(),
                 )))
                 .map_err(e)?;

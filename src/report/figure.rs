@@ -320,35 +320,47 @@ pub fn masking(runs: &[RunRecord], task: &str, slug: &str) -> Option<Figure> {
 /// strategy, the mean over the evaluated checkpoints with its standard
 /// error.
 pub fn eval_bars(results: &[crate::eval::EvalResult], task: &str, slug: &str) -> Vec<Figure> {
-    use super::evals::{Column, column_key, delay_size};
-    type Cells = BTreeMap<(usize, Strategy), BTreeMap<Column, Vec<f64>>>;
-    let mut by: BTreeMap<(usize, String), Cells> = BTreeMap::new();
-    for r in results.iter().filter(|r| r.task == task) {
-        let trained = (delay_size(&r.trained_delay), r.trained_delay.clone());
-        by.entry(trained)
+    use super::evals::{Cell, Column, column_key, delay_size, gather};
+    let Some(rows) = gather(results).remove(task) else {
+        return Vec::new();
+    };
+    // A figure per training delay and way of evaluating (action mode,
+    // episodes): bars average only like with like, as the table's cells.
+    type Cells = BTreeMap<(usize, Strategy), BTreeMap<Column, Cell>>;
+    let mut by: BTreeMap<(usize, String, String, usize), Cells> = BTreeMap::new();
+    for (row, cells) in rows {
+        by.entry((delay_size(&row.trained), row.trained.clone(), row.mode.clone(), row.episodes))
             .or_default()
-            .entry((order(r.strategy), r.strategy))
-            .or_default()
-            .entry((r.delay.clone(), r.observability.clone()))
-            .or_default()
-            .push(r.mean_return);
+            .insert((row.order, row.strategy), cells);
     }
+    let kinds: std::collections::BTreeSet<(String, usize)> = by.keys().map(|(_, _, m, e)| (m.clone(), *e)).collect();
     by.into_iter()
-        .map(|((_, trained), cells)| {
+        .map(|((_, trained, mode, episodes), cells)| {
             let mut categories: Vec<Column> = cells.values().flat_map(|c| c.keys().cloned()).collect();
             categories.sort_by_key(column_key);
             categories.dedup();
-            let bars = strategy_bars(cells, &categories);
-            // "uniform 0..=10" names the file "...-trained-uniform-0-10".
+            let bars = cells
+                .into_iter()
+                .map(|((_, strategy), values)| {
+                    let values = categories.iter().map(|c| values.get(c).map(Cell::mean_se)).collect();
+                    (strategy, values)
+                })
+                .collect();
+            // "uniform 0-10" names the file "...-trained-uniform-0-10".
             let file_part = trained
                 .split(|c: char| !c.is_ascii_alphanumeric())
                 .filter(|part| !part.is_empty())
                 .collect::<Vec<_>>()
                 .join("-");
+            let kind = if kinds.len() > 1 {
+                format!("-{mode}-{episodes}ep")
+            } else {
+                String::new()
+            };
             Figure {
-                name: format!("evals-{slug}-trained-{file_part}"),
+                name: format!("evals-{slug}-trained-{file_part}{kind}"),
                 title: format!(
-                    "{task} trained at d = {trained}: return by evaluated delay (mean, whiskers: standard error)"
+                    "{task} trained at d = {trained}: return by evaluated delay ({mode} actions, {episodes} episodes; mean over checkpoints, whiskers: standard error)"
                 ),
                 x_label: "evaluated delay (steps)".into(),
                 y_label: "evaluation return".into(),
@@ -398,10 +410,12 @@ pub fn line_ranges(panels: &[Panel], spread: Spread, references: &[Reference]) -
     (padded(x0, x1, x_pad), padded(y0, y1, 0.05))
 }
 
-/// The y range of bars: their tops with whiskers, the lines of reference,
-/// and zero (bars stand on it).
+/// The y range of bars: their tops with every whisker, the lines of
+/// reference, and zero below positive returns (bars stand on the axis'
+/// floor: 0 for positive returns, the lowest whisker's end below it for
+/// negative ones, so that a longer bar is always the better agent).
 pub fn bar_range(bars: &Bars, references: &[Reference]) -> (f64, f64) {
-    let (mut lo, mut hi) = (0.0f64, 0.0f64);
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for r in references {
         lo = lo.min(r.value);
         hi = hi.max(r.value);
@@ -412,7 +426,7 @@ pub fn bar_range(bars: &Bars, references: &[Reference]) -> (f64, f64) {
             hi = hi.max(mean + se);
         }
     }
-    padded(lo, hi, 0.05)
+    padded(lo.min(0.0), hi, 0.05)
 }
 
 /// `lo..hi` widened by `pad` of its span on each side; a unit span around

@@ -131,6 +131,20 @@ pub fn undelayed_return(runs: &[RunRecord], task: &str) -> Option<f64> {
 }
 
 /// `n` and the noun, plural unless `n` is 1: "1 run", "3 runs".
+/// A length of time as a reader takes it in: `111 s`, `24.5 min`, `3.2 h`
+/// (111 s of training once read `0.0 hours`).
+pub fn duration(seconds: f64) -> String {
+    if !seconds.is_finite() || seconds < 0.0 {
+        "unknown".into()
+    } else if seconds < 120.0 {
+        format!("{seconds:.0} s")
+    } else if seconds < 2.0 * 3600.0 {
+        format!("{:.1} min", seconds / 60.0)
+    } else {
+        format!("{:.1} h", seconds / 3600.0)
+    }
+}
+
 pub fn counted(n: usize, noun: &str) -> String {
     if n == 1 {
         format!("1 {noun}")
@@ -148,6 +162,14 @@ mod tests {
         assert_eq!(counted(1, "run"), "1 run");
         assert_eq!(counted(0, "run"), "0 runs");
         assert_eq!(counted(69, "unfinished run"), "69 unfinished runs");
+    }
+
+    #[test]
+    fn durations_are_in_the_unit_a_reader_takes_in() {
+        assert_eq!(duration(111.0), "111 s");
+        assert_eq!(duration(1470.0), "24.5 min");
+        assert_eq!(duration(3.0 * 3600.0), "3.0 h");
+        assert_eq!(duration(f64::NAN), "unknown");
     }
 
     #[test]

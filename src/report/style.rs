@@ -70,6 +70,55 @@ pub const TEXT_SIZE: u32 = 14;
 /// Ticks requested per axis.
 pub const TICKS: usize = 5;
 
+/// The fewest ticks a value axis (returns) shows.
+pub const MIN_TICKS: usize = 5;
+
+/// A value axis laid out by us rather than by plotters (which gave three
+/// ticks, 0, 500 and 1000, for returns up to 1000): its range, widened to
+/// whole steps, and its ticks.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Axis {
+    pub lo: f64,
+    pub hi: f64,
+    pub ticks: Vec<f64>,
+    pub decimals: usize,
+}
+
+/// The axis over `lo..hi` with the largest step of 1, 2 or 5 times a power
+/// of ten that still gives at least [`MIN_TICKS`] ticks; the range is
+/// widened to the ticks around it (so it holds all of `lo..hi`).
+pub fn axis(lo: f64, hi: f64) -> Axis {
+    let (lo, hi) = if lo.is_finite() && hi.is_finite() && hi > lo {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    };
+    let widest = (hi - lo) / (MIN_TICKS - 1) as f64;
+    let power = 10f64.powf(widest.log10().floor());
+    let step = [5.0, 2.0, 1.0, 0.5]
+        .iter()
+        .map(|m| m * power)
+        .find(|&s| s <= widest * (1.0 + 1e-9))
+        .unwrap_or(0.5 * power);
+    // A bound within rounding of a tick is that tick.
+    let first = (lo / step + 1e-9).floor();
+    let last = (hi / step - 1e-9).ceil();
+    let ticks: Vec<f64> = (0..=(last - first) as i64)
+        .map(|i| (first + i as f64) * step)
+        .collect();
+    let decimals = if step >= 1.0 {
+        0
+    } else {
+        (-(step.log10() + 1e-9).floor()) as usize
+    };
+    Axis {
+        lo: first * step,
+        hi: last * step,
+        ticks,
+        decimals,
+    }
+}
+
 /// The decimals a tick needs on an axis spanning `span` with at most
 /// about [`TICKS`] ticks at steps of 1, 2 or 5 times a power of ten (as
 /// plotters places them): none where the step is 1 or more, else as many
@@ -119,6 +168,20 @@ mod tests {
     #[test]
     fn ticks_are_integers_where_the_step_is_one_or_more() {
         assert_eq!(tick_decimals(24_000.0), 0);
+        // Returns up to about 1000: five ticks or more, never three.
+        let a = axis(-10.0, 1050.0);
+        assert!(a.ticks.len() >= MIN_TICKS, "{a:?}");
+        assert_eq!(a.ticks[..3], [-200.0, 0.0, 200.0]);
+        assert!(a.lo <= -10.0 && a.hi >= 1050.0, "{a:?}");
+        for (lo, hi) in [(0.0, 1000.0), (-1500.0, -100.0), (0.0, 0.37), (-3.2, 7.9), (12.0, 13.0), (0.0, 1e6)] {
+            let a = axis(lo, hi);
+            assert!((MIN_TICKS..=13).contains(&a.ticks.len()), "{lo}..{hi}: {a:?}");
+            assert!(a.lo <= lo && a.hi >= hi, "{lo}..{hi}: {a:?}");
+            assert_eq!(a.ticks.first(), Some(&a.lo));
+            assert_eq!(a.ticks.last(), Some(&a.hi));
+        }
+        assert_eq!(axis(0.0, 0.37).decimals, 2);
+        assert_eq!(axis(f64::NAN, 1.0).ticks.len(), 6);
         assert_eq!(tick_decimals(5.0), 0);
         // A span of 4.5 is ticked at steps of 1.
         assert_eq!(tick_decimals(4.5), 0);

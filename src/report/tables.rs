@@ -100,9 +100,13 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
         let _ = writeln!(out, "\n## {task}\n");
         rows(&mut out, &table, |v| {
             let (m, se) = mean_se(v);
-            format!("{m:.1} +- {se:.1} ({})", v.len())
+            if v.len() == 1 {
+                format!("{m:.1} (1 seed, no s.e.)")
+            } else {
+                format!("{m:.1} +- {se:.1} ({})", v.len())
+            }
         });
-        out.push_str("\nIn brackets: the seeds.\n");
+        out.push_str("\nIn brackets: the seeds. One seed has no standard error.\n");
         let references = (random.get(&task), undelayed_return(runs, &task));
         if let (Some(&low), Some(high)) = references
             && (high - low).abs() > 1e-9
@@ -115,7 +119,11 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
             rows(&mut out, &table, |v| {
                 let scaled: Vec<f64> = v.iter().map(|x| (x - low) / (high - low)).collect();
                 let (m, se) = mean_se(&scaled);
-                format!("{m:.2} +- {se:.2}")
+                if v.len() == 1 {
+                    format!("{m:.2} (no s.e.)")
+                } else {
+                    format!("{m:.2} +- {se:.2}")
+                }
             });
         }
         significance(&mut out, &table);
@@ -131,9 +139,14 @@ pub fn markdown(runs: &[RunRecord], random: &BTreeMap<String, f64>) -> String {
         let values: Vec<f64> = seeds.iter().map(|s| s.1).collect();
         let (mean, se) = mean_se(&values);
         let per_seed: Vec<String> = seeds.iter().map(|(seed, v)| format!("{seed}: {v:.1}")).collect();
+        let spread = if values.len() == 1 {
+            "(no s.e.)".to_string()
+        } else {
+            format!("+- {se:.1}")
+        };
         let _ = writeln!(
             out,
-            "| {task} | {delay} | {} | {obs} | {mean:.1} +- {se:.1} | {} | {} |",
+            "| {task} | {delay} | {} | {obs} | {mean:.1} {spread} | {} | {} |",
             strategy.name(),
             values.len(),
             per_seed.join(", ")
@@ -155,17 +168,17 @@ fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
     let count: usize = by.values().map(|v| v.0).sum();
     let parts: Vec<String> = by
         .iter()
-        .map(|((_, s), (n, secs))| format!("{} {:.1} h ({})", s.title(), secs / 3600.0, super::counted(*n, "run")))
+        .map(|((_, s), (n, secs))| format!("{} {} ({})", s.title(), super::duration(*secs), super::counted(*n, "run")))
         .collect();
     let _ = writeln!(
         out,
-        "\nTraining wall time, summed over the {} own clocks: {:.1} hours; {}.",
+        "\nTraining wall time, summed over the {} own clocks: {}; {}.",
         if count == 1 {
             "run's".to_string()
         } else {
             format!("{count} runs'")
         },
-        total / 3600.0,
+        super::duration(total),
         parts.join(", ")
     );
     // Which builds trained them (a run resumed by another build names both).

@@ -1,51 +1,11 @@
 //! Turning ron's errors into messages that name the field and suggest the
-//! closest valid name, and the edit distance behind the suggestions.
+//! closest valid name (`crate::names` finds it).
 
 use ron::error::{Error as RonError, SpannedError};
 
 use super::locate::{Node, Path, Seg, line_col, offset_of, skip_trivia};
 
-/// Levenshtein distance over characters, ignoring ASCII case (a name that
-/// differs only in case counts as distance 0, the best suggestion).
-pub fn edit_distance(a: &str, b: &str) -> usize {
-    let a: Vec<char> = a.chars().map(|c| c.to_ascii_lowercase()).collect();
-    let b: Vec<char> = b.chars().map(|c| c.to_ascii_lowercase()).collect();
-    let mut previous: Vec<usize> = (0..=b.len()).collect();
-    let mut current = vec![0; b.len() + 1];
-    for (i, ca) in a.iter().enumerate() {
-        current[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let substitute = previous[j] + usize::from(ca != cb);
-            current[j + 1] = substitute.min(previous[j + 1] + 1).min(current[j] + 1);
-        }
-        std::mem::swap(&mut previous, &mut current);
-    }
-    previous[b.len()]
-}
-
-/// The candidates close enough to `word` to suggest, best first (at most
-/// three). Close enough: within a third of the longer name, at least 2.
-pub fn closest<'a>(word: &str, candidates: impl IntoIterator<Item = &'a str>) -> Vec<&'a str> {
-    let mut scored: Vec<(usize, &str)> = candidates
-        .into_iter()
-        .map(|c| (edit_distance(word, c), c))
-        .filter(|(d, c)| *d <= (word.chars().count().max(c.chars().count()) / 3).max(2))
-        .collect();
-    scored.sort_by_key(|(d, _)| *d);
-    scored.into_iter().take(3).map(|(_, c)| c).collect()
-}
-
-/// "; did you mean `x`?" or "; did you mean `x` or `y`?", or nothing.
-pub fn did_you_mean(word: &str, candidates: &[&str]) -> String {
-    match closest(word, candidates.iter().copied())[..] {
-        [] => String::new(),
-        [one] => format!("; did you mean `{one}`?"),
-        [ref first @ .., last] => {
-            let first: Vec<String> = first.iter().map(|c| format!("`{c}`")).collect();
-            format!("; did you mean {} or `{last}`?", first.join(", "))
-        }
-    }
-}
+pub use crate::names::{closest, did_you_mean, edit_distance};
 
 fn backticked(names: &[&str]) -> String {
     names.iter().map(|n| format!("`{n}`")).collect::<Vec<_>>().join(", ")

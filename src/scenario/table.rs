@@ -11,19 +11,10 @@ pub(super) fn trim_float(x: f64) -> String {
     if text.len() > 8 { format!("{x:.4}") } else { text }
 }
 
-/// A short label of a delay, for tables: `5`, `uniform 2..=8`,
-/// `weighted 2..=5`, `hist FILE`.
+/// A short label of a delay, for tables: `5`, `uniform 2-8`,
+/// `weighted 2-5`, `hist FILE` ([`DelaySpec::label`]).
 pub fn delay_label(delay: &DelaySpec) -> String {
-    match delay {
-        DelaySpec::Constant(d) => d.to_string(),
-        DelaySpec::Uniform { min, max } => format!("uniform {min}..={max}"),
-        DelaySpec::Weighted(pairs) => {
-            let min = pairs.iter().map(|(d, _)| *d).min().unwrap_or(0);
-            let max = pairs.iter().map(|(d, _)| *d).max().unwrap_or(0);
-            format!("weighted {min}..={max}")
-        }
-        DelaySpec::Histogram(path) => format!("hist {}", path.display()),
-    }
+    delay.label()
 }
 
 /// A short label of an observability, for tables: `full`,

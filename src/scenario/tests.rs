@@ -220,7 +220,7 @@ fn semantic_errors_point_at_the_value() {
     let text = "Study(tasks: [\"toy/pendulum\"], delays: [Weighted([(1, 1.0), (2, -1.0)])])";
     assert_problem_at(text, "-1.0", "weights must be finite and non-negative");
     let text = "Study(tasks: [\"toy/pendulum\"], delays: [Uniform(min: 5, max: 2)])";
-    assert_problem_at(text, "Uniform", "range 5..=2 is empty");
+    assert_problem_at(text, "Uniform", "range 5 to 2 is empty");
     // Empty grids, at the empty list.
     let text = "Study(tasks: [\"toy/pendulum\"],\n delays: [],\n)";
     assert_problem_at(text, "[],", "empty grid: `delays` is empty");

@@ -59,11 +59,98 @@ fn visit(dir: &Path, base: &Path, depth: usize, out: &mut Vec<CheckpointEntry>) 
 }
 
 /// A scenario file found on disk, with its kind and number of runs (or why
-/// it does not parse).
+/// it does not parse), and for training scenarios what its run folders say.
 #[derive(Clone, Debug)]
 pub struct ScenarioEntry {
     pub path: PathBuf,
     pub summary: Result<(ScenarioKind, usize), String>,
+    /// `None` for an evaluation scenario or one that does not load.
+    pub runs: Option<RunsSummary>,
+}
+
+/// What the run folders of a training scenario say: how far each is, the
+/// work left, and what it would take at the speed its runs trained at.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunsSummary {
+    pub total: usize,
+    pub finished: usize,
+    /// Runs with a checkpoint short of their budget (resumed when started).
+    pub interrupted: usize,
+    /// Runs whose checkpoint was trained with other settings (left alone).
+    pub changed: usize,
+    /// The budget of the runs, in environment steps (the smallest and the
+    /// largest, for a grid whose runs differ).
+    pub steps_each: (u64, u64),
+    /// Environment steps still to train over the runs that would train.
+    pub remaining_steps: u64,
+    /// Seconds per environment step its runs' checkpoints took (the
+    /// median), if any has trained.
+    pub seconds_per_step: Option<f64>,
+    /// Finished runs: index, folder name, last evaluation return.
+    pub results: Vec<(usize, String, Option<f64>)>,
+}
+
+impl RunsSummary {
+    /// What training the rest would take, at its runs' own speed.
+    pub fn estimate_seconds(&self) -> Option<f64> {
+        self.seconds_per_step.map(|s| s * self.remaining_steps as f64)
+    }
+
+    pub fn all_finished(&self) -> bool {
+        self.total > 0 && self.finished == self.total
+    }
+}
+
+/// Reads the run folders of `scenario`'s training runs.
+pub fn summarise_runs(scenario: &crate::scenario::Scenario) -> Option<RunsSummary> {
+    use crate::train::{RunState, run_state};
+    if scenario.kind == ScenarioKind::Eval {
+        return None;
+    }
+    let mut out = RunsSummary {
+        total: scenario.runs.len(),
+        steps_each: (u64::MAX, 0),
+        ..RunsSummary::default()
+    };
+    let mut rates = Vec::new();
+    for run in &scenario.runs {
+        let crate::scenario::Job::Train(job) = &run.job else {
+            continue;
+        };
+        let budget = job.train.env_steps;
+        out.steps_each = (out.steps_each.0.min(budget), out.steps_each.1.max(budget));
+        let meta = crate::checkpoint::read_meta(&run.dir.join(crate::checkpoint::CHECKPOINT_DIR)).ok();
+        if let Some(m) = &meta
+            && m.env_steps > 0
+            && m.wall_seconds.is_finite()
+            && m.wall_seconds > 0.0
+        {
+            rates.push(m.wall_seconds / m.env_steps as f64);
+        }
+        match run_state(run, false) {
+            RunState::New => out.remaining_steps += budget,
+            RunState::Interrupted { env_steps } => {
+                out.interrupted += 1;
+                out.remaining_steps += budget.saturating_sub(env_steps);
+            }
+            RunState::Changed { .. } => out.changed += 1,
+            RunState::Finished => {
+                out.finished += 1;
+                let name = run
+                    .dir
+                    .file_name()
+                    .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+                let last = meta.and_then(|m| m.evaluations.last().map(|e| e.mean_return));
+                out.results.push((run.index, name, last));
+            }
+        }
+    }
+    if out.steps_each.0 == u64::MAX {
+        out.steps_each = (0, 0);
+    }
+    rates.sort_by(f64::total_cmp);
+    out.seconds_per_step = rates.get(rates.len() / 2).copied();
+    Some(out)
 }
 
 /// Everything found under some places.
@@ -81,10 +168,10 @@ pub fn scan(checkpoint_roots: &[PathBuf], scenario_dir: &Path) -> Catalog {
         scenarios: find_scenarios(scenario_dir)
             .into_iter()
             .map(|path| {
-                let summary = crate::scenario::load(&path)
-                    .map(|s| (s.kind, s.runs.len()))
-                    .map_err(|e| e.to_string());
-                ScenarioEntry { path, summary }
+                let loaded = crate::scenario::load(&path);
+                let runs = loaded.as_ref().ok().and_then(summarise_runs);
+                let summary = loaded.map(|s| (s.kind, s.runs.len())).map_err(|e| e.to_string());
+                ScenarioEntry { path, summary, runs }
             })
             .collect(),
     }

@@ -5,12 +5,13 @@ use std::fmt::Write as _;
 use std::sync::atomic::AtomicBool;
 use std::sync::{Arc, Mutex};
 
+use crate::acting::ActMode;
 use crate::command::{COMMANDS, Command, ImagineMode};
 use crate::delay::DelaySpec;
 use crate::eval::{EvalEvent, EvalRequest, EvalRunsError, evaluate_checkpoint, evaluate_runs};
 use crate::model::device::DeviceKind;
 use crate::strategy::Strategy;
-use crate::train::{TrainOptions, Trainer};
+use crate::train::TrainOptions;
 
 use super::*;
 
@@ -85,11 +86,35 @@ impl Workspace {
                 self.live.set_delay(d)?;
                 format!("delay {d}")
             }
+            Command::DelayBy(change) => {
+                let d = (self.live.delay as i64).saturating_add(change).max(0) as usize;
+                self.live.set_delay(d)?;
+                format!("delay {d}")
+            }
             Command::Strategy(s) => {
                 self.live.set_strategy(s)?;
                 format!("strategy {} (a new episode)", s.name())
             }
+            Command::NextStrategy => {
+                let loaded = self.live.require()?;
+                let current = self.live.strategy.unwrap_or(loaded.meta.strategy);
+                let start = Strategy::ALL.iter().position(|&s| s == current).unwrap_or(0);
+                let next = (1..=Strategy::ALL.len())
+                    .map(|i| Strategy::ALL[(start + i) % Strategy::ALL.len()])
+                    .find(|&s| loaded.meta.strategy.can_act_as(s).is_ok())
+                    .unwrap_or(current);
+                self.live.set_strategy(next)?;
+                format!("strategy {} (a new episode)", next.name())
+            }
             Command::Mode(m) => {
+                self.live.set_mode(m);
+                format!("mode {m:?}").to_lowercase()
+            }
+            Command::ToggleMode => {
+                let m = match self.live.mode {
+                    ActMode::Sample => ActMode::Mean,
+                    ActMode::Mean => ActMode::Sample,
+                };
                 self.live.set_mode(m);
                 format!("mode {m:?}").to_lowercase()
             }
@@ -144,7 +169,6 @@ impl Workspace {
                 let label = format!("eval {}", path.display());
                 let id = self.spawn(label, move |stop, status| {
                     let started = std::time::Instant::now();
-                    let mut lines = Vec::new();
                     let outcome = evaluate_runs(&scenario.runs, None, device, stop, |event| match event {
                         EvalEvent::Starting { index, total, .. } => {
                             let mut s = status.lock().expect("not poisoned");
@@ -153,14 +177,6 @@ impl Workspace {
                             s.state = JobState::Running(format!("evaluation {}/{total}", index + 1));
                         }
                         EvalEvent::Done { index, result: r } => {
-                            lines.push(format!(
-                                "{} {} at delay {}: {:.1} +- {:.1}",
-                                r.task,
-                                r.strategy.name(),
-                                r.delay,
-                                r.mean_return,
-                                r.std_return
-                            ));
                             status
                                 .lock()
                                 .expect("not poisoned")
@@ -169,7 +185,13 @@ impl Workspace {
                         }
                     });
                     match outcome {
-                        Ok(_) => JobState::Finished(lines.join("; ")),
+                        // The whole table: the TUI shows it on the session's
+                        // panel, the REPL's `wait` prints it.
+                        Ok(results) => JobState::Finished(format!(
+                            "{} evaluations\n{}",
+                            results.len(),
+                            crate::eval::format_table(&results).trim_end()
+                        )),
                         Err(stopped @ EvalRunsError::Stopped { .. }) => JobState::Cancelled(stopped.to_string()),
                         Err(EvalRunsError::Run { index, source, .. }) => {
                             JobState::Failed(format!("run {index}: {source}"))
@@ -189,28 +211,7 @@ impl Workspace {
                     ..TrainOptions::default()
                 };
                 let label = format!("train {}", path.display());
-                let id = self.spawn(label, move |stop, status| {
-                    let count = scenario.runs.len();
-                    for (i, run) in scenario.runs.iter().enumerate() {
-                        let mut progress = JobProgress {
-                            status: status.clone(),
-                            run: (i, count),
-                        };
-                        let result = Trainer::new(run, Some(&path), &scenario.name, options.clone())
-                            .and_then(|mut t| t.run(&mut progress, stop));
-                        match result {
-                            Ok(s) if s.outcome == crate::train::Outcome::Stopped => {
-                                return JobState::Cancelled(format!(
-                                    "stopped at step {}, checkpoint kept",
-                                    s.env_steps
-                                ));
-                            }
-                            Ok(_) => {}
-                            Err(e) => return JobState::Failed(e.to_string()),
-                        }
-                    }
-                    JobState::Finished(format!("{} runs trained", scenario.runs.len()))
-                });
+                let id = self.spawn(label, move |stop, status| train_scenario(&scenario, &path, &options, stop, status));
                 format!("session {id}: training")
             }
             Command::Sessions => {
@@ -242,6 +243,16 @@ impl Workspace {
                 job.cancel();
                 job.wait();
                 format!("session {id}: {}", job.state())
+            }
+            Command::ToggleImagine(toggled) => {
+                let now = self.live.imagine;
+                let mode = match toggled {
+                    ImagineMode::Freeze if now == ImagineMode::Freeze => ImagineMode::Follow,
+                    ImagineMode::Freeze => ImagineMode::Freeze,
+                    _ if now == ImagineMode::Off => ImagineMode::Follow,
+                    _ => ImagineMode::Off,
+                };
+                return self.execute(Command::Imagine(mode));
             }
             Command::Imagine(mode) => {
                 self.live.set_imagine(mode);
@@ -291,4 +302,67 @@ impl Workspace {
         }
         out
     }
+}
+
+/// Trains a scenario's runs one after the other, as `delaylab study` does:
+/// finished runs are skipped, interrupted ones resumed, and a run trained
+/// with other settings than the scenario's now is left alone (named, with
+/// `delaylab study --accept-changed` as the way to take it as it stands).
+/// Stopped, it says which run's checkpoint was kept and how to go on.
+fn train_scenario(
+    scenario: &crate::scenario::Scenario,
+    path: &std::path::Path,
+    options: &TrainOptions,
+    stop: &AtomicBool,
+    status: &Arc<Mutex<JobStatus>>,
+) -> JobState {
+    use crate::train::{Opened, RunState, open_run, run_state};
+    let count = scenario.runs.len();
+    let (mut trained, mut skipped) = (0, Vec::new());
+    for (i, run) in scenario.runs.iter().enumerate() {
+        if let RunState::Changed { changes } = run_state(run, false) {
+            skipped.push(format!("run {} trained with other settings ({})", run.index, changes.join("; ")));
+            continue;
+        }
+        let mut trainer = match open_run(run, path, &scenario.name, options) {
+            Ok(Opened::Trainer(trainer)) => trainer,
+            Ok(Opened::Skipped(why)) => {
+                if why != "finished" {
+                    skipped.push(format!("run {}: {why}", run.index));
+                }
+                continue;
+            }
+            Err(e) => return JobState::Failed(format!("run {}: {e}", run.index)),
+        };
+        let mut progress = JobProgress {
+            status: status.clone(),
+            run: (i, count),
+        };
+        match trainer.run(&mut progress, stop) {
+            Ok(s) if s.outcome == crate::train::Outcome::Stopped => {
+                return JobState::Cancelled(format!(
+                    "stopped at step {} of run {}, its checkpoint kept in {}; continue with `delaylab study {}` \
+                     (or Enter on the scenario in the TUI)",
+                    s.env_steps,
+                    run.index,
+                    s.checkpoint.display(),
+                    path.display()
+                ));
+            }
+            Ok(_) => trained += 1,
+            Err(e) => return JobState::Failed(format!("run {}: {e}", run.index)),
+        }
+    }
+    let mut text = format!(
+        "{trained} of {count} runs trained, {} already finished",
+        count - trained - skipped.len()
+    );
+    if !skipped.is_empty() {
+        text.push_str(&format!(
+            "; left alone: {} (`delaylab study {} --accept-changed` takes changed runs as they stand)",
+            skipped.join("; "),
+            path.display()
+        ));
+    }
+    JobState::Finished(text)
 }

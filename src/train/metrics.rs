@@ -89,7 +89,9 @@ impl MetricsLog {
     }
 
     /// Appends a row (the first one also writes the CSV header).
-    pub fn write(&mut self, row: &Row) -> io::Result<()> {
+    /// `prefill`: the row's interval was all random prefill, whose
+    /// environment speed TensorBoard shows apart from training's.
+    pub fn write(&mut self, row: &Row, prefill: bool) -> io::Result<()> {
         if !self.header {
             let names: Vec<&str> = row.iter().map(|(name, _)| *name).collect();
             writeln!(self.csv, "{}", names.join(","))?;
@@ -118,12 +120,35 @@ impl MetricsLog {
             .find(|(name, _)| *name == "env_steps")
             .and_then(|(_, v)| *v)
             .unwrap_or(0.0) as u64;
-        let scalars: Vec<(&str, f64)> = row
+        let tags: Vec<(String, f64)> = row
             .iter()
             .filter(|(name, _)| *name != "env_steps")
-            .filter_map(|(name, v)| v.map(|v| (*name, v)))
+            .filter_map(|(name, v)| v.map(|v| (tensorboard_tag(name, prefill), v)))
             .collect();
+        let scalars: Vec<(&str, f64)> = tags.iter().map(|(tag, v)| (tag.as_str(), *v)).collect();
         self.events.scalars(step, &scalars)
+    }
+}
+
+/// A metric's TensorBoard tag: grouped by what it is (`eval/return`,
+/// `loss/actor`, `speed/updates_per_second`, ...), so that TensorBoard
+/// shows each group as a section. The CSV and JSON Lines keep the plain
+/// names. The prefill's environment speed (random actions, no updates:
+/// thousands of times training's) is a tag of its own, so that it does not
+/// squash training's speed to a line.
+pub fn tensorboard_tag(name: &str, prefill: bool) -> String {
+    match name {
+        "eval_return" => "eval/return".into(),
+        "eval_return_std" => "eval/return_std".into(),
+        "train_return" => "train/return".into(),
+        "env_steps_per_second" if prefill => "speed/prefill_env_steps_per_second".into(),
+        "env_steps_per_second" | "updates_per_second" | "wall_seconds" => format!("speed/{name}"),
+        "updates" | "episodes" | "replay_steps" => format!("progress/{name}"),
+        _ => match name.strip_suffix("_loss") {
+            Some(what) => format!("loss/{what}"),
+            None if name.ends_with("_grad_norm") => format!("gradients/{name}"),
+            None => format!("agent/{name}"),
+        },
     }
 }
 
@@ -132,16 +157,32 @@ mod tests {
     use super::*;
 
     #[test]
+    fn tensorboard_tags_are_grouped_and_the_prefills_speed_is_apart() {
+        assert_eq!(tensorboard_tag("eval_return", false), "eval/return");
+        assert_eq!(tensorboard_tag("world_model_loss", false), "loss/world_model");
+        assert_eq!(tensorboard_tag("temperature_loss", false), "loss/temperature");
+        assert_eq!(tensorboard_tag("actor_grad_norm", false), "gradients/actor_grad_norm");
+        assert_eq!(tensorboard_tag("kl", false), "agent/kl");
+        assert_eq!(tensorboard_tag("updates_per_second", true), "speed/updates_per_second");
+        assert_eq!(tensorboard_tag("env_steps_per_second", false), "speed/env_steps_per_second");
+        assert_eq!(
+            tensorboard_tag("env_steps_per_second", true),
+            "speed/prefill_env_steps_per_second"
+        );
+        assert_eq!(tensorboard_tag("replay_steps", false), "progress/replay_steps");
+    }
+
+    #[test]
     fn rows_go_to_both_files_and_resume_drops_rows_past_the_checkpoint() {
         let dir = tempfile::tempdir().unwrap();
         let mut log = MetricsLog::create(dir.path()).unwrap();
         for steps in [100.0, 200.0, 300.0] {
-            log.write(&vec![("env_steps", Some(steps)), ("eval_return", None)])
+            log.write(&vec![("env_steps", Some(steps)), ("eval_return", None)], false)
                 .unwrap();
         }
         drop(log);
         let mut log = MetricsLog::resume(dir.path(), 200).unwrap();
-        log.write(&vec![("env_steps", Some(250.0)), ("eval_return", Some(1.5))])
+        log.write(&vec![("env_steps", Some(250.0)), ("eval_return", Some(1.5))], false)
             .unwrap();
         let csv = fs::read_to_string(dir.path().join(CSV_FILE)).unwrap();
         assert_eq!(csv, "env_steps,eval_return\n100,\n200,\n250,1.5\n");

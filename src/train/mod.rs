@@ -23,6 +23,7 @@
 mod changes;
 pub mod lock;
 pub mod metrics;
+mod runs;
 mod steps;
 pub mod tensorboard;
 pub mod time;
@@ -49,6 +50,7 @@ use metrics::MetricsLog;
 use steps::{MetricSums, next_multiple};
 
 pub use changes::config_changes;
+pub use runs::{Opened, RunState, open_run, run_state};
 
 /// Written into the run folder when a training session fails (its error),
 /// removed when the next one starts: what `study --status` reports.

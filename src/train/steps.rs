@@ -152,8 +152,10 @@ impl Trainer {
             ("replay_steps", Some(self.learner.experience() as f64)),
         ];
         row.extend(self.sums.take_means());
+        // All of the interval random prefill: no update, and no step past it.
+        let prefill = self.learner.updates() == updates0 && self.meta.env_steps <= self.prefill_until;
         self.last_log = (self.meta.env_steps, self.learner.updates(), wall);
-        self.log.write(&row).map_err(|source| TrainError::Io {
+        self.log.write(&row, prefill).map_err(|source| TrainError::Io {
             path: self.log.dir().to_path_buf(),
             source,
         })

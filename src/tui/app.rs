@@ -7,10 +7,8 @@ use std::time::{Duration, Instant};
 
 use ratatui::crossterm::event::{KeyCode, KeyEvent, KeyEventKind, KeyModifiers};
 
-use crate::acting::ActMode;
 use crate::checkpoint::CheckpointMeta;
 use crate::command::{self, Command, ImagineMode};
-use crate::scenario::ScenarioKind;
 use crate::session::catalog::{CheckpointEntry, ScenarioEntry};
 use crate::session::worker::{Report, Worker};
 use crate::session::{JobState, JobView, Reply, Snapshot};
@@ -78,6 +76,17 @@ pub struct Message {
     pub error: bool,
 }
 
+/// The most messages the log keeps (the oldest go first).
+pub const LOG_LENGTH: usize = 1000;
+
+/// What Enter on a scenario would start, shown first for a yes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Confirm {
+    pub command: Command,
+    /// What it is: runs, steps, what is done, the estimate.
+    pub text: String,
+}
+
 pub struct App {
     worker: Worker,
     /// One flag per request in flight, in order: whether a person typed it
@@ -91,6 +100,17 @@ pub struct App {
     pub message: Message,
     /// A command's longer output, shown over the screen until a key.
     pub output: Option<String>,
+    /// Every message said, oldest first: the status line shows the last,
+    /// cut to the screen's width; `m` opens them all.
+    pub log: Vec<Message>,
+    pub log_open: bool,
+    /// What Enter on a scenario would start, waiting for Enter or `y`.
+    pub confirm: Option<Confirm>,
+    /// How far the open window (keys, output, messages) is scrolled.
+    pub scroll: usize,
+    /// The most the open window can scroll, as last drawn (the view sets
+    /// it: only it knows the window's height).
+    pub scroll_limit: std::cell::Cell<usize>,
     pub playing: bool,
     pub speed: usize,
     last_step: Option<Instant>,
@@ -130,6 +150,11 @@ impl App {
                 error: false,
             },
             output: None,
+            log: Vec::new(),
+            log_open: false,
+            confirm: None,
+            scroll: 0,
+            scroll_limit: std::cell::Cell::new(0),
             playing: false,
             speed: DEFAULT_SPEED,
             last_step: None,
@@ -199,10 +224,7 @@ impl App {
         if report.fatal {
             let text = report.result.err().unwrap_or_default();
             self.playing = false;
-            self.message = Message {
-                text: text.clone(),
-                error: true,
-            };
+            self.tell(text.clone(), true);
             self.fatal = Some(text);
             return;
         }
@@ -234,16 +256,18 @@ impl App {
                 let first = lines.next().unwrap_or("").to_string();
                 if lines.next().is_some() && typed {
                     self.output = Some(text.clone());
+                    self.scroll = 0;
                 }
                 self.message = Message {
                     text: first,
                     error: false,
                 };
+                self.log_message(Message { text, error: false });
             }
             Ok(Reply::Quit) => self.quit = true,
             Err(text) => {
                 self.playing = false;
-                self.message = Message { text, error: true };
+                self.tell(text, true);
             }
         }
     }
@@ -294,10 +318,40 @@ impl App {
     }
 
     fn say(&mut self, text: impl Into<String>, error: bool) {
-        self.message = Message {
-            text: text.into(),
-            error,
-        };
+        self.tell(text.into(), error);
+    }
+
+    /// Shows a message on the status line and keeps it in the log.
+    fn tell(&mut self, text: String, error: bool) {
+        let message = Message { text, error };
+        self.log_message(message.clone());
+        self.message = message;
+    }
+
+    fn log_message(&mut self, message: Message) {
+        if message.text.is_empty() || self.log.last() == Some(&message) {
+            return;
+        }
+        if self.log.len() == LOG_LENGTH {
+            self.log.remove(0);
+        }
+        self.log.push(message);
+    }
+
+    /// Whether a window covers the screen (keys, output, messages, a
+    /// confirmation).
+    pub fn window_open(&self) -> bool {
+        self.help || self.output.is_some() || self.log_open || self.confirm.is_some()
+    }
+
+    /// What the screen leaves to say once it has closed: each session's
+    /// end (a training session stopped by the quit says where its
+    /// checkpoint is and how to go on).
+    pub fn farewell(&self) -> Vec<String> {
+        self.jobs
+            .iter()
+            .map(|j| format!("session {} ({}): {}", j.id, j.label, j.status.state))
+            .collect()
     }
 
     fn set_tab(&mut self, tab: Tab) {
@@ -331,10 +385,15 @@ impl App {
                     line.pop();
                 }
                 KeyCode::Tab => {
-                    if !line.contains(' ')
-                        && let [only] = command::complete(line).as_slice()
+                    // A command name, or a word its argument takes (a
+                    // strategy, a mode), when only one fits.
+                    let (start, found) = command::completion(line);
+                    if let command::Completion::Words(words) = found
+                        && let [only] = words.as_slice()
                     {
-                        *line = format!("{only} ");
+                        line.truncate(start);
+                        line.push_str(only);
+                        line.push(' ');
                     }
                 }
                 KeyCode::Char(c) => line.push(c),
@@ -342,17 +401,23 @@ impl App {
             }
             return;
         }
-        if self.help || self.output.is_some() {
-            // Any key closes the window; `?` and `q` do what they say.
-            self.help = false;
-            self.output = None;
-            if !matches!(key.code, KeyCode::Char('q')) {
+        if self.window_open() {
+            self.window_key(key.code);
+            if !matches!(key.code, KeyCode::Char('q')) || self.window_open() {
                 return;
             }
         }
         match key.code {
             KeyCode::Char('q') => self.quit(),
-            KeyCode::Char('?') => self.help = true,
+            KeyCode::Char('?') => {
+                self.help = true;
+                self.scroll = 0;
+            }
+            KeyCode::Char('m') => {
+                self.log_open = true;
+                // The newest at the bottom, in view.
+                self.scroll = usize::MAX;
+            }
             KeyCode::Char(':') => self.prompt = Some(String::new()),
             KeyCode::Tab => self.set_tab(Tab::ALL[(self.tab.index() + 1) % Tab::ALL.len()]),
             KeyCode::BackTab => self.set_tab(Tab::ALL[(self.tab.index() + Tab::ALL.len() - 1) % Tab::ALL.len()]),
@@ -362,6 +427,37 @@ impl App {
                 Tab::Sessions => self.sessions_key(key.code),
                 Tab::Checkpoints => self.checkpoints_key(key.code),
             },
+        }
+    }
+
+    /// A key while a window is open: the arrows, Page Up/Down, Home and
+    /// End scroll it; a confirmation takes Enter or `y` as yes; any other
+    /// key closes the window (`q` then quits, as outside it).
+    fn window_key(&mut self, code: KeyCode) {
+        let limit = self.scroll_limit.get();
+        let scroll = self.scroll.min(limit);
+        match code {
+            KeyCode::Up => self.scroll = scroll.saturating_sub(1),
+            KeyCode::Down => self.scroll = (scroll + 1).min(limit),
+            KeyCode::PageUp => self.scroll = scroll.saturating_sub(10),
+            KeyCode::PageDown => self.scroll = (scroll + 10).min(limit),
+            KeyCode::Home => self.scroll = 0,
+            KeyCode::End => self.scroll = limit,
+            _ => {
+                if let Some(confirm) = self.confirm.take() {
+                    if matches!(code, KeyCode::Enter | KeyCode::Char('y')) {
+                        self.send(confirm.command);
+                        self.sessions_focus = SessionsFocus::Jobs;
+                        self.job_selected = self.jobs.len();
+                    } else {
+                        self.say("not started", false);
+                    }
+                }
+                self.help = false;
+                self.output = None;
+                self.log_open = false;
+                self.scroll = 0;
+            }
         }
     }
 
@@ -421,10 +517,10 @@ impl App {
             _ => None,
         };
         match code {
-            KeyCode::Char(']') | KeyCode::Right => self.send(Command::Delay(self.snapshot.delay + 1)),
-            KeyCode::Char('[') | KeyCode::Left if self.snapshot.delay > 0 => {
-                self.send(Command::Delay(self.snapshot.delay - 1));
-            }
+            // Changes, not values: a burst of keys is applied in order to
+            // the session's own delay, whatever the last report said.
+            KeyCode::Char(']') | KeyCode::Right => self.send(Command::DelayBy(1)),
+            KeyCode::Char('[') | KeyCode::Left => self.send(Command::DelayBy(-1)),
             KeyCode::Char('+' | '=') => {
                 self.speed = (self.speed + 1).min(SPEEDS.len() - 1);
                 self.say(format!("{} steps per second", SPEEDS[self.speed]), false);
@@ -448,16 +544,7 @@ impl App {
                 self.send(Command::Step(1));
             }
             KeyCode::Char('r') => self.send(Command::Reset(None)),
-            KeyCode::Char('s') => {
-                let current = self.snapshot.strategy.unwrap_or(Strategy::Agnostic);
-                let start = Strategy::ALL.iter().position(|&s| s == current).unwrap_or(0);
-                let next = (1..=Strategy::ALL.len())
-                    .map(|i| Strategy::ALL[(start + i) % Strategy::ALL.len()])
-                    .find(|&s| self.availability(s).is_ok());
-                if let Some(next) = next {
-                    self.send(Command::Strategy(next));
-                }
-            }
+            KeyCode::Char('s') => self.send(Command::NextStrategy),
             KeyCode::Char(c) if strategy(c).is_some() => {
                 let wanted = strategy(c).expect("matched");
                 match self.availability(wanted) {
@@ -465,29 +552,9 @@ impl App {
                     Err(why) => self.say(format!("{} is unavailable: {why}", wanted.name()), true),
                 }
             }
-            KeyCode::Char('v') => {
-                let mode = match self.snapshot.mode {
-                    ActMode::Sample => ActMode::Mean,
-                    ActMode::Mean => ActMode::Sample,
-                };
-                self.send(Command::Mode(mode));
-            }
-            KeyCode::Char('i') => {
-                let mode = if self.snapshot.imagine == ImagineMode::Off {
-                    ImagineMode::Follow
-                } else {
-                    ImagineMode::Off
-                };
-                self.send(Command::Imagine(mode));
-            }
-            KeyCode::Char('f') => {
-                let mode = if self.snapshot.imagine == ImagineMode::Freeze {
-                    ImagineMode::Follow
-                } else {
-                    ImagineMode::Freeze
-                };
-                self.send(Command::Imagine(mode));
-            }
+            KeyCode::Char('v') => self.send(Command::ToggleMode),
+            KeyCode::Char('i') => self.send(Command::ToggleImagine(ImagineMode::Follow)),
+            KeyCode::Char('f') => self.send(Command::ToggleImagine(ImagineMode::Freeze)),
             _ => {}
         }
     }
@@ -508,21 +575,25 @@ impl App {
                     self.job_selected = (self.job_selected + 1).min(self.jobs.len().saturating_sub(1));
                 }
             },
+            KeyCode::Enter if self.sessions_focus == SessionsFocus::Jobs => {
+                if let Some(job) = self.jobs.get(self.job_selected) {
+                    self.output = Some(format!("session {}: {}\n\n{}", job.id, job.label, job.status.state));
+                    self.scroll = 0;
+                }
+            }
             KeyCode::Enter => {
                 let Some(entry) = self.scenarios.get(self.scenario_selected) else {
                     return;
                 };
-                match &entry.summary {
-                    Ok((ScenarioKind::Eval, _)) => self.send(Command::EvalScenario(entry.path.clone())),
-                    Ok(_) => self.send(Command::Train(entry.path.clone())),
-                    Err(e) => {
-                        let text = format!("{}: {e}", entry.path.display());
-                        self.say(text, true);
-                        return;
+                match super::confirm::scenario_confirmation(entry) {
+                    Ok(Some(confirm)) => self.confirm = Some(confirm),
+                    // Nothing to start: every run is finished; its results.
+                    Ok(None) => {
+                        self.output = Some(super::confirm::finished_scenario(entry));
+                        self.scroll = 0;
                     }
+                    Err(text) => self.say(text, true),
                 }
-                self.sessions_focus = SessionsFocus::Jobs;
-                self.job_selected = self.jobs.len();
             }
             KeyCode::Char('e') => self.send(Command::Eval(None)),
             KeyCode::Char('c') => {

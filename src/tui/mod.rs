@@ -8,6 +8,7 @@
 //! stopping the sessions with checkpoints; a second one quits at once.
 
 pub mod app;
+mod confirm;
 pub mod picture;
 pub mod theme;
 pub mod view;
@@ -55,8 +56,11 @@ pub struct TuiOptions {
     pub places: Places,
 }
 
-/// Runs the TUI until the user quits.
-pub fn run(options: TuiOptions) -> Result<(), TuiError> {
+/// Runs the TUI until the user quits; returns what is left to say once
+/// the terminal is back (each background session's end: a training
+/// session stopped by the quit names its checkpoint and the command that
+/// continues it).
+pub fn run(options: TuiOptions) -> Result<Vec<String>, TuiError> {
     let worker = Worker::new(options.device)?;
     let mut app = App::new(worker, options.places);
     if let Some(dir) = options.checkpoint {
@@ -85,7 +89,7 @@ pub fn run(options: TuiOptions) -> Result<(), TuiError> {
     for panic in OTHER_PANICS.lock().map(|p| p.clone()).unwrap_or_default() {
         eprintln!("{panic}");
     }
-    result
+    result.map(|()| app.farewell())
 }
 
 fn event_loop(terminal: &mut ratatui::DefaultTerminal, app: &mut App) -> Result<(), TuiError> {

@@ -2,6 +2,7 @@
 //! look here; the screens name a role, never a colour.
 
 use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
 
 use crate::session::JobState;
 
@@ -26,6 +27,15 @@ pub const PROGRESS: Color = Color::Blue;
 pub const BODY: Color = Color::White;
 /// No colour of its own (the frame the agent sees).
 pub const PLAIN: Color = Color::Reset;
+
+/// The glyphs of the curves, so that they differ without colour
+/// (`NO_COLOR`, a monochrome terminal, a printout): the imagination in
+/// dots, the truth in Braille's fine line.
+pub const IMAGINED_MARKER: Marker = Marker::Dot;
+pub const TRUTH_MARKER: Marker = Marker::Braille;
+/// Their samples in legends, in the same glyphs.
+pub const IMAGINED_GLYPH: &str = "•••";
+pub const TRUTH_GLYPH: &str = "⠒⠒⠒";
 
 /// Text in one colour.
 pub fn fg(color: Color) -> Style {

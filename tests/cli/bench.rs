@@ -12,7 +12,7 @@ fn bench_env_prints_ratios() {
 
 #[test]
 fn bench_delay_prints_the_added_cost() {
-    let out = stdout_of(&["bench", "delay", "--steps", "1000", "--rounds", "1", "--delays", "0,5"]);
+    let out = stdout_of(&["bench", "delay", "--steps", "1000", "--rounds", "1", "--delay", "0,5"]);
     assert!(out.contains("added ns") && out.lines().count() == 3, "{out}");
 }
 

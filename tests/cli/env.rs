@@ -346,6 +346,23 @@ fn random_delays_and_masks_from_the_command_line() {
     assert!(err.contains("at most 1000"), "{err}");
     let err = rollout_failure(&["--task", "toy/pendulum", "--delay", "2", "--past-end"]);
     assert!(err.contains("cannot be used with"), "{err}");
+    // --delay takes the random forms too, the scenario's among them; one
+    // delay, not a list.
+    let out = rollout(&[
+        "--task",
+        "toy/pendulum",
+        "--delay",
+        "Uniform(min: 1, max: 3)",
+        "--random",
+        "5",
+        "--format",
+        "jsonl",
+    ]);
+    assert_eq!(out.lines().count(), 6);
+    let err = rollout_failure(&["--task", "toy/pendulum", "--delay", "0,4"]);
+    assert!(err.contains("--delay") && err.contains("one is wanted here"), "{err}");
+    let err = rollout_failure(&["--task", "toy/pendulm"]);
+    assert!(err.contains("did you mean `toy/pendulum`?"), "{err}");
 }
 
 #[test]

@@ -5,6 +5,7 @@
 mod common;
 
 mod bench;
+mod docs;
 mod env;
 mod repl;
 mod slim;

@@ -77,3 +77,52 @@ fn the_repl_imagines_and_evaluates_scenarios_by_name() {
     assert!(!output.status.success());
     assert!(stderr.contains("is a train scenario: `train` it"), "{stderr}");
 }
+
+/// The prompt in a real terminal: each answer shows before the next prompt
+/// (the answers once waited in a buffer until `quit`), Tab completes
+/// arguments, and the history is kept for the next session.
+#[cfg(unix)]
+#[test]
+fn the_interactive_repl_answers_each_line_before_the_next_prompt() {
+    use crate::common::pty::Pty;
+    use std::time::Duration;
+    let wait = Duration::from_secs(60);
+    let tmp = tempfile::tempdir().unwrap();
+    let history = tmp.path().join("data/history");
+    let history_env = history.to_str().unwrap();
+    let binary = std::path::Path::new(env!("CARGO_BIN_EXE_delaylab"));
+    let mut pty = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", history_env)], tmp.path());
+    let banner = pty.expect("delaylab> ", wait);
+    assert!(banner.contains("`help` lists the commands"), "{banner}");
+
+    pty.send("help\r");
+    let answer = pty.expect("delaylab> ", wait);
+    assert!(answer.contains("quit: leave"), "{answer}");
+    pty.send("stpe 3\r");
+    let answer = pty.expect("delaylab> ", wait);
+    assert!(answer.contains("did you mean `step`"), "{answer}");
+    pty.send("show\r");
+    let answer = pty.expect("delaylab> ", wait);
+    assert!(answer.contains("no checkpoint"), "{answer}");
+    // Tab completes a strategy's name: `strategy memoryless`, refused for
+    // want of a checkpoint, is what ran.
+    pty.send("strategy mem\t\r");
+    let answer = pty.expect("delaylab> ", wait);
+    assert!(answer.contains("memoryless"), "{answer}");
+    pty.send("quit\r");
+    let status = pty.wait(wait);
+    assert!(status.success(), "{status}");
+
+    let kept = std::fs::read_to_string(&history).unwrap();
+    for line in ["help", "stpe 3", "show", "strategy memoryless", "quit"] {
+        assert!(kept.lines().any(|l| l == line), "{line} is not in the history:\n{kept}");
+    }
+    // The next session starts with it: Up brings back the last line.
+    let mut pty = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", history_env)], tmp.path());
+    pty.expect("delaylab> ", wait);
+    pty.send("\x1b[A\x1b[A\r");
+    let answer = pty.expect("delaylab> ", wait);
+    assert!(answer.contains("memoryless"), "{answer}");
+    pty.send("quit\r");
+    assert!(pty.wait(wait).success());
+}

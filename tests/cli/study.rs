@@ -117,7 +117,7 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
     assert!(out.contains("4 runs, 2 evaluations"), "{out}");
     assert!(out.contains("## Evaluations at other delays"), "{out}");
     assert!(
-        out.contains("| strategy | trained at | at d = 1 | at d = uniform 0..=3 |"),
+        out.contains("| strategy | trained at | at d = 1 | at d = uniform 0-3 |"),
         "{out}"
     );
     assert!(out.contains("| Memoryless | 0 | "), "{out}");

@@ -64,6 +64,35 @@ fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
     assert!(out.contains("toy/pendulum") && out.contains("extended"), "{out}");
     assert!(out.contains("outside training"), "{out}");
     assert!(run_dir.join("eval.csv").is_file() && run_dir.join("eval.json").is_file());
+    // A list of delays is one evaluation each, appended to the last ones.
+    let out = stdout_of(&[
+        "eval",
+        "--checkpoint",
+        run,
+        "--delay",
+        "0,2-3,uniform:0-2",
+        "--episodes",
+        "2",
+    ]);
+    assert!(out.contains("added 4 evaluations"), "{out}");
+    for delay in [" 0 ", " 2 ", " 3 ", " uniform 0-2 "] {
+        assert!(out.contains(delay), "{delay}: {out}");
+    }
+    let kept = delaylab::eval::read_results(&run_dir.join("eval.json")).unwrap();
+    let delays: Vec<&str> = kept.iter().map(|r| r.delay.as_str()).collect();
+    assert_eq!(delays, ["4", "0", "2", "3", "uniform 0-2"]);
+    assert_eq!(kept[0].mode, delaylab::acting::ActMode::Mean);
+    assert_eq!(kept[1].mode, delaylab::acting::ActMode::Sample);
+    let csv = std::fs::read_to_string(run_dir.join("eval.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 6, "{csv}");
+    // The report keeps the two action modes apart.
+    let report_dir = tmp.path().join("report");
+    stdout_of(&["report", run, "--out", report_dir.to_str().unwrap()]);
+    let report = std::fs::read_to_string(report_dir.join("report.md")).unwrap();
+    assert!(report.contains("mean actions, 2 episodes"), "{report}");
+    assert!(report.contains("sample actions, 2 episodes"), "{report}");
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--delay", "0,0"]);
+    assert!(err.contains("--delay") && err.contains("0 is named twice"), "{err}");
     // Its actor reads pending actions, so it cannot act as Latent.
     let err = stderr_of_failure(&["eval", "--checkpoint", run, "--strategy", "latent"]);
     assert!(err.contains("cannot act as latent"), "{err}");

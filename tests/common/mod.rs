@@ -3,6 +3,9 @@
 //! crate takes it with `mod common;` and uses what it needs).
 #![allow(dead_code)]
 
+#[cfg(unix)]
+pub mod pty;
+
 use std::io::Write;
 use std::path::{Path, PathBuf};
 

@@ -6,10 +6,10 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 
 use anyhow::Context;
-use delaylab::checkpoint::CHECKPOINT_DIR;
 use delaylab::scenario::{self, Run, ScenarioKind};
-use delaylab::train::lock::LockError;
-use delaylab::train::{Outcome, TrainError, TrainEvent, TrainObserver, TrainOptions, Trainer};
+use delaylab::train::{
+    Opened, Outcome, RunState, TrainEvent, TrainObserver, TrainOptions, Trainer, open_run, run_state,
+};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 use crate::cli::StudyArgs;
@@ -18,44 +18,6 @@ mod sbatch;
 mod slim;
 mod status;
 mod subprocess;
-
-/// What a run's directory says about it.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub enum RunState {
-    New,
-    /// A checkpoint short of the budget: resumed.
-    Interrupted {
-        env_steps: u64,
-    },
-    Finished,
-    /// A checkpoint trained with other settings than the scenario's now
-    /// (each `field: old -> new`): neither finished nor trained on unless
-    /// `--accept-changed`.
-    Changed {
-        changes: Vec<String>,
-    },
-}
-
-/// The run's state; with `accept_changed`, a checkpoint trained with other
-/// settings counts as it stands.
-pub fn run_state(run: &Run, accept_changed: bool) -> RunState {
-    let dir = run.dir.join(CHECKPOINT_DIR);
-    match delaylab::checkpoint::read_meta(&dir) {
-        Ok(meta) => {
-            let changes = delaylab::train::config_changes(run, &meta);
-            if !changes.is_empty() && !accept_changed {
-                RunState::Changed { changes }
-            } else if meta.env_steps >= meta.train.env_steps {
-                RunState::Finished
-            } else {
-                RunState::Interrupted {
-                    env_steps: meta.env_steps,
-                }
-            }
-        }
-        Err(_) => RunState::New,
-    }
-}
 
 /// The variables a job array's task finds its index in: SLURM's, a
 /// Kubernetes Indexed Job's, AWS Batch's; the first set is read.
@@ -341,27 +303,18 @@ fn run_bar(bars: &MultiProgress, index: usize) -> ProgressBar {
     bar
 }
 
-/// Creates or resumes the run's trainer, as its directory says.
+/// Creates or resumes the run's trainer, as its directory says
+/// (`train::open_run`); `Err` inside: skipped, and why.
 fn trainer_for(
     run: &Run,
     scenario: &scenario::Scenario,
     path: &std::path::Path,
     options: &TrainOptions,
 ) -> anyhow::Result<Result<Trainer, String>> {
-    let made = match run_state(run, true) {
-        RunState::New => match Trainer::new(run, Some(path), &scenario.name, options.clone()) {
-            // Another process started it since the study looked.
-            Err(TrainError::Exists { .. }) => Trainer::resume(&run.dir, options.clone()),
-            other => other,
-        },
-        _ => Trainer::resume(&run.dir, options.clone()),
-    };
-    match made {
-        Ok(trainer) if trainer.is_finished() => Ok(Err("skipped: finished by another process".to_string())),
-        Ok(trainer) => Ok(Ok(trainer)),
-        Err(TrainError::Locked(LockError::Held { holder, .. })) => Ok(Err(format!("skipped: in use by {holder}"))),
-        Err(e) => Err(e.into()),
-    }
+    Ok(match open_run(run, path, &scenario.name, options)? {
+        Opened::Trainer(trainer) => Ok(*trainer),
+        Opened::Skipped(why) => Err(format!("skipped: {why}")),
+    })
 }
 
 /// How a run of the study ended.

@@ -9,7 +9,7 @@
 
 use rand::RngExt;
 
-use crate::env::{ActionSpace, EnvSpec, FieldKind, ObsField, Task, TaskRng};
+use crate::env::{ActionSpace, Env, EnvSpec, FieldKind, ObsField, Task, TaskEnv, TaskRng};
 
 /// Number of states and of actions.
 const STATES: usize = 3;
@@ -209,10 +209,120 @@ impl HardnessValues {
     }
 }
 
+/// The longest delay [`hardness_report`] solves for: the extended state
+/// space has 3 x 2^d states.
+pub const MAX_HARDNESS_DELAY: usize = 8;
+
+/// The paper's example as a class sees it: a table of V*(s1), the delayed
+/// value and their ratio beside the closed forms, over a grid of gamma and
+/// delta (or the values given), then a Monte Carlo check of the undelayed
+/// value on the environment itself. `delaylab env hardness` and
+/// `examples/hardness.rs` print it. An argument out of its range is refused
+/// with the range.
+pub fn hardness_report(gamma: Option<f64>, delta: Option<f64>, delay: usize) -> Result<String, String> {
+    use std::fmt::Write as _;
+    if gamma.is_some_and(|g| !(0.0..1.0).contains(&g)) {
+        return Err("--gamma must lie in [0, 1)".into());
+    }
+    if delta.is_some_and(|d| !(0.0..=0.5).contains(&d)) {
+        return Err("--delta must lie in [0, 0.5]".into());
+    }
+    if delay > MAX_HARDNESS_DELAY {
+        return Err(format!(
+            "--delay {delay}: the extended state space has 3 x 2^d states; keep d <= {MAX_HARDNESS_DELAY}"
+        ));
+    }
+    let gammas = gamma.map_or(vec![0.9, 0.95, 0.99], |g| vec![g]);
+    let deltas = delta.map_or(vec![0.0, 0.1, 0.25, 0.4, 0.5], |d| vec![d]);
+    let d = delay;
+    let mut out = String::new();
+    let _ = writeln!(out, "Three-state MDP: reward 1 for a1 in s1; a wrong action leads to absorbing s3.");
+    let _ = writeln!(out, "V*: optimal value from s1 without delay; V~*: with observations {d} step(s) late,");
+    let _ = writeln!(
+        out,
+        "both by value iteration over the (observed state, pending actions) extended state.\n"
+    );
+    let _ = writeln!(
+        out,
+        "{:>6} {:>6} {:>10} {:>10} {:>8} {:>14} {:>14}",
+        "gamma", "delta", "V*(s1)", "V~*(s1)", "ratio", "ratio d=1 paper", "V~* d=1 paper"
+    );
+    for &gamma in &gammas {
+        for &delta in &deltas {
+            let v = HardnessValues::solve(gamma, delta, 0);
+            let vd = HardnessValues::solve(gamma, delta, d);
+            let _ = writeln!(
+                out,
+                "{gamma:>6.3} {delta:>6.2} {v:>10.3} {vd:>10.3} {:>8.4} {:>14.4} {:>14.3}",
+                vd / v,
+                HardnessValues::closed_form_ratio(gamma, delta),
+                HardnessValues::closed_form_delayed(gamma, delta),
+            );
+        }
+    }
+    let _ = writeln!(
+        out,
+        "\nThe paper: ratio = (1 - gamma) / ((1 - gamma delta)(1 - gamma (1 - delta))), smallest at"
+    );
+    let _ = writeln!(
+        out,
+        "delta = 1/2, where it goes to 0 as gamma goes to 1. For any delay >= 1 the delayed value is"
+    );
+    let _ = writeln!(
+        out,
+        "the same here: once the agent cannot see the current state it can only keep playing a1.\n"
+    );
+    // Monte Carlo: the undelayed optimal policy (a1 in s1, a2 in s2) on the
+    // environment, discounted returns averaged over episodes.
+    let gamma = gammas[gammas.len() - 1];
+    let delta = delta.unwrap_or(0.3);
+    let mut env = TaskEnv::new(HardnessMdp::new(delta));
+    env.reset(Some(1));
+    let episodes = 4000;
+    let mut total = 0.0;
+    for _ in 0..episodes {
+        env.reset(None);
+        let mut discount = 1.0;
+        loop {
+            let in_s1 = env.observation()[0] == 1.0;
+            let action = if in_s1 { [1.0, 0.0] } else { [0.0, 1.0] };
+            let step = env.step(&action).map_err(|e| e.to_string())?;
+            total += discount * step.reward;
+            discount *= gamma;
+            if step.is_last() {
+                break;
+            }
+        }
+    }
+    let limit = env.spec().episode_limit as i32;
+    let _ = writeln!(
+        out,
+        "Monte Carlo, gamma = {gamma}, delta = {delta}: the undelayed optimal policy earns {:.3} over {episodes} episodes of {limit} steps",
+        total / episodes as f64,
+    );
+    let _ = writeln!(
+        out,
+        "(V* = {:.3} for an endless episode; about V* (1 - gamma^{limit}) = {:.3} within the limit).",
+        HardnessValues::closed_form_undelayed(gamma, delta),
+        HardnessValues::closed_form_undelayed(gamma, delta) * (1.0 - gamma.powi(limit)),
+    );
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::env::{Env, TaskEnv};
+
+    #[test]
+    fn the_report_tables_the_values_and_refuses_bad_arguments() {
+        let text = hardness_report(Some(0.9), Some(0.3), 1).unwrap();
+        let ratio = HardnessValues::closed_form_ratio(0.9, 0.3);
+        assert!(text.contains(&format!("{ratio:.4}")), "{text}");
+        assert!(text.contains("Monte Carlo, gamma = 0.9, delta = 0.3"), "{text}");
+        assert!(hardness_report(Some(1.0), None, 1).unwrap_err().contains("--gamma"));
+        assert!(hardness_report(None, Some(0.7), 1).unwrap_err().contains("--delta"));
+        assert!(hardness_report(None, None, 9).unwrap_err().contains("d <= 8"));
+    }
 
     #[test]
     fn value_iteration_reproduces_the_closed_forms() {

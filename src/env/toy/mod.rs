@@ -3,5 +3,5 @@
 mod hardness;
 mod pendulum;
 
-pub use hardness::{HardnessMdp, HardnessValues};
+pub use hardness::{HardnessMdp, HardnessValues, MAX_HARDNESS_DELAY, hardness_report};
 pub use pendulum::Pendulum;

@@ -105,12 +105,12 @@ pub(super) fn draw_imagined_channel(frame: &mut Frame, area: Rect, app: &App, tr
     let x = [trace.anchor as f64, time(trace.imagined.len() - 1)];
     let datasets = vec![
         Dataset::default()
-            .marker(Marker::Braille)
+            .marker(theme::IMAGINED_MARKER)
             .graph_type(GraphType::Line)
             .style(theme::fg(theme::IMAGINED))
             .data(&imagined),
         Dataset::default()
-            .marker(Marker::Braille)
+            .marker(theme::TRUTH_MARKER)
             .graph_type(GraphType::Line)
             .style(theme::fg(theme::TRUTH))
             .data(&truth),
@@ -124,9 +124,9 @@ pub(super) fn draw_imagined_channel(frame: &mut Frame, area: Rect, app: &App, tr
         Chart::new(datasets)
             .block(Block::bordered().title(Line::from(vec![
                 Span::raw(format!(" {name} ({}/{}, ↑↓): ", c + 1, s.channels.len())),
-                Span::styled("imagined", theme::fg(theme::IMAGINED)),
+                Span::styled(format!("imagined {}", theme::IMAGINED_GLYPH), theme::fg(theme::IMAGINED)),
                 Span::raw(" "),
-                Span::styled("truth", theme::fg(theme::TRUTH)),
+                Span::styled(format!("truth {}", theme::TRUTH_GLYPH), theme::fg(theme::TRUTH)),
                 Span::raw(" "),
                 Span::styled("now ", theme::fg(theme::MUTED)),
             ])))
@@ -200,21 +200,21 @@ pub(super) fn draw_error_by_horizon(frame: &mut Frame, area: Rect, s: &Snapshot,
     frame.render_widget(
         Chart::new(vec![
             Dataset::default()
-                .marker(Marker::Braille)
+                .marker(theme::IMAGINED_MARKER)
                 .graph_type(GraphType::Line)
                 .style(theme::fg(theme::IMAGINED))
                 .data(&this),
             Dataset::default()
-                .marker(Marker::Braille)
+                .marker(theme::TRUTH_MARKER)
                 .graph_type(GraphType::Line)
                 .style(theme::fg(theme::INFO))
                 .data(&mean),
         ])
         .block(Block::bordered().title(Line::from(vec![
             Span::raw(" Error by steps ahead: "),
-            Span::styled("now", theme::fg(theme::IMAGINED)),
+            Span::styled(format!("now {}", theme::IMAGINED_GLYPH), theme::fg(theme::IMAGINED)),
             Span::raw(" "),
-            Span::styled("episode ", theme::fg(theme::INFO)),
+            Span::styled(format!("episode {} ", theme::TRUTH_GLYPH), theme::fg(theme::INFO)),
         ])))
         .x_axis(
             Axis::default()

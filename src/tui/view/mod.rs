@@ -23,9 +23,10 @@ use live::draw_live;
 use sessions::draw_sessions;
 
 /// Every key, for the help screen (man/delaylab.1 lists the same).
-pub const KEYS: [(&str, &str); 19] = [
+pub const KEYS: [(&str, &str); 20] = [
     ("1 2 3 4, Tab", "screens: live, latent, sessions, checkpoints"),
-    ("?", "this help (any key closes it)"),
+    ("?", "this help (\u{2191}\u{2193} scroll, any other key closes)"),
+    ("m", "every message so far, the whole text (scrolls)"),
     ("q, Ctrl-C", "quit (running sessions stop cleanly)"),
     (":", "type a command (the REPL's language; Tab completes)"),
     ("space", "play / pause the episode"),
@@ -41,7 +42,10 @@ pub const KEYS: [(&str, &str); 19] = [
     ("i, f", "imagination on / off; freeze here / follow"),
     ("\u{2191} \u{2193}", "select; the channel plotted on the latent screen"),
     ("\u{2190} \u{2192} (sessions)", "scenarios / sessions list"),
-    ("Enter", "run the scenario (sessions); load (checkpoints)"),
+    (
+        "Enter",
+        "sessions: start the scenario (after a yes), a session's whole result; checkpoints: load",
+    ),
     ("e (sessions)", "evaluate the loaded checkpoint at this delay"),
     ("c (sessions)", "cancel the selected session (keeps its checkpoint)"),
     ("R (checkpoints)", "look for checkpoints again"),
@@ -65,10 +69,31 @@ pub fn draw(frame: &mut Frame, app: &App) {
         Tab::Checkpoints => draw_checkpoints(frame, body, app),
     }
     frame.render_widget(bottom_line(app), bottom);
-    if app.help {
-        draw_help(frame, body);
+    if let Some(confirm) = &app.confirm {
+        let lines = confirm.text.lines().map(|l| Line::from(l.to_string())).collect();
+        draw_scrolled(frame, body, app, "Start?", lines);
+    } else if app.help {
+        draw_help(frame, body, app);
     } else if let Some(text) = &app.output {
-        draw_window(frame, body, "Output (any key closes)", text);
+        let lines = text.lines().map(|l| Line::from(l.to_string())).collect();
+        draw_scrolled(frame, body, app, "Output", lines);
+    } else if app.log_open {
+        let lines = if app.log.is_empty() {
+            vec![Line::from("nothing said yet")]
+        } else {
+            app.log
+                .iter()
+                .map(|m| {
+                    let style = if m.error {
+                        theme::fg(theme::ERROR)
+                    } else {
+                        theme::fg(theme::MESSAGE)
+                    };
+                    Line::from(Span::styled(m.text.clone(), style))
+                })
+                .collect()
+        };
+        draw_scrolled(frame, body, app, "Messages", lines);
     }
 }
 
@@ -205,7 +230,7 @@ pub(super) fn centered(area: Rect, width: u16, height: u16) -> Rect {
     }
 }
 
-pub(super) fn draw_help(frame: &mut Frame, area: Rect) {
+pub(super) fn draw_help(frame: &mut Frame, area: Rect, app: &App) {
     let lines: Vec<Line> = KEYS
         .iter()
         .map(|(key, what)| {
@@ -215,17 +240,39 @@ pub(super) fn draw_help(frame: &mut Frame, area: Rect) {
             ])
         })
         .collect();
-    let window = centered(area, 76, lines.len() as u16 + 2);
-    frame.render_widget(Clear, window);
-    frame.render_widget(Paragraph::new(lines).block(Block::bordered().title(" Keys ")), window);
+    draw_scrolled(frame, area, app, "Keys", lines);
 }
 
-pub(super) fn draw_window(frame: &mut Frame, area: Rect, title: &str, text: &str) {
-    let height = text.lines().count() as u16 + 2;
-    let window = centered(area, area.width.saturating_sub(4), height);
+/// A window over the screen with `lines`, wrapped to its width and
+/// scrolled by the app's `scroll` (clamped to what there is, which it
+/// tells the app); its title says where it is and how to move.
+pub(super) fn draw_scrolled(frame: &mut Frame, area: Rect, app: &App, title: &str, lines: Vec<Line>) {
+    use ratatui::widgets::Wrap;
+    let width = area.width.saturating_sub(4).clamp(1, 110);
+    let inner = width.saturating_sub(2).max(1) as usize;
+    // Lines as the window wraps them.
+    let rows: usize = lines.iter().map(|l| l.width().max(1).div_ceil(inner)).sum();
+    let height = (rows as u16 + 2).min(area.height);
+    let visible = height.saturating_sub(2) as usize;
+    let limit = rows.saturating_sub(visible);
+    app.scroll_limit.set(limit);
+    let scroll = app.scroll.min(limit);
+    let title = if limit == 0 {
+        format!(" {title} (any key closes) ")
+    } else {
+        format!(
+            " {title}: {}-{} of {rows} (↑↓ PgUp PgDn scroll; any other key closes) ",
+            scroll + 1,
+            (scroll + visible).min(rows)
+        )
+    };
+    let window = centered(area, width, height);
     frame.render_widget(Clear, window);
     frame.render_widget(
-        Paragraph::new(text.to_string()).block(Block::bordered().title(format!(" {title} "))),
+        Paragraph::new(lines)
+            .wrap(Wrap { trim: false })
+            .scroll((scroll.min(u16::MAX as usize) as u16, 0))
+            .block(Block::bordered().title(title)),
         window,
     );
 }

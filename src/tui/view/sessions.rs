@@ -23,8 +23,13 @@ pub(super) fn format_duration(seconds: f64) -> String {
     }
 }
 
+/// A session's state on one line (the first of a result table; Enter
+/// opens the whole of it).
 pub(super) fn state_text(state: &JobState) -> (String, Color) {
-    (state.to_string(), theme::job_state(state))
+    let text = state.to_string();
+    let first = text.lines().next().unwrap_or("").to_string();
+    let more = if text.lines().nth(1).is_some() { " (Enter: all)" } else { "" };
+    (format!("{first}{more}"), theme::job_state(state))
 }
 
 /// A session's label with each path cut to its last two parts.
@@ -60,9 +65,16 @@ pub(super) fn draw_sessions(frame: &mut Frame, area: Rect, app: &App) {
                 .path
                 .file_name()
                 .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
-            let what = match &e.summary {
-                Ok((kind, runs)) => format!("{} · {runs} run{}", kind.name(), if *runs == 1 { "" } else { "s" }),
-                Err(_) => "does not load".to_string(),
+            let what = match (&e.summary, &e.runs) {
+                (Ok(_), Some(r)) if r.all_finished() => format!("finished · {} runs", r.total),
+                (Ok((kind, runs)), Some(r)) if r.finished + r.interrupted > 0 => format!(
+                    "{} · {runs} runs, {} finished, {} interrupted",
+                    kind.name(),
+                    r.finished,
+                    r.interrupted
+                ),
+                (Ok((kind, runs)), _) => format!("{} · {runs} run{}", kind.name(), if *runs == 1 { "" } else { "s" }),
+                (Err(_), _) => "does not load".to_string(),
             };
             ListItem::new(vec![Line::from(name), Line::from(format!("  {what}")).dim()])
         })
@@ -134,6 +146,16 @@ pub(super) fn draw_sessions(frame: &mut Frame, area: Rect, app: &App) {
         gauge_area,
     );
     if charts.height < 4 {
+        return;
+    }
+    // An evaluation has no losses to plot: its result instead (so too a
+    // training session that ended before its first update).
+    if job.label.starts_with("eval") || (status.losses.is_empty() && !matches!(status.state, JobState::Running(_))) {
+        let text = status.state.to_string();
+        frame.render_widget(
+            Paragraph::new(text).block(Block::bordered().title(" Result (Enter: all of it) ")),
+            charts,
+        );
         return;
     }
     let [curve_area, loss_area] =
