@@ -49,8 +49,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         } => report::run(&dirs, &dir, random_episodes, &mut out),
         CliCommand::Completions { shell } => {
             let mut command = <Cli as clap::CommandFactory>::command();
-            clap_complete::generate(shell, &mut command, "delaylab", &mut out);
-            Ok(())
+            // Into memory first: clap_complete panics on a failed write (a
+            // reader that went away), which `out` reports as an error.
+            let mut script = Vec::new();
+            clap_complete::generate(shell, &mut command, "delaylab", &mut script);
+            Ok(out.write_all(&script)?)
         }
     }
     .and_then(|()| Ok(out.flush()?));

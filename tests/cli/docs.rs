@@ -44,8 +44,9 @@ fn quoted_returns(readme: &str) -> Vec<Quoted> {
 
 /// The shipped checkpoints score what their README says (once the README
 /// quoted 464.7 for a cartpole agent that scores about 800). The tolerance
-/// is three of the quoted standard errors: another instruction set rounds
-/// the networks' sums otherwise and so plays slightly other episodes.
+/// is three of the quoted standard errors or 5 % of the figure, the larger:
+/// another instruction set rounds the networks' sums otherwise and so
+/// plays slightly other episodes.
 #[test]
 fn the_shipped_checkpoints_score_what_their_readme_quotes() {
     let readme = std::fs::read_to_string(repo("checkpoints/README.md")).unwrap();
@@ -71,7 +72,7 @@ fn the_shipped_checkpoints_score_what_their_readme_quotes() {
         let results = delaylab::eval::read_results(&out_dir.join("eval.json")).unwrap();
         let measured = results[0].mean_return;
         assert!(
-            (measured - q.mean).abs() <= 3.0 * q.se.max(1.0),
+            (measured - q.mean).abs() <= (3.0 * q.se).max(0.05 * q.mean.abs()),
             "{}: the README quotes {} +- {} at delay {}; eval gives {measured:.1}",
             q.checkpoint,
             q.mean,

@@ -5,6 +5,7 @@
 mod common;
 
 mod bench;
+mod conventions;
 mod docs;
 mod env;
 mod repl;

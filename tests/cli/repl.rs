@@ -104,25 +104,29 @@ fn the_interactive_repl_answers_each_line_before_the_next_prompt() {
     pty.send("show\r");
     let answer = pty.expect("delaylab> ", wait);
     assert!(answer.contains("no checkpoint"), "{answer}");
-    // Tab completes a strategy's name: `strategy memoryless`, refused for
-    // want of a checkpoint, is what ran.
-    pty.send("strategy mem\t\r");
+    // Tab completes a command's argument: `mode mean` is what ran.
+    pty.send("mode me\t");
+    // The line editor redraws the completed line in place.
+    pty.expect("delaylab> mode mean", wait);
+    pty.send("\r");
     let answer = pty.expect("delaylab> ", wait);
-    assert!(answer.contains("memoryless"), "{answer}");
+    assert!(answer.contains("mode mean"), "{answer}");
     pty.send("quit\r");
     let status = pty.wait(wait);
     assert!(status.success(), "{status}");
 
     let kept = std::fs::read_to_string(&history).unwrap();
-    for line in ["help", "stpe 3", "show", "strategy memoryless", "quit"] {
+    for line in ["help", "stpe 3", "show", "mode mean", "quit"] {
         assert!(kept.lines().any(|l| l == line), "{line} is not in the history:\n{kept}");
     }
     // The next session starts with it: Up brings back the last line.
     let mut pty = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", history_env)], tmp.path());
     pty.expect("delaylab> ", wait);
-    pty.send("\x1b[A\x1b[A\r");
+    pty.send("\x1b[A\x1b[A");
+    pty.expect("delaylab> mode mean", wait);
+    pty.send("\r");
     let answer = pty.expect("delaylab> ", wait);
-    assert!(answer.contains("memoryless"), "{answer}");
+    assert!(answer.contains("mode mean"), "{answer}");
     pty.send("quit\r");
     assert!(pty.wait(wait).success());
 }
