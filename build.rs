@@ -1,5 +1,6 @@
 //! Checks that MuJoCo has been set up and lets every binary, test and
-//! example of this crate find it at run time without LD_LIBRARY_PATH; and
+//! example of this crate find it at run time without LD_LIBRARY_PATH (and
+//! an installed binary find the copy scripts/install puts beside it); and
 //! names the commit the binary is built from (`DELAYLAB_COMMIT`), which
 //! checkpoints record.
 use std::path::PathBuf;
@@ -61,5 +62,10 @@ fn main() {
             lib.display()
         );
     }
-    println!("cargo::rustc-link-arg=-Wl,-rpath,{}", dir.display());
+    // Where the binary looks for libmujoco, in order: beside itself, in
+    // `../lib/delaylab` (where scripts/install puts it, so an installed or
+    // copied binary runs anywhere), then in this checkout's .deps (so a
+    // build runs from any folder without LD_LIBRARY_PATH). `$ORIGIN` is the
+    // binary's own folder, read by the loader.
+    println!("cargo::rustc-link-arg=-Wl,-rpath,$ORIGIN:$ORIGIN/../lib/delaylab:{}", dir.display());
 }

@@ -368,6 +368,7 @@ fn messages_and_help_are_kept_whole_and_scroll() {
     let top = render(&app, 60, 15);
     insta::assert_snapshot!("help_60x15", top);
     assert!(top.contains("scroll"), "{top}");
+    assert!(top.contains("Keys 1-10/30"), "{top}");
     for _ in 0..40 {
         key(&mut app, KeyCode::Down);
     }

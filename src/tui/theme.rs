@@ -34,8 +34,8 @@ pub const PLAIN: Color = Color::Reset;
 pub const IMAGINED_MARKER: Marker = Marker::Dot;
 pub const TRUTH_MARKER: Marker = Marker::Braille;
 /// Their samples in legends, in the same glyphs.
-pub const IMAGINED_GLYPH: &str = "•••";
-pub const TRUTH_GLYPH: &str = "⠒⠒⠒";
+pub const IMAGINED_GLYPH: &str = "••";
+pub const TRUTH_GLYPH: &str = "⠒⠒";
 
 /// Text in one colour.
 pub fn fg(color: Color) -> Style {

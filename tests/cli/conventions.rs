@@ -93,3 +93,34 @@ fn the_hardness_example_runs_from_the_binary() {
     let err = stderr_of_failure(&["env", "hardness", "--gamma", "1.5"]);
     assert!(err.contains("--gamma must lie in [0, 1)"), "{err}");
 }
+
+/// A copied binary (or one scripts/install put in PREFIX/bin) takes MuJoCo
+/// from beside itself, `../lib/delaylab`, before this checkout's .deps:
+/// so it runs on a machine, or in a folder, without the checkout.
+#[test]
+fn a_copied_binary_finds_the_library_beside_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (bin, lib) = (tmp.path().join("bin"), tmp.path().join("lib/delaylab"));
+    std::fs::create_dir_all(&bin).unwrap();
+    std::fs::create_dir_all(&lib).unwrap();
+    let binary = bin.join("delaylab");
+    std::fs::copy(env!("CARGO_BIN_EXE_delaylab"), &binary).unwrap();
+    let shipped = repo(".deps/mujoco-3.17.0-from-scripts-setup/lib/libmujoco.so.3.17.0");
+    std::fs::copy(&shipped, lib.join("libmujoco.so.3.17.0")).unwrap();
+    let Ok(ldd) = Command::new("ldd").arg(&binary).output() else {
+        eprintln!("skipped: no ldd on this machine");
+        return;
+    };
+    let text = String::from_utf8_lossy(&ldd.stdout);
+    let line = text.lines().find(|l| l.contains("libmujoco")).expect("libmujoco is needed");
+    assert!(
+        line.contains(lib.to_str().unwrap()),
+        "the copy beside the binary comes first: {line}"
+    );
+    let out = Command::new(&binary)
+        .arg("--version")
+        .current_dir(tmp.path())
+        .output()
+        .unwrap();
+    assert!(out.status.success() && String::from_utf8_lossy(&out.stdout).starts_with("delaylab "));
+}

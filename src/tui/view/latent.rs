@@ -211,7 +211,7 @@ pub(super) fn draw_error_by_horizon(frame: &mut Frame, area: Rect, s: &Snapshot,
                 .data(&mean),
         ])
         .block(Block::bordered().title(Line::from(vec![
-            Span::raw(" Error by steps ahead: "),
+            Span::raw(" Error ahead: "),
             Span::styled(format!("now {}", theme::IMAGINED_GLYPH), theme::fg(theme::IMAGINED)),
             Span::raw(" "),
             Span::styled(format!("episode {} ", theme::TRUTH_GLYPH), theme::fg(theme::INFO)),

@@ -42,10 +42,7 @@ pub const KEYS: [(&str, &str); 20] = [
     ("i, f", "imagination on / off; freeze here / follow"),
     ("\u{2191} \u{2193}", "select; the channel plotted on the latent screen"),
     ("\u{2190} \u{2192} (sessions)", "scenarios / sessions list"),
-    (
-        "Enter",
-        "sessions: start the scenario (after a yes), a session's whole result; checkpoints: load",
-    ),
+    ("Enter", "start a scenario (asks first), a session's result; load"),
     ("e (sessions)", "evaluate the loaded checkpoint at this delay"),
     ("c (sessions)", "cancel the selected session (keeps its checkpoint)"),
     ("R (checkpoints)", "look for checkpoints again"),
@@ -231,15 +228,34 @@ pub(super) fn centered(area: Rect, width: u16, height: u16) -> Rect {
 }
 
 pub(super) fn draw_help(frame: &mut Frame, area: Rect, app: &App) {
-    let lines: Vec<Line> = KEYS
-        .iter()
-        .map(|(key, what)| {
-            Line::from(vec![
-                Span::styled(format!("{key:>18}  "), theme::fg(theme::ACCENT)),
-                Span::raw(*what),
-            ])
-        })
-        .collect();
+    // Keys in a column as wide as the widest, each description wrapped
+    // beside it with a hanging indent (the window's inner width is the one
+    // `draw_scrolled` gives it).
+    let inner = area.width.saturating_sub(4).clamp(1, 110).saturating_sub(2) as usize;
+    let key_width = KEYS.iter().map(|(k, _)| k.chars().count()).max().unwrap_or(0);
+    let room = inner.saturating_sub(key_width + 2).max(10);
+    let mut lines = Vec::new();
+    for (key, what) in KEYS {
+        let mut rows: Vec<String> = vec![String::new()];
+        for word in what.split(' ') {
+            let last = rows.last_mut().expect("one row at least");
+            if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > room {
+                rows.push(word.to_string());
+            } else {
+                if !last.is_empty() {
+                    last.push(' ');
+                }
+                last.push_str(word);
+            }
+        }
+        for (i, row) in rows.into_iter().enumerate() {
+            let key = if i == 0 { key } else { "" };
+            lines.push(Line::from(vec![
+                Span::styled(format!("{key:>key_width$}  "), theme::fg(theme::ACCENT)),
+                Span::raw(row),
+            ]));
+        }
+    }
     draw_scrolled(frame, area, app, "Keys", lines);
 }
 
@@ -247,6 +263,12 @@ pub(super) fn draw_help(frame: &mut Frame, area: Rect, app: &App) {
 /// scrolled by the app's `scroll` (clamped to what there is, which it
 /// tells the app); its title says where it is and how to move.
 pub(super) fn draw_scrolled(frame: &mut Frame, area: Rect, app: &App, title: &str, lines: Vec<Line>) {
+    // How the window closes, when nothing scrolls and when it does.
+    let (closes, closes_scrolled) = if app.confirm.is_some() {
+        ("Enter or y: yes; any other key: no", "Enter or y: yes; any other key: no")
+    } else {
+        ("any key closes", "other keys close")
+    };
     use ratatui::widgets::Wrap;
     let width = area.width.saturating_sub(4).clamp(1, 110);
     let inner = width.saturating_sub(2).max(1) as usize;
@@ -258,10 +280,10 @@ pub(super) fn draw_scrolled(frame: &mut Frame, area: Rect, app: &App, title: &st
     app.scroll_limit.set(limit);
     let scroll = app.scroll.min(limit);
     let title = if limit == 0 {
-        format!(" {title} (any key closes) ")
+        format!(" {title} ({closes}) ")
     } else {
         format!(
-            " {title}: {}-{} of {rows} (↑↓ PgUp PgDn scroll; any other key closes) ",
+            " {title} {}-{}/{rows} (↑↓ PgUp PgDn scroll, {closes_scrolled}) ",
             scroll + 1,
             (scroll + visible).min(rows)
         )
