@@ -206,3 +206,68 @@ fn an_unwritable_path_is_an_error_that_names_it() {
     let err = png(Path::new("/nonexistent-dir/x.png"), &curves(1)).unwrap_err();
     assert!(err.to_string().contains("/nonexistent-dir/x.png"), "{err}");
 }
+
+/// Pixels of `strategy`'s colour in a PNG of `figure`.
+fn colour_pixels(figure: &Figure, strategy: Strategy) -> usize {
+    let tmp = tempfile::tempdir().unwrap();
+    let path = tmp.path().join("f.png");
+    png(&path, figure).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let decoder = ::png::Decoder::new(std::io::Cursor::new(&bytes));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    reader.next_frame(&mut buf).unwrap();
+    let c = style::colour(strategy);
+    buf.chunks(3).filter(|p| p == &[c.0, c.1, c.2]).count()
+}
+
+fn bars(values: [(f64, f64); 2]) -> Figure {
+    Figure {
+        name: "bars-test".into(),
+        title: "test".into(),
+        x_label: "delay (steps)".into(),
+        y_label: "final return".into(),
+        body: Body::Bars(Bars {
+            categories: vec!["5".into()],
+            bars: vec![
+                (Strategy::Extended, vec![Some(values[0])]),
+                (Strategy::DcAc, vec![Some(values[1])]),
+            ],
+        }),
+        references: Vec::new(),
+    }
+}
+
+/// Bars rise from the axis' floor, so a longer bar is a better agent for
+/// negative returns too (they once hung down from 0, the worse agent's
+/// longer); the axis holds every whisker and has five ticks or more, each
+/// labelled.
+#[test]
+fn the_better_agents_bar_is_the_longer_one_and_the_axis_holds_every_whisker() {
+    for (better, worse) in [((-200.0, 20.0), (-900.0, 50.0)), ((900.0, 20.0), (300.0, 60.0))] {
+        let figure = bars([better, worse]);
+        let (extended, dcac) = (
+            colour_pixels(&figure, Strategy::Extended),
+            colour_pixels(&figure, Strategy::DcAc),
+        );
+        assert!(extended > dcac, "{better:?} against {worse:?}: {extended} and {dcac} pixels");
+        let Body::Bars(b) = &figure.body else { unreachable!() };
+        let axis = style::axis(bar_range(b, &[]).0, bar_range(b, &[]).1);
+        for (mean, se) in [better, worse] {
+            assert!(axis.lo <= mean - se && axis.hi >= mean + se, "{axis:?}");
+        }
+        assert!(axis.ticks.len() >= style::MIN_TICKS, "{axis:?}");
+        let svg = svg(&figure).unwrap();
+        for tick in &axis.ticks {
+            let label = style::tick(*tick, axis.decimals);
+            assert!(svg.contains(&format!(">\n{label}\n</text>")), "the tick {label}: {svg}");
+        }
+    }
+    // A whisker above the task's best (DC/AC once at 1000 with its whisker
+    // hidden) is inside the axis.
+    let figure = bars([(990.0, 30.0), (980.0, 25.0)]);
+    let Body::Bars(b) = &figure.body else { unreachable!() };
+    let (lo, hi) = bar_range(b, &[]);
+    let axis = style::axis(lo, hi);
+    assert!(axis.hi >= 1020.0 && axis.lo <= 0.0, "{axis:?}");
+}
