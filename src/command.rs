@@ -35,7 +35,7 @@ pub const COMMANDS: [(&str, &str); 16] = [
     ),
     (
         "eval",
-        "eval [EPISODES] | eval SCENARIO: evaluate the checkpoint at the current delay and strategy, or an evaluation scenario's runs, in the background",
+        "eval [EPISODES] [at DELAYS] | eval SCENARIO: evaluate the checkpoint with the current strategy at the current delay (or at each of DELAYS: 0,4,8 or 0-20/5 or uniform:0-10), or an evaluation scenario's runs, in the background",
     ),
     ("train", "train SCENARIO: train a scenario's runs in the background"),
     ("sessions", "sessions: the background sessions and their state"),
@@ -70,7 +70,11 @@ pub enum Command {
     Step(usize),
     Run(usize),
     Show,
-    Eval(Option<usize>),
+    /// Episodes (default 10) and the delays (default: the live one).
+    Eval {
+        episodes: Option<usize>,
+        delays: Option<Vec<crate::delay::DelaySpec>>,
+    },
     EvalScenario(PathBuf),
     Train(PathBuf),
     Sessions,
@@ -195,6 +199,18 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
                 let steps = steps as i64;
                 return Ok(Some(Command::DelayBy(if args[0].starts_with('-') { -steps } else { steps })));
             }
+            // A random delay, in any form `eval ... at` takes, is refused
+            // with where it can go.
+            if args[0].parse::<usize>().is_err()
+                && let Ok(spec) = crate::delay::DelaySpec::parse_one(args[0])
+                && !matches!(spec, crate::delay::DelaySpec::Constant(_))
+            {
+                return Err(error(format!(
+                    "delay: the live episode plays one constant delay; `eval at {}` evaluates the checkpoint at {}",
+                    args[0],
+                    spec.label()
+                )));
+            }
             let d: usize = number(name, "delay (a whole number of steps)", args[0])?;
             if d > crate::delay::MAX_DELAY {
                 return Err(error(format!(
@@ -250,18 +266,41 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
             Command::Show
         }
         "eval" => {
-            arity(0, 1)?;
-            if let Some(path) = args
+            // eval | eval N | eval at DELAYS | eval N at DELAYS | eval FILE.ron
+            let (before, delays) = match args.iter().position(|a| *a == "at") {
+                Some(i) => {
+                    let list = args[i + 1..].join("");
+                    if list.is_empty() {
+                        return Err(error(format!("eval: `at` takes a list of delays{}", usage(name))));
+                    }
+                    let delays = crate::delay::DelaySpec::parse_list(&list).map_err(|e| error(format!("eval: {e}")))?;
+                    (&args[..i], Some(delays))
+                }
+                None => (&args[..], None),
+            };
+            if before.len() > 1 {
+                return Err(error(format!(
+                    "eval takes 0 to 1 arguments before `at`, got {}{}",
+                    before.len(),
+                    usage(name)
+                )));
+            }
+            if let Some(path) = before
                 .first()
                 .filter(|a| a.parse::<usize>().is_err() && a.ends_with(".ron"))
             {
+                if delays.is_some() {
+                    return Err(error("eval: a scenario has its own delays; `at` is for the loaded checkpoint"));
+                }
                 return Ok(Some(Command::EvalScenario(PathBuf::from(path))));
             }
-            Command::Eval(
-                args.first()
+            Command::Eval {
+                episodes: before
+                    .first()
                     .map(|s| bounded(name, "number of episodes", s, 1, crate::scenario::MAX_EVAL_EPISODES))
                     .transpose()?,
-            )
+                delays,
+            }
         }
         "train" => {
             arity(1, 1)?;
@@ -408,7 +447,31 @@ mod tests {
             parse("eval scenarios/x.ron").unwrap(),
             Some(Command::EvalScenario("scenarios/x.ron".into()))
         );
-        assert_eq!(parse("eval 4").unwrap(), Some(Command::Eval(Some(4))));
+        assert_eq!(
+            parse("eval 4").unwrap(),
+            Some(Command::Eval {
+                episodes: Some(4),
+                delays: None
+            })
+        );
+        let c = crate::delay::DelaySpec::Constant;
+        assert_eq!(
+            parse("eval 5 at 0,4, 8").unwrap(),
+            Some(Command::Eval {
+                episodes: Some(5),
+                delays: Some(vec![c(0), c(4), c(8)])
+            })
+        );
+        assert_eq!(
+            parse("eval at uniform:0-10").unwrap(),
+            Some(Command::Eval {
+                episodes: None,
+                delays: Some(vec![crate::delay::DelaySpec::Uniform { min: 0, max: 10 }])
+            })
+        );
+        assert!(parse("eval at").unwrap_err().to_string().contains("takes a list of delays"));
+        assert!(parse("eval at 4,4").unwrap_err().to_string().contains("named twice"));
+        assert!(parse("eval x.ron at 4").is_err());
         assert_eq!(parse("").unwrap(), None);
         assert_eq!(parse("# only a comment").unwrap(), None);
     }
@@ -448,6 +511,8 @@ mod tests {
             e.contains("unknown command `stpe`") && e.contains("did you mean `step`"),
             "{e}"
         );
+        let e = parse("delay uniform:0-10").unwrap_err().to_string();
+        assert!(e.contains("`eval at uniform:0-10` evaluates"), "{e}");
         let e = parse("delay 100000").unwrap_err().to_string();
         assert!(e.contains("exceeds the maximum delay"), "{e}");
     }

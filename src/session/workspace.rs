@@ -132,11 +132,13 @@ impl Workspace {
                 )
             }
             Command::Show => self.show(),
-            Command::Eval(episodes) => {
+            Command::Eval { episodes, delays } => {
                 let loaded = self.live.require()?;
                 let dir = loaded.dir.clone();
+                let delays = delays.unwrap_or_else(|| vec![DelaySpec::Constant(self.live.delay)]);
+                let labels: Vec<String> = delays.iter().map(DelaySpec::label).collect();
                 let request = EvalRequest {
-                    delay: DelaySpec::Constant(self.live.delay),
+                    delay: DelaySpec::Constant(0),
                     strategy: self.live.strategy,
                     observability: None,
                     episodes: episodes.unwrap_or(10),
@@ -144,15 +146,42 @@ impl Workspace {
                     seed: 0,
                     device: self.device,
                 };
-                let label = format!("eval {} at delay {}", dir.display(), self.live.delay);
-                let id = self.spawn(label, move |_, _| match evaluate_checkpoint(&dir, &request) {
-                    Ok(r) => JobState::Finished(format!(
-                        "return {:.1} +- {:.1} over {} episodes",
-                        r.mean_return,
-                        r.std_return,
-                        r.returns.len()
-                    )),
-                    Err(e) => JobState::Failed(e.to_string()),
+                let label = format!("eval {} at delay {}", dir.display(), labels.join(", "));
+                let id = self.spawn(label, move |stop, status| {
+                    let mut results = Vec::new();
+                    for (i, delay) in delays.into_iter().enumerate() {
+                        if stop.load(std::sync::atomic::Ordering::SeqCst) {
+                            return JobState::Cancelled(format!("stopped after {i} of {} delays", labels.len()));
+                        }
+                        status.lock().expect("not poisoned").steps = Some((i as u64, labels.len() as u64));
+                        let request = EvalRequest {
+                            delay: match delay.load(std::path::Path::new(".")) {
+                                Ok(d) => d,
+                                Err(e) => return JobState::Failed(e.to_string()),
+                            },
+                            ..request.clone()
+                        };
+                        match evaluate_checkpoint(&dir, &request) {
+                            Ok(r) => {
+                                status.lock().expect("not poisoned").curve.push((i as u64 + 1, r.mean_return));
+                                results.push(r);
+                            }
+                            Err(e) => return JobState::Failed(e.to_string()),
+                        }
+                    }
+                    match results.as_slice() {
+                        [r] => JobState::Finished(format!(
+                            "return {:.1} +- {:.1} over {} episodes",
+                            r.mean_return,
+                            r.std_return,
+                            r.returns.len()
+                        )),
+                        _ => JobState::Finished(format!(
+                            "{} evaluations\n{}",
+                            results.len(),
+                            crate::eval::format_table(&results).trim_end()
+                        )),
+                    }
                 });
                 format!("session {id}: evaluating")
             }

@@ -130,3 +130,22 @@ fn the_interactive_repl_answers_each_line_before_the_next_prompt() {
     pty.send("quit\r");
     assert!(pty.wait(wait).success());
 }
+
+#[test]
+fn the_repl_evaluates_at_a_list_of_delays_and_refuses_a_random_live_delay() {
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let script = format!("load {repo}/checkpoints/pendulum\neval 2 at 0,2-3\nwait\n");
+    let output = repl_script(&script);
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(stdout.contains("session 1: done: 3 evaluations"), "{stdout}");
+    let delays: Vec<&str> = stdout
+        .lines()
+        .filter(|l| l.starts_with("toy/pendulum"))
+        .filter_map(|l| l.split_whitespace().nth(1))
+        .collect();
+    assert_eq!(delays, ["0", "2", "3"], "{stdout}");
+    let output = repl_script("delay uniform:0-4\n");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("`eval at uniform:0-4` evaluates"), "{stderr}");
+}

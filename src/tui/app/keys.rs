@@ -126,7 +126,10 @@ impl App {
                     Err(text) => self.say(text, true),
                 }
             }
-            KeyCode::Char('e') => self.send(Command::Eval(None)),
+            KeyCode::Char('e') => self.send(Command::Eval {
+                episodes: None,
+                delays: None,
+            }),
             KeyCode::Char('c') => {
                 if let Some(job) = self.jobs.get(self.job_selected) {
                     let id = job.id;
