@@ -17,7 +17,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     let mut out = io::BufWriter::new(stdout.lock());
     let Some(command) = cli.command else {
         drop(out);
-        return tui(cli.checkpoint, &cli.device);
+        // Without a terminal this prints a text rollout, which `| head`
+        // may cut short as well.
+        return quiet_on_broken_pipe(tui(cli.checkpoint, &cli.device));
     };
     anyhow::ensure!(
         cli.checkpoint.is_none(),
@@ -57,9 +59,13 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
     }
     .and_then(|()| Ok(out.flush()?));
+    quiet_on_broken_pipe(result)
+}
+
+/// A reader that went away (`delaylab env rollout ... | head`) is not a
+/// failure of ours.
+fn quiet_on_broken_pipe(result: anyhow::Result<()>) -> anyhow::Result<()> {
     match result {
-        // A reader that went away (`delaylab env rollout ... | head`) is not
-        // a failure of ours.
         Err(e) if is_broken_pipe(&e) => Ok(()),
         other => other,
     }

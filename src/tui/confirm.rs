@@ -94,3 +94,64 @@ pub fn finished_scenario(entry: &ScenarioEntry) -> String {
 fn plural(n: usize) -> &'static str {
     if n == 1 { "" } else { "s" }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::session::catalog::RunsSummary;
+
+    fn entry(runs: RunsSummary) -> ScenarioEntry {
+        ScenarioEntry {
+            path: "scenarios/grid.ron".into(),
+            summary: Ok((ScenarioKind::Study, runs.total)),
+            runs: Some(runs),
+        }
+    }
+
+    #[test]
+    fn a_grid_says_its_size_what_is_done_and_how_long_the_rest_takes() {
+        let summary = RunsSummary {
+            total: 480,
+            finished: 100,
+            interrupted: 2,
+            changed: 1,
+            steps_each: (500_000, 500_000),
+            remaining_steps: 189_000_000,
+            seconds_per_step: Some(0.004),
+            results: Vec::new(),
+        };
+        let confirm = scenario_confirmation(&entry(summary)).unwrap().unwrap();
+        assert_eq!(confirm.command, Command::Train("scenarios/grid.ron".into()));
+        for part in [
+            "480 runs, 500000 environment steps each",
+            "100 finished (skipped), 2 interrupted (resumed from their checkpoints), 377 to start",
+            "1 trained with other settings",
+            "189000000 environment steps to train",
+            "about 210.0 h",
+        ] {
+            assert!(confirm.text.contains(part), "{part}: {}", confirm.text);
+        }
+    }
+
+    #[test]
+    fn a_finished_scenario_shows_its_results_and_starts_nothing() {
+        let summary = RunsSummary {
+            total: 2,
+            finished: 2,
+            steps_each: (1000, 1000),
+            results: vec![(0, "0000-a".into(), Some(-151.8)), (1, "0001-b".into(), None)],
+            ..RunsSummary::default()
+        };
+        let entry = entry(summary);
+        assert_eq!(scenario_confirmation(&entry).unwrap(), None);
+        let text = finished_scenario(&entry);
+        assert!(text.contains("every run is finished"), "{text}");
+        assert!(text.contains("-151.8  0000-a") && text.contains("-  0001-b"), "{text}");
+        let broken = ScenarioEntry {
+            summary: Err("bad.ron:1:1: expected a scenario".into()),
+            runs: None,
+            ..entry
+        };
+        assert!(scenario_confirmation(&broken).unwrap_err().contains("expected a scenario"));
+    }
+}

@@ -33,6 +33,8 @@ fn a_reader_that_goes_away_ends_the_command_quietly() {
     for args in [
         vec!["env", "rollout", "--task", "toy/pendulum", "--format", "jsonl", "--random", "200000"],
         vec!["completions", "bash"],
+        // The main command without a terminal: a text rollout.
+        vec!["--checkpoint", concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/cartpole-balance")],
     ] {
         let mut child = Command::new(env!("CARGO_BIN_EXE_delaylab"))
             .args(&args)
@@ -113,8 +115,9 @@ fn a_copied_binary_finds_the_library_beside_it() {
     };
     let text = String::from_utf8_lossy(&ldd.stdout);
     let line = text.lines().find(|l| l.contains("libmujoco")).expect("libmujoco is needed");
+    // ldd writes the path as the run path makes it: `bin/../lib/delaylab`.
     assert!(
-        line.contains(lib.to_str().unwrap()),
+        line.contains(tmp.path().to_str().unwrap()) && line.contains("lib/delaylab/libmujoco.so.3.17.0"),
         "the copy beside the binary comes first: {line}"
     );
     let out = Command::new(&binary)
