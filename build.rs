@@ -67,5 +67,8 @@ fn main() {
     // copied binary runs anywhere), then in this checkout's .deps (so a
     // build runs from any folder without LD_LIBRARY_PATH). `$ORIGIN` is the
     // binary's own folder, read by the loader.
-    println!("cargo::rustc-link-arg=-Wl,-rpath,$ORIGIN:$ORIGIN/../lib/delaylab:{}", dir.display());
+    println!(
+        "cargo::rustc-link-arg=-Wl,-rpath,$ORIGIN:$ORIGIN/../lib/delaylab:{}",
+        dir.display()
+    );
 }

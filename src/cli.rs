@@ -118,10 +118,19 @@ pub struct StudyArgs {
     pub cpus: usize,
     /// --sbatch: memory per task, as SLURM writes it (8G, 16000M; for
     /// --kubernetes the G becomes Gi).
-    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, default_value = "8G")]
+    #[arg(
+        help_heading = "Cluster scripts (--sbatch, --kubernetes)",
+        long,
+        default_value = "8G"
+    )]
     pub mem: String,
     /// --sbatch: time limit per task, as SLURM writes it (D-HH:MM:SS).
-    #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long, default_value = "1-00:00:00", requires = "sbatch")]
+    #[arg(
+        help_heading = "Cluster scripts (--sbatch, --kubernetes)",
+        long,
+        default_value = "1-00:00:00",
+        requires = "sbatch"
+    )]
     pub time: String,
     /// --sbatch: GPUs per task (then pass --device cuda or wgpu too).
     #[arg(help_heading = "Cluster scripts (--sbatch, --kubernetes)", long)]

@@ -197,7 +197,11 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
                     )));
                 }
                 let steps = steps as i64;
-                return Ok(Some(Command::DelayBy(if args[0].starts_with('-') { -steps } else { steps })));
+                return Ok(Some(Command::DelayBy(if args[0].starts_with('-') {
+                    -steps
+                } else {
+                    steps
+                })));
             }
             // A random delay, in any form `eval ... at` takes, is refused
             // with where it can go.
@@ -290,7 +294,9 @@ pub fn parse(line: &str) -> Result<Option<Command>, CommandError> {
                 .filter(|a| a.parse::<usize>().is_err() && a.ends_with(".ron"))
             {
                 if delays.is_some() {
-                    return Err(error("eval: a scenario has its own delays; `at` is for the loaded checkpoint"));
+                    return Err(error(
+                        "eval: a scenario has its own delays; `at` is for the loaded checkpoint",
+                    ));
                 }
                 return Ok(Some(Command::EvalScenario(PathBuf::from(path))));
             }
@@ -469,7 +475,12 @@ mod tests {
                 delays: Some(vec![crate::delay::DelaySpec::Uniform { min: 0, max: 10 }])
             })
         );
-        assert!(parse("eval at").unwrap_err().to_string().contains("takes a list of delays"));
+        assert!(
+            parse("eval at")
+                .unwrap_err()
+                .to_string()
+                .contains("takes a list of delays")
+        );
         assert!(parse("eval at 4,4").unwrap_err().to_string().contains("named twice"));
         assert!(parse("eval x.ron at 4").is_err());
         assert_eq!(parse("").unwrap(), None);
@@ -527,16 +538,16 @@ mod tests {
     #[test]
     fn completion_offers_each_commands_arguments() {
         assert_eq!(completion("st"), (0, Completion::Words(vec!["strategy", "step"])));
-        assert_eq!(
-            completion("strategy la"),
-            (9, Completion::Words(vec!["latent"]))
-        );
+        assert_eq!(completion("strategy la"), (9, Completion::Words(vec!["latent"])));
         assert_eq!(
             completion("strategy sac"),
             (9, Completion::Words(vec!["sac", "sac-augmented"]))
         );
         assert_eq!(completion("mode m"), (5, Completion::Words(vec!["mean"])));
-        assert_eq!(completion("imagine f"), (8, Completion::Words(vec!["follow", "freeze"])));
+        assert_eq!(
+            completion("imagine f"),
+            (8, Completion::Words(vec!["follow", "freeze"]))
+        );
         assert_eq!(completion("load runs/"), (5, Completion::Path(PathKind::Checkpoint)));
         assert_eq!(completion("train scen"), (6, Completion::Path(PathKind::Scenario)));
         assert_eq!(completion("eval scenarios/"), (5, Completion::Path(PathKind::Scenario)));

@@ -409,7 +409,11 @@ mod tests {
     fn evaluations_are_appended_and_the_table_follows() {
         let tmp = tempfile::tempdir().unwrap();
         let (csv, json) = append_results(tmp.path(), &[result(-10.0, ActMode::Sample)]).unwrap();
-        append_results(tmp.path(), &[result(-20.0, ActMode::Mean), result(-30.0, ActMode::Mean)]).unwrap();
+        append_results(
+            tmp.path(),
+            &[result(-20.0, ActMode::Mean), result(-30.0, ActMode::Mean)],
+        )
+        .unwrap();
         let all = read_results(&json).unwrap();
         assert_eq!(
             all.iter().map(|r| r.mean_return).collect::<Vec<_>>(),
@@ -420,7 +424,9 @@ mod tests {
         assert_eq!(lines.len(), 4, "{table}");
         assert!(lines[0].ends_with(",episodes,mean_return,std_return,outside_training,build"));
         assert!(
-            lines[1].starts_with("runs/x/0000-a/checkpoint,toy/pendulum,latent,latent,2,uniform 0-4,mask rho=0.5,sample,3,100,4,-10,"),
+            lines[1].starts_with(
+                "runs/x/0000-a/checkpoint,toy/pendulum,latent,latent,2,uniform 0-4,mask rho=0.5,sample,3,100,4,-10,"
+            ),
             "{}",
             lines[1]
         );
@@ -435,7 +441,10 @@ mod tests {
         let e = append_results(tmp.path(), &[result(-10.0, ActMode::Sample)])
             .unwrap_err()
             .to_string();
-        assert!(e.contains("not an evaluation list") && e.contains("not recorded"), "{e}");
+        assert!(
+            e.contains("not an evaluation list") && e.contains("not recorded"),
+            "{e}"
+        );
         assert_eq!(std::fs::read_to_string(&json).unwrap(), "[1, 2");
         // Old files, without the build, read.
         let old = r#"[{"checkpoint":"c","task":"t","strategy":"Latent","trained_strategy":"Latent","trained_delay":"2","delay":"uniform 0..=4","observability":"full","mode":"Mean","seed":0,"env_steps":1,"returns":[1.0],"mean_return":1.0,"std_return":0.0,"outside_training":false}]"#;
@@ -443,6 +452,11 @@ mod tests {
         assert_eq!(read_results(&json).unwrap()[0].build, "not recorded");
         std::fs::remove_file(&json).unwrap();
         std::fs::create_dir(&json).unwrap();
-        assert!(read_results(&json).unwrap_err().to_string().contains("not a regular file"));
+        assert!(
+            read_results(&json)
+                .unwrap_err()
+                .to_string()
+                .contains("not a regular file")
+        );
     }
 }

@@ -44,7 +44,6 @@ pub fn did_you_mean(word: &str, candidates: &[&str]) -> String {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -53,7 +52,10 @@ mod tests {
     fn the_closest_names_are_suggested_best_first() {
         assert_eq!(edit_distance("pendulm", "pendulum"), 1);
         assert_eq!(edit_distance("ABC", "abc"), 0);
-        assert_eq!(closest("toy/pendulm", ["toy/pendulum", "toy/hardness-mdp"]), vec!["toy/pendulum"]);
+        assert_eq!(
+            closest("toy/pendulm", ["toy/pendulum", "toy/hardness-mdp"]),
+            vec!["toy/pendulum"]
+        );
         assert_eq!(did_you_mean("stpe", &["step", "show"]), "; did you mean `step`?");
         assert_eq!(did_you_mean("zzzz", &["step"]), "");
     }

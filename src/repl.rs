@@ -225,7 +225,10 @@ mod tests {
             strip(complete_path(&at("runs/t"), command::PathKind::Checkpoint)),
             ["runs/tiny/"]
         );
-        assert_eq!(strip(complete_path(&at(".h"), command::PathKind::Checkpoint)), [".hidden/"]);
+        assert_eq!(
+            strip(complete_path(&at(".h"), command::PathKind::Checkpoint)),
+            [".hidden/"]
+        );
         assert!(complete_path(&at("nothing/"), command::PathKind::Scenario).is_empty());
     }
 }

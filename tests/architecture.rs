@@ -408,7 +408,16 @@ fn layout_paths() -> Vec<String> {
     let open = block.find("```\n").expect("the layout block") + 4;
     let close = open + block[open..].find("```").expect("its end");
     let roots = [
-        "src/", "scripts/", "tests/", "docs/", "man/", "assets/", "scenarios/", "checkpoints/", "examples/", "benches/",
+        "src/",
+        "scripts/",
+        "tests/",
+        "docs/",
+        "man/",
+        "assets/",
+        "scenarios/",
+        "checkpoints/",
+        "examples/",
+        "benches/",
         "crates/",
     ];
     let mut paths = Vec::new();
@@ -426,7 +435,10 @@ fn the_readmes_layout_names_only_paths_that_exist_and_every_module() {
     let paths = layout_paths();
     assert!(paths.len() > 20, "{paths:?}");
     let missing: Vec<&String> = paths.iter().filter(|p| !root().join(p).exists()).collect();
-    assert!(missing.is_empty(), "README.md's layout names paths that do not exist: {missing:?}");
+    assert!(
+        missing.is_empty(),
+        "README.md's layout names paths that do not exist: {missing:?}"
+    );
     let lib = fs::read_to_string(root().join("src/lib.rs")).unwrap();
     let unnamed: Vec<&str> = lib
         .lines()
@@ -436,13 +448,25 @@ fn the_readmes_layout_names_only_paths_that_exist_and_every_module() {
             !paths.iter().any(|p| *p == file || *p == dir)
         })
         .collect();
-    assert!(unnamed.is_empty(), "README.md's layout leaves out the modules {unnamed:?}");
+    assert!(
+        unnamed.is_empty(),
+        "README.md's layout leaves out the modules {unnamed:?}"
+    );
 }
 
 /// Each package's features, as `cargo tree` lists them with `edges`.
 fn features(edges: &str) -> BTreeMap<String, BTreeSet<String>> {
     let out = std::process::Command::new(env!("CARGO"))
-        .args(["tree", "--offline", "--prefix", "none", "--format", "{p} {f}", "-e", edges])
+        .args([
+            "tree",
+            "--offline",
+            "--prefix",
+            "none",
+            "--format",
+            "{p} {f}",
+            "-e",
+            edges,
+        ])
         .current_dir(root())
         .output()
         .expect("cargo runs");

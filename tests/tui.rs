@@ -196,6 +196,42 @@ fn a_burst_of_keys_without_a_redraw_takes_every_step() {
     assert_eq!(app.speed, speed);
 }
 
+/// With `NO_COLOR` nothing on the screens is coloured, and the imagined
+/// and the true curves still differ, by their glyphs.
+#[test]
+fn without_colour_nothing_is_coloured_and_the_curves_differ_by_glyph() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let mut app = app();
+    load_cartpole(&mut app);
+    press(&mut app, "]]]nnnnnn2");
+    delaylab::tui::theme::set_no_colour(true);
+    let mut coloured = Vec::new();
+    for tab in ["1", "2", "3", "4"] {
+        press(&mut app, tab);
+        let mut terminal = Terminal::new(TestBackend::new(100, 30)).unwrap();
+        terminal.draw(|frame| view::draw(frame, &app)).unwrap();
+        let buffer = terminal.backend().buffer();
+        for cell in buffer.content() {
+            if cell.fg != ratatui::style::Color::Reset || cell.bg != ratatui::style::Color::Reset {
+                coloured.push((tab, cell.symbol().to_string(), cell.fg));
+            }
+        }
+        if tab == "2" {
+            let text = render(&app, 100, 30);
+            assert!(
+                text.contains('•') && text.contains(delaylab::tui::theme::TRUTH_GLYPH),
+                "{text}"
+            );
+        }
+    }
+    delaylab::tui::theme::set_no_colour(false);
+    assert!(
+        coloured.is_empty(),
+        "coloured cells: {:?}",
+        &coloured[..coloured.len().min(10)]
+    );
+}
+
 #[test]
 fn the_latent_screen_sets_imagination_against_the_truth() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -269,7 +305,11 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
     // has trained; any other key does not start it.
     key(&mut app, KeyCode::Enter);
     let confirm = app.confirm.clone().expect("a confirmation");
-    assert!(confirm.text.contains("1 run, 100000 environment steps each"), "{}", confirm.text);
+    assert!(
+        confirm.text.contains("1 run, 100000 environment steps each"),
+        "{}",
+        confirm.text
+    );
     assert!(confirm.text.contains("no estimate yet"), "{}", confirm.text);
     insta::assert_snapshot!(
         "sessions_confirm",

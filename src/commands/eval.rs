@@ -130,5 +130,3 @@ pub fn run(args: EvalArgs, out: &mut impl Write) -> anyhow::Result<()> {
     )?;
     Ok(())
 }
-
-

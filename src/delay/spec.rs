@@ -210,10 +210,7 @@ impl DelaySpec {
             }
             for spec in parse_item(item)? {
                 if out.contains(&spec) {
-                    return Err(list_error(format!(
-                        "{} is named twice",
-                        spec.label()
-                    )));
+                    return Err(list_error(format!("{} is named twice", spec.label())));
                 }
                 out.push(spec);
                 if out.len() > MAX_DELAY_LIST {
@@ -377,9 +374,15 @@ mod tests {
         let c = DelaySpec::Constant;
         assert_eq!(DelaySpec::parse_list("0,4,8").unwrap(), [c(0), c(4), c(8)]);
         assert_eq!(DelaySpec::parse_list("2-5").unwrap(), [c(2), c(3), c(4), c(5)]);
-        assert_eq!(DelaySpec::parse_list("0-20/5").unwrap(), [c(0), c(5), c(10), c(15), c(20)]);
+        assert_eq!(
+            DelaySpec::parse_list("0-20/5").unwrap(),
+            [c(0), c(5), c(10), c(15), c(20)]
+        );
         let uniform = DelaySpec::Uniform { min: 0, max: 10 };
-        assert_eq!(DelaySpec::parse_list("1, uniform:0-10").unwrap(), [c(1), uniform.clone()]);
+        assert_eq!(
+            DelaySpec::parse_list("1, uniform:0-10").unwrap(),
+            [c(1), uniform.clone()]
+        );
         assert_eq!(
             DelaySpec::parse_list("Uniform(min: 0, max: 10),Constant(3)").unwrap(),
             [uniform.clone(), c(3)]
@@ -405,8 +408,16 @@ mod tests {
         assert!(e("0-8/0").contains("step must be at least 1"));
         assert!(e("0-2000").contains("at most 1000"), "{}", e("0-2000"));
         assert!(e("seven").contains("`seven` is not a delay"), "{}", e("seven"));
-        assert!(e("Uniform(min: 0)").contains("not a scenario delay"), "{}", e("Uniform(min: 0)"));
-        assert!(e("Uniform(min: 5, max: 1)").contains("empty"), "{}", e("Uniform(min: 5, max: 1)"));
+        assert!(
+            e("Uniform(min: 0)").contains("not a scenario delay"),
+            "{}",
+            e("Uniform(min: 0)")
+        );
+        assert!(
+            e("Uniform(min: 5, max: 1)").contains("empty"),
+            "{}",
+            e("Uniform(min: 5, max: 1)")
+        );
         let one = DelaySpec::parse_one("0,4").unwrap_err().to_string();
         assert!(one.contains("names 2 delays; one is wanted here"), "{one}");
     }

@@ -177,7 +177,11 @@ pub fn markdown(results: &[EvalResult]) -> String {
         columns.dedup();
         let titles: Vec<String> = columns.iter().map(column_title).collect();
         let _ = writeln!(out, "\n### {task}\n");
-        let _ = writeln!(out, "| strategy | trained at | evaluated with | {} |", titles.join(" | "));
+        let _ = writeln!(
+            out,
+            "| strategy | trained at | evaluated with | {} |",
+            titles.join(" | ")
+        );
         let _ = writeln!(out, "|---|---|---|{}", "---|".repeat(columns.len()));
         for (row, cells) in &rows {
             let values: Vec<String> = columns
@@ -231,7 +235,11 @@ pub fn markdown(results: &[EvalResult]) -> String {
                  the means and Welch's two-sided t-test over checkpoints (- where either side has fewer than two):\n",
                 reference.title()
             );
-            let _ = writeln!(out, "| against | trained at | evaluated with | {} |", titles.join(" | "));
+            let _ = writeln!(
+                out,
+                "| against | trained at | evaluated with | {} |",
+                titles.join(" | ")
+            );
             let _ = writeln!(out, "|---|---|---|{}", "---|".repeat(columns.len()));
             for line in tests {
                 let _ = writeln!(out, "{line}");
@@ -389,7 +397,10 @@ mod tests {
         let names: Vec<&str> = figures.iter().map(|f| f.name.as_str()).collect();
         assert_eq!(
             names,
-            ["evals-cartpole-trained-5-mean-10ep", "evals-cartpole-trained-5-sample-10ep"]
+            [
+                "evals-cartpole-trained-5-mean-10ep",
+                "evals-cartpole-trained-5-sample-10ep"
+            ]
         );
     }
 

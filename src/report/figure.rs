@@ -329,9 +329,14 @@ pub fn eval_bars(results: &[crate::eval::EvalResult], task: &str, slug: &str) ->
     type Cells = BTreeMap<(usize, Strategy), BTreeMap<Column, Cell>>;
     let mut by: BTreeMap<(usize, String, String, usize), Cells> = BTreeMap::new();
     for (row, cells) in rows {
-        by.entry((delay_size(&row.trained), row.trained.clone(), row.mode.clone(), row.episodes))
-            .or_default()
-            .insert((row.order, row.strategy), cells);
+        by.entry((
+            delay_size(&row.trained),
+            row.trained.clone(),
+            row.mode.clone(),
+            row.episodes,
+        ))
+        .or_default()
+        .insert((row.order, row.strategy), cells);
     }
     let kinds: std::collections::BTreeSet<(String, usize)> = by.keys().map(|(_, _, m, e)| (m.clone(), *e)).collect();
     by.into_iter()

@@ -103,9 +103,7 @@ pub fn axis(lo: f64, hi: f64) -> Axis {
     // A bound within rounding of a tick is that tick.
     let first = (lo / step + 1e-9).floor();
     let last = (hi / step - 1e-9).ceil();
-    let ticks: Vec<f64> = (0..=(last - first) as i64)
-        .map(|i| (first + i as f64) * step)
-        .collect();
+    let ticks: Vec<f64> = (0..=(last - first) as i64).map(|i| (first + i as f64) * step).collect();
     let decimals = if step >= 1.0 {
         0
     } else {
@@ -173,7 +171,14 @@ mod tests {
         assert!(a.ticks.len() >= MIN_TICKS, "{a:?}");
         assert_eq!(a.ticks[..3], [-200.0, 0.0, 200.0]);
         assert!(a.lo <= -10.0 && a.hi >= 1050.0, "{a:?}");
-        for (lo, hi) in [(0.0, 1000.0), (-1500.0, -100.0), (0.0, 0.37), (-3.2, 7.9), (12.0, 13.0), (0.0, 1e6)] {
+        for (lo, hi) in [
+            (0.0, 1000.0),
+            (-1500.0, -100.0),
+            (0.0, 0.37),
+            (-3.2, 7.9),
+            (12.0, 13.0),
+            (0.0, 1e6),
+        ] {
             let a = axis(lo, hi);
             assert!((MIN_TICKS..=13).contains(&a.ticks.len()), "{lo}..{hi}: {a:?}");
             assert!(a.lo <= lo && a.hi >= hi, "{lo}..{hi}: {a:?}");

@@ -168,7 +168,14 @@ fn compute(out: &mut String, runs: &[RunRecord], task: &str) {
     let count: usize = by.values().map(|v| v.0).sum();
     let parts: Vec<String> = by
         .iter()
-        .map(|((_, s), (n, secs))| format!("{} {} ({})", s.title(), super::duration(*secs), super::counted(*n, "run")))
+        .map(|((_, s), (n, secs))| {
+            format!(
+                "{} {} ({})",
+                s.title(),
+                super::duration(*secs),
+                super::counted(*n, "run")
+            )
+        })
         .collect();
     let _ = writeln!(
         out,

@@ -163,7 +163,11 @@ impl Workspace {
                         };
                         match evaluate_checkpoint(&dir, &request) {
                             Ok(r) => {
-                                status.lock().expect("not poisoned").curve.push((i as u64 + 1, r.mean_return));
+                                status
+                                    .lock()
+                                    .expect("not poisoned")
+                                    .curve
+                                    .push((i as u64 + 1, r.mean_return));
                                 results.push(r);
                             }
                             Err(e) => return JobState::Failed(e.to_string()),
@@ -240,7 +244,9 @@ impl Workspace {
                     ..TrainOptions::default()
                 };
                 let label = format!("train {}", path.display());
-                let id = self.spawn(label, move |stop, status| train_scenario(&scenario, &path, &options, stop, status));
+                let id = self.spawn(label, move |stop, status| {
+                    train_scenario(&scenario, &path, &options, stop, status)
+                });
                 format!("session {id}: training")
             }
             Command::Sessions => {
@@ -350,7 +356,11 @@ fn train_scenario(
     let (mut trained, mut skipped) = (0, Vec::new());
     for (i, run) in scenario.runs.iter().enumerate() {
         if let RunState::Changed { changes } = run_state(run, false) {
-            skipped.push(format!("run {} trained with other settings ({})", run.index, changes.join("; ")));
+            skipped.push(format!(
+                "run {} trained with other settings ({})",
+                run.index,
+                changes.join("; ")
+            ));
             continue;
         }
         let mut trainer = match open_run(run, path, &scenario.name, options) {

@@ -164,7 +164,10 @@ mod tests {
         assert_eq!(tensorboard_tag("actor_grad_norm", false), "gradients/actor_grad_norm");
         assert_eq!(tensorboard_tag("kl", false), "agent/kl");
         assert_eq!(tensorboard_tag("updates_per_second", true), "speed/updates_per_second");
-        assert_eq!(tensorboard_tag("env_steps_per_second", false), "speed/env_steps_per_second");
+        assert_eq!(
+            tensorboard_tag("env_steps_per_second", false),
+            "speed/env_steps_per_second"
+        );
         assert_eq!(
             tensorboard_tag("env_steps_per_second", true),
             "speed/prefill_env_steps_per_second"

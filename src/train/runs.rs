@@ -16,12 +16,16 @@ use crate::scenario::Run;
 pub enum RunState {
     New,
     /// A checkpoint short of the budget: resumed.
-    Interrupted { env_steps: u64 },
+    Interrupted {
+        env_steps: u64,
+    },
     Finished,
     /// A checkpoint trained with other settings than the scenario's now
     /// (each `field: old -> new`): neither finished nor trained on unless
     /// accepted.
-    Changed { changes: Vec<String> },
+    Changed {
+        changes: Vec<String>,
+    },
 }
 
 /// The run's state; with `accept_changed`, a checkpoint trained with other

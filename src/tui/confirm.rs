@@ -152,6 +152,10 @@ mod tests {
             runs: None,
             ..entry
         };
-        assert!(scenario_confirmation(&broken).unwrap_err().contains("expected a scenario"));
+        assert!(
+            scenario_confirmation(&broken)
+                .unwrap_err()
+                .contains("expected a scenario")
+        );
     }
 }

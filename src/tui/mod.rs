@@ -61,6 +61,7 @@ pub struct TuiOptions {
 /// session stopped by the quit names its checkpoint and the command that
 /// continues it).
 pub fn run(options: TuiOptions) -> Result<Vec<String>, TuiError> {
+    theme::set_no_colour(theme::no_colour_asked());
     let worker = Worker::new(options.device)?;
     let mut app = App::new(worker, options.places);
     if let Some(dir) = options.checkpoint {

@@ -37,24 +37,52 @@ pub const TRUTH_MARKER: Marker = Marker::Braille;
 pub const IMAGINED_GLYPH: &str = "••";
 pub const TRUTH_GLYPH: &str = "⠒⠒";
 
-/// Text in one colour.
+/// No colours at all (the `NO_COLOR` convention, no-color.org): every
+/// style keeps its modifiers (bold, struck out, reversed) and the curves
+/// their glyphs, so nothing is told by colour alone. Camera pictures keep
+/// theirs: they are pictures.
+static NO_COLOUR: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// Whether the environment asks for no colour (`NO_COLOR` set, not empty).
+pub fn no_colour_asked() -> bool {
+    std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty())
+}
+
+pub fn set_no_colour(on: bool) {
+    NO_COLOUR.store(on, std::sync::atomic::Ordering::Relaxed);
+}
+
+/// Text in one colour (none with `NO_COLOR`).
 pub fn fg(color: Color) -> Style {
-    Style::new().fg(color)
+    if NO_COLOUR.load(std::sync::atomic::Ordering::Relaxed) {
+        Style::new()
+    } else {
+        Style::new().fg(color)
+    }
+}
+
+/// A colour to draw with (a canvas' lines): `Reset` with `NO_COLOR`.
+pub fn colour(color: Color) -> Color {
+    if NO_COLOUR.load(std::sync::atomic::Ordering::Relaxed) {
+        Color::Reset
+    } else {
+        color
+    }
 }
 
 /// The selected tab.
 pub fn selected_tab() -> Style {
-    Style::new().fg(ACCENT).add_modifier(Modifier::BOLD)
+    fg(ACCENT).add_modifier(Modifier::BOLD)
 }
 
 /// The strategy the episode acts with.
 pub fn current() -> Style {
-    Style::new().fg(ACCENT).add_modifier(Modifier::BOLD)
+    fg(ACCENT).add_modifier(Modifier::BOLD)
 }
 
 /// A strategy the checkpoint cannot act with.
 pub fn unavailable() -> Style {
-    Style::new().fg(MUTED).add_modifier(Modifier::CROSSED_OUT)
+    fg(MUTED).add_modifier(Modifier::CROSSED_OUT)
 }
 
 /// The highlighted row of a list or table.

@@ -31,10 +31,22 @@ fn every_error_exits_1_and_help_exits_0() {
 #[test]
 fn a_reader_that_goes_away_ends_the_command_quietly() {
     for args in [
-        vec!["env", "rollout", "--task", "toy/pendulum", "--format", "jsonl", "--random", "200000"],
+        vec![
+            "env",
+            "rollout",
+            "--task",
+            "toy/pendulum",
+            "--format",
+            "jsonl",
+            "--random",
+            "200000",
+        ],
         vec!["completions", "bash"],
         // The main command without a terminal: a text rollout.
-        vec!["--checkpoint", concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/cartpole-balance")],
+        vec![
+            "--checkpoint",
+            concat!(env!("CARGO_MANIFEST_DIR"), "/checkpoints/cartpole-balance"),
+        ],
     ] {
         let mut child = Command::new(env!("CARGO_BIN_EXE_delaylab"))
             .args(&args)
@@ -43,27 +55,46 @@ fn a_reader_that_goes_away_ends_the_command_quietly() {
             .spawn()
             .unwrap();
         let mut first = String::new();
-        BufReader::new(child.stdout.take().unwrap()).read_line(&mut first).unwrap();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut first)
+            .unwrap();
         assert!(!first.is_empty(), "{args:?}");
         // The reader is gone: every later write fails with a broken pipe.
         let output = child.wait_with_output().unwrap();
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert!(output.status.success(), "{args:?}: {:?} {stderr}", output.status);
-        assert!(!stderr.contains("Broken pipe") && !stderr.contains("error"), "{args:?}: {stderr}");
+        assert!(
+            !stderr.contains("Broken pipe") && !stderr.contains("error"),
+            "{args:?}: {stderr}"
+        );
     }
 }
 
 #[test]
 fn completion_scripts_come_from_the_same_definitions() {
     let bash = stdout_of(&["completions", "bash"]);
-    assert!(bash.contains("complete -F _delaylab"), "{}", &bash[..bash.len().min(400)]);
-    for flag in ["--checkpoint", "--delay", "--episodes", "--kubernetes", "--accept-changed"] {
+    assert!(
+        bash.contains("complete -F _delaylab"),
+        "{}",
+        &bash[..bash.len().min(400)]
+    );
+    for flag in [
+        "--checkpoint",
+        "--delay",
+        "--episodes",
+        "--kubernetes",
+        "--accept-changed",
+    ] {
         assert!(bash.contains(flag), "bash completes {flag}");
     }
     let zsh = stdout_of(&["completions", "zsh"]);
     assert!(zsh.starts_with("#compdef delaylab"), "{}", &zsh[..zsh.len().min(200)]);
     let fish = stdout_of(&["completions", "fish"]);
-    assert!(fish.contains("complete -c delaylab"), "{}", &fish[..fish.len().min(200)]);
+    assert!(
+        fish.contains("complete -c delaylab"),
+        "{}",
+        &fish[..fish.len().min(200)]
+    );
     let err = stderr_of_failure(&["completions", "tcsh"]);
     assert!(err.contains("bash") && err.contains("zsh"), "{err}");
 }
@@ -114,7 +145,10 @@ fn a_copied_binary_finds_the_library_beside_it() {
         return;
     };
     let text = String::from_utf8_lossy(&ldd.stdout);
-    let line = text.lines().find(|l| l.contains("libmujoco")).expect("libmujoco is needed");
+    let line = text
+        .lines()
+        .find(|l| l.contains("libmujoco"))
+        .expect("libmujoco is needed");
     // ldd writes the path as the run path makes it: `bin/../lib/delaylab`.
     assert!(
         line.contains(tmp.path().to_str().unwrap()) && line.contains("lib/delaylab/libmujoco.so.3.17.0"),

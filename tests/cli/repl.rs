@@ -137,7 +137,11 @@ fn the_repl_evaluates_at_a_list_of_delays_and_refuses_a_random_live_delay() {
     let script = format!("load {repo}/checkpoints/pendulum\neval 2 at 0,2-3\nwait\n");
     let output = repl_script(&script);
     let stdout = String::from_utf8_lossy(&output.stdout);
-    assert!(output.status.success(), "{stdout}{}", String::from_utf8_lossy(&output.stderr));
+    assert!(
+        output.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     assert!(stdout.contains("session 1: done: 3 evaluations"), "{stdout}");
     let delays: Vec<&str> = stdout
         .lines()

@@ -135,7 +135,10 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
         "0",
     ]);
     assert!(out.contains("4 runs, 4 evaluations"), "{out}");
-    assert!(out.contains("(1 x 2, no s.e.)"), "the same seed again counts once: {out}");
+    assert!(
+        out.contains("(1 x 2, no s.e.)"),
+        "the same seed again counts once: {out}"
+    );
 }
 
 /// A two-run study of tiny Latent agents on the pendulum, in `dir`.

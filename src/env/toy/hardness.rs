@@ -236,8 +236,14 @@ pub fn hardness_report(gamma: Option<f64>, delta: Option<f64>, delay: usize) -> 
     let deltas = delta.map_or(vec![0.0, 0.1, 0.25, 0.4, 0.5], |d| vec![d]);
     let d = delay;
     let mut out = String::new();
-    let _ = writeln!(out, "Three-state MDP: reward 1 for a1 in s1; a wrong action leads to absorbing s3.");
-    let _ = writeln!(out, "V*: optimal value from s1 without delay; V~*: with observations {d} step(s) late,");
+    let _ = writeln!(
+        out,
+        "Three-state MDP: reward 1 for a1 in s1; a wrong action leads to absorbing s3."
+    );
+    let _ = writeln!(
+        out,
+        "V*: optimal value from s1 without delay; V~*: with observations {d} step(s) late,"
+    );
     let _ = writeln!(
         out,
         "both by value iteration over the (observed state, pending actions) extended state.\n"

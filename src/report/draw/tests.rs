@@ -250,7 +250,10 @@ fn the_better_agents_bar_is_the_longer_one_and_the_axis_holds_every_whisker() {
             colour_pixels(&figure, Strategy::Extended),
             colour_pixels(&figure, Strategy::DcAc),
         );
-        assert!(extended > dcac, "{better:?} against {worse:?}: {extended} and {dcac} pixels");
+        assert!(
+            extended > dcac,
+            "{better:?} against {worse:?}: {extended} and {dcac} pixels"
+        );
         let Body::Bars(b) = &figure.body else { unreachable!() };
         let axis = style::axis(bar_range(b, &[]).0, bar_range(b, &[]).1);
         for (mean, se) in [better, worse] {

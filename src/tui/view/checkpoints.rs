@@ -34,7 +34,7 @@ pub(super) fn draw_checkpoints(frame: &mut Frame, area: Rect, app: &App) {
                         .last()
                         .map_or_else(|| "-".to_string(), |e| format!("{:.1}", e.mean_return)),
                 ]),
-                Err(e) => Row::new(vec![dir, format!("unreadable: {e}")]).fg(theme::ERROR),
+                Err(e) => Row::new(vec![dir, format!("unreadable: {e}")]).style(theme::fg(theme::ERROR)),
             }
         })
         .collect();

@@ -3,7 +3,6 @@
 
 use ratatui::Frame;
 use ratatui::layout::{Constraint, Layout, Rect};
-use ratatui::style::Style;
 use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Dataset, GraphType, Paragraph, Wrap};
@@ -124,7 +123,10 @@ pub(super) fn draw_imagined_channel(frame: &mut Frame, area: Rect, app: &App, tr
         Chart::new(datasets)
             .block(Block::bordered().title(Line::from(vec![
                 Span::raw(format!(" {name} ({}/{}, ↑↓): ", c + 1, s.channels.len())),
-                Span::styled(format!("imagined {}", theme::IMAGINED_GLYPH), theme::fg(theme::IMAGINED)),
+                Span::styled(
+                    format!("imagined {}", theme::IMAGINED_GLYPH),
+                    theme::fg(theme::IMAGINED),
+                ),
                 Span::raw(" "),
                 Span::styled(format!("truth {}", theme::TRUTH_GLYPH), theme::fg(theme::TRUTH)),
                 Span::raw(" "),
@@ -162,7 +164,7 @@ pub(super) fn draw_imagined_pictures(
     let picture = |pixels, title: String, color| Picture {
         pixels,
         shape,
-        block: Block::bordered().title(title).border_style(Style::new().fg(color)),
+        block: Block::bordered().title(title).border_style(theme::fg(color)),
     };
     frame.render_widget(
         picture(&s.seen_frame, format!(" sees o_{} ", s.obs_time), theme::PLAIN),

@@ -174,7 +174,7 @@ pub(super) fn draw_body(frame: &mut Frame, area: Rect, s: &Snapshot) {
                         y1: a[1],
                         x2: b[0],
                         y2: b[1],
-                        color: theme::BODY,
+                        color: theme::colour(theme::BODY),
                     });
                 }
             }),

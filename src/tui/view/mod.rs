@@ -265,7 +265,10 @@ pub(super) fn draw_help(frame: &mut Frame, area: Rect, app: &App) {
 pub(super) fn draw_scrolled(frame: &mut Frame, area: Rect, app: &App, title: &str, lines: Vec<Line>) {
     // How the window closes, when nothing scrolls and when it does.
     let (closes, closes_scrolled) = if app.confirm.is_some() {
-        ("Enter or y: yes; any other key: no", "Enter or y: yes; any other key: no")
+        (
+            "Enter or y: yes; any other key: no",
+            "Enter or y: yes; any other key: no",
+        )
     } else {
         ("any key closes", "other keys close")
     };

@@ -28,7 +28,11 @@ pub(super) fn format_duration(seconds: f64) -> String {
 pub(super) fn state_text(state: &JobState) -> (String, Color) {
     let text = state.to_string();
     let first = text.lines().next().unwrap_or("").to_string();
-    let more = if text.lines().nth(1).is_some() { " (Enter: all)" } else { "" };
+    let more = if text.lines().nth(1).is_some() {
+        " (Enter: all)"
+    } else {
+        ""
+    };
     (format!("{first}{more}"), theme::job_state(state))
 }
 
@@ -113,7 +117,7 @@ pub(super) fn draw_sessions(frame: &mut Frame, area: Rect, app: &App) {
             let (text, color) = state_text(&j.status.state);
             ListItem::new(Line::from(vec![
                 Span::raw(format!("{} ", j.id)),
-                Span::styled(text, Style::new().fg(color)),
+                Span::styled(text, theme::fg(color)),
             ]))
         })
         .collect();
@@ -183,7 +187,7 @@ pub(super) fn small_chart(frame: &mut Frame, area: Rect, title: &str, points: &[
             Dataset::default()
                 .marker(Marker::Braille)
                 .graph_type(GraphType::Line)
-                .style(Style::new().fg(color))
+                .style(theme::fg(color))
                 .data(points),
         ])
         .block(block)
