@@ -4,6 +4,8 @@
 mod cli;
 mod commands;
 
+use std::io::Write as _;
+
 use clap::Parser;
 
 /// mimalloc, configured by `keep_freed_memory`: cheaper than glibc's allocator
@@ -32,7 +34,8 @@ fn main() -> std::process::ExitCode {
     match commands::run(cli) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(error) => {
-            eprintln!("error: {}", message(&error));
+            // Not eprintln!: it panics when standard error is gone.
+            let _ = writeln!(std::io::stderr(), "error: {}", message(&error));
             std::process::ExitCode::FAILURE
         }
     }

@@ -323,7 +323,7 @@ fn no_source_file_is_over_600_lines() {
 /// Places outside src/strategy.rs that may name a variant, and why: none
 /// of them decides behaviour.
 const NAMES_A_VARIANT: &[(&str, &str)] = &[
-    ("src/tui/app.rs", "the keys E, M, L, A name a strategy each"),
+    ("src/tui/app/keys.rs", "the keys E, M, L, A name a strategy each"),
     ("src/scenario/file.rs", "a scenario's default strategy"),
 ];
 

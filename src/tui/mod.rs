@@ -13,6 +13,7 @@ pub mod picture;
 pub mod theme;
 pub mod view;
 
+use std::io::Write as _;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -70,7 +71,10 @@ pub fn run(options: TuiOptions) -> Result<Vec<String>, TuiError> {
     let _ = ctrlc::set_handler(|| {
         if SIGNALLED.swap(true, std::sync::atomic::Ordering::SeqCst) {
             ratatui::restore();
-            eprintln!("interrupted again: quitting without waiting for the sessions");
+            let _ = writeln!(
+                std::io::stderr(),
+                "interrupted again: quitting without waiting for the sessions"
+            );
             std::process::exit(130);
         }
     });
@@ -88,39 +92,103 @@ pub fn run(options: TuiOptions) -> Result<Vec<String>, TuiError> {
     ratatui::restore();
     let _ = std::panic::take_hook();
     for panic in OTHER_PANICS.lock().map(|p| p.clone()).unwrap_or_default() {
-        eprintln!("{panic}");
+        let _ = writeln!(std::io::stderr(), "{panic}");
     }
     result.map(|()| app.farewell())
 }
 
 fn event_loop(terminal: &mut ratatui::DefaultTerminal, app: &mut App) -> Result<(), TuiError> {
     let mut next_frame = Instant::now();
+    // Once the terminal is gone (its window closed, the ssh connection
+    // dropped) nothing is drawn or read again: the app quits as `q` does,
+    // its sessions saving what a quit saves, and the loop ends.
+    let mut gone = false;
     loop {
         app.update();
         if let Some(text) = app.fatal.clone() {
-            terminal.draw(|frame| view::draw(frame, app))?;
-            std::thread::sleep(FATAL_PAUSE);
+            if !gone {
+                terminal.draw(|frame| view::draw(frame, app))?;
+                std::thread::sleep(FATAL_PAUSE);
+            }
             return Err(TuiError::Worker(text));
         }
-        if SIGNALLED.load(std::sync::atomic::Ordering::SeqCst) && !app.quitting {
+        if (gone || SIGNALLED.load(std::sync::atomic::Ordering::SeqCst)) && !app.quitting {
             app.quit_on_signal();
         }
         app.tick(Instant::now());
         if (app.quit || app.quitting) && !app.busy() {
             return Ok(());
         }
+        if gone {
+            std::thread::sleep(FRAME);
+            continue;
+        }
         let now = Instant::now();
         if now >= next_frame {
-            terminal.draw(|frame| view::draw(frame, app))?;
+            if terminal.draw(|frame| view::draw(frame, app)).is_err() && terminal_gone(Duration::ZERO) {
+                gone = true;
+                continue;
+            }
             next_frame = now + FRAME;
         }
-        // Keys as they come, but no later than the next frame.
-        if event::poll(next_frame.saturating_duration_since(Instant::now()))? {
-            match event::read()? {
-                Event::Key(key) => app.handle_key(key),
-                Event::Resize(_, _) => next_frame = Instant::now(),
-                _ => {}
+        // Keys as they come, but no later than the next frame. We wait on
+        // the terminal ourselves: crossterm, reading a terminal that has
+        // hung up, gets end of file again and again without returning (a
+        // TUI left behind by a closed terminal once spun a core for 37
+        // minutes), so its reader is asked only when there is input.
+        match wait_for_input(next_frame.saturating_duration_since(Instant::now())) {
+            Input::Gone => gone = true,
+            Input::None => {}
+            Input::Ready => {
+                if event::poll(Duration::ZERO)? {
+                    match event::read()? {
+                        Event::Key(key) => app.handle_key(key),
+                        Event::Resize(_, _) => next_frame = Instant::now(),
+                        _ => {}
+                    }
+                }
             }
         }
     }
+}
+
+/// What the terminal has for us within a wait.
+enum Input {
+    Ready,
+    None,
+    /// Hung up, or reading it fails for good.
+    Gone,
+}
+
+/// Waits up to `timeout` for input on the terminal (standard input, which
+/// `delaylab` checks is one before it opens the screen).
+fn wait_for_input(timeout: Duration) -> Input {
+    let mut fd = libc::pollfd {
+        fd: 0,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let millis = timeout.as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: one valid pollfd, for the duration of the call.
+    let ready = unsafe { libc::poll(&mut fd, 1, millis) };
+    if ready < 0 {
+        // A signal (SIGWINCH, SIGTERM) cut the wait short: look again next
+        // time round.
+        return Input::None;
+    }
+    if fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        return Input::Gone;
+    }
+    // A hung-up terminal polls as POLLHUP (Linux: every event at once), so
+    // readable here is input.
+    if fd.revents & libc::POLLIN == 0 {
+        return Input::None;
+    }
+    Input::Ready
+}
+
+/// Whether the terminal has hung up (for a failed draw: a full pipe or a
+/// passing error is not the end).
+fn terminal_gone(timeout: Duration) -> bool {
+    matches!(wait_for_input(timeout), Input::Gone)
 }

@@ -153,3 +153,24 @@ fn the_repl_evaluates_at_a_list_of_delays_and_refuses_a_random_live_delay() {
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("`eval at uniform:0-4` evaluates"), "{stderr}");
 }
+
+/// A closed terminal (a window closed, an ssh connection dropped) ends the
+/// TUI and the REPL as a quit does, within seconds; the TUI once spun a
+/// core for 37 minutes reading the dead terminal.
+#[cfg(unix)]
+#[test]
+fn the_tui_and_the_repl_end_when_their_terminal_goes() {
+    use crate::common::pty::Pty;
+    use std::time::Duration;
+    let repo = env!("CARGO_MANIFEST_DIR");
+    let binary = std::path::Path::new(env!("CARGO_BIN_EXE_delaylab"));
+    let tmp = tempfile::tempdir().unwrap();
+    let checkpoint = format!("{repo}/checkpoints/cartpole-balance");
+    let mut tui = Pty::spawn(binary, &["--checkpoint", &checkpoint], &[], tmp.path());
+    tui.expect("Checkpoints", Duration::from_secs(60));
+    let status = tui.hang_up(Duration::from_secs(10));
+    assert!(status.is_some(), "the TUI still runs 10 s after its terminal closed");
+    let mut repl = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", "")], tmp.path());
+    repl.expect("delaylab> ", Duration::from_secs(60));
+    assert!(repl.hang_up(Duration::from_secs(10)).is_some(), "the REPL still runs");
+}

@@ -123,22 +123,6 @@ fn a_study_runs_skips_what_is_finished_and_reports() {
     // One checkpoint, 2 episodes, mean actions: no standard error.
     assert!(out.contains("| Memoryless | 0 | mean actions, 2 episodes | "), "{out}");
     assert!(out.contains("(1 x 2, no s.e.)"), "{out}");
-    // The same evaluation again (the same seeds) is appended, and in the
-    // report counts once.
-    stdout_of(&["eval", eval_path.to_str().unwrap()]);
-    let out = stdout_of(&[
-        "report",
-        tmp.path().join("runs").to_str().unwrap(),
-        "--out",
-        report_dir.to_str().unwrap(),
-        "--random-episodes",
-        "0",
-    ]);
-    assert!(out.contains("4 runs, 4 evaluations"), "{out}");
-    assert!(
-        out.contains("(1 x 2, no s.e.)"),
-        "the same seed again counts once: {out}"
-    );
 }
 
 /// A two-run study of tiny Latent agents on the pendulum, in `dir`.

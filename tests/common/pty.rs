@@ -33,6 +33,12 @@ impl Pty {
         // the name and attributes are optional and passed as null.
         let made = unsafe { libc::openpty(&mut master, &mut slave, std::ptr::null_mut(), std::ptr::null(), &size) };
         assert_eq!(made, 0, "openpty: {}", std::io::Error::last_os_error());
+        // Close-on-exec, so that programs other tests start meanwhile do not
+        // inherit the terminal and keep it open after this one ends.
+        for fd in [master, slave] {
+            // SAFETY: fcntl on descriptors just opened here.
+            unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
+        }
         // SAFETY: both descriptors were just opened and are owned here alone.
         let (master, slave) = unsafe { (std::fs::File::from_raw_fd(master), OwnedFd::from_raw_fd(slave)) };
         let mut command = Command::new(program);
@@ -119,7 +125,7 @@ impl Pty {
     }
 
     /// Waits for the program to end and returns its status.
-    pub fn wait(mut self, timeout: Duration) -> std::process::ExitStatus {
+    pub fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + timeout;
         loop {
             // Drain the output so the program never blocks on a full terminal.
@@ -132,5 +138,33 @@ impl Pty {
                 panic!("the program did not end within {timeout:?}; it showed:\n{}", self.seen);
             }
         }
+    }
+}
+
+impl Drop for Pty {
+    /// A test that fails midway leaves no program behind.
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+impl Pty {
+    /// Closes the terminal as a closed window or a dropped ssh connection
+    /// does, and waits up to `timeout` for the program to end: its status,
+    /// or `None` if it is still running (it is then killed).
+    pub fn hang_up(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        // Replacing the master closes it: the terminal hangs up.
+        self.master = std::fs::File::open("/dev/null").unwrap();
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return Some(status);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
     }
 }
