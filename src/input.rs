@@ -43,8 +43,77 @@ impl InputError {
     }
 }
 
+/// The largest action or state file read (millions of steps' actions).
+pub const MAX_INPUT_BYTES: u64 = 256 << 20;
+
 fn read_text(path: &Path) -> Result<String, InputError> {
-    std::fs::read_to_string(path).map_err(|e| InputError::at(path, None, None, format!("cannot read: {e}")))
+    read_regular(path, MAX_INPUT_BYTES).map_err(|e| InputError::at(path, None, None, format!("cannot read: {e}")))
+}
+
+/// Reads a regular file of at most `cap` bytes as text. Anything else is
+/// refused before a byte is read: a FIFO (which would block), a device
+/// (`/dev/zero` never ends), a folder, or a file over the cap. Links are
+/// followed to what they name, which must itself be a regular file. Every
+/// file delaylab reads from a run folder or a flag goes through here, since
+/// those come from other machines, copies and old versions.
+pub fn read_regular(path: &Path, cap: u64) -> std::io::Result<String> {
+    use std::io::{Error, ErrorKind, Read};
+    let refuse = |kind: ErrorKind, message: String| Err(Error::new(kind, message));
+    let meta = std::fs::metadata(path)?;
+    if !meta.is_file() {
+        return refuse(ErrorKind::InvalidInput, not_regular(&meta));
+    }
+    if meta.len() > cap {
+        return refuse(
+            ErrorKind::InvalidData,
+            format!("it is {} bytes, more than the {cap} such a file may have", meta.len()),
+        );
+    }
+    // Opened without blocking, and checked again once open: what the name
+    // pointed to may have been swapped for a FIFO in between.
+    let mut options = std::fs::OpenOptions::new();
+    options.read(true);
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.custom_flags(libc::O_NONBLOCK);
+    }
+    let file = options.open(path)?;
+    let open_meta = file.metadata()?;
+    if !open_meta.is_file() {
+        return refuse(ErrorKind::InvalidInput, not_regular(&open_meta));
+    }
+    let mut bytes = Vec::new();
+    file.take(cap + 1).read_to_end(&mut bytes)?;
+    if bytes.len() as u64 > cap {
+        return refuse(
+            ErrorKind::InvalidData,
+            format!("it grew past the {cap} bytes such a file may have"),
+        );
+    }
+    String::from_utf8(bytes).map_err(|e| Error::new(ErrorKind::InvalidData, format!("not UTF-8 text: {e}")))
+}
+
+fn not_regular(meta: &std::fs::Metadata) -> String {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        let kind = meta.file_type();
+        if kind.is_fifo() {
+            return "not a regular file but a FIFO (reading it would wait for a writer)".into();
+        }
+        if kind.is_char_device() || kind.is_block_device() {
+            return "not a regular file but a device".into();
+        }
+        if kind.is_socket() {
+            return "not a regular file but a socket".into();
+        }
+    }
+    if meta.is_dir() {
+        "not a file but a folder".into()
+    } else {
+        "not a regular file".into()
+    }
 }
 
 /// serde_json's message without its own " at line L column C" suffix,
@@ -118,6 +187,32 @@ pub fn read_physics_state(path: &Path) -> Result<PhysicsState, InputError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn only_regular_files_under_their_cap_are_read() {
+        let tmp = tempfile::tempdir().unwrap();
+        let file = tmp.path().join("a.txt");
+        std::fs::write(&file, "hello").unwrap();
+        assert_eq!(read_regular(&file, 5).unwrap(), "hello");
+        let e = read_regular(&file, 4).unwrap_err().to_string();
+        assert!(e.contains("5 bytes, more than the 4"), "{e}");
+        let e = read_regular(Path::new("/dev/zero"), 1 << 20).unwrap_err().to_string();
+        assert!(e.contains("device"), "{e}");
+        let link = tmp.path().join("zero");
+        std::os::unix::fs::symlink("/dev/zero", &link).unwrap();
+        assert!(read_regular(&link, 1 << 20).unwrap_err().to_string().contains("device"));
+        let fifo = tmp.path().join("fifo");
+        let name = std::ffi::CString::new(fifo.to_str().unwrap()).unwrap();
+        // SAFETY: mkfifo with a valid path.
+        assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
+        assert!(read_regular(&fifo, 1 << 20).unwrap_err().to_string().contains("FIFO"));
+        assert!(
+            read_regular(tmp.path(), 1 << 20)
+                .unwrap_err()
+                .to_string()
+                .contains("folder")
+        );
+    }
     use std::io::Write;
 
     fn file(content: &str) -> tempfile::NamedTempFile {

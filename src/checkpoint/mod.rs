@@ -9,7 +9,6 @@
 
 pub mod store;
 
-use std::fs;
 use std::io;
 use std::path::{Path, PathBuf};
 
@@ -26,6 +25,9 @@ use crate::strategy::Strategy;
 pub use store::{FileSum, Slimmed, keep_only, recover, resolve, save, verify};
 
 pub const META_FILE: &str = "meta.ron";
+/// The largest `meta.ron` read: its evaluations and file list for the
+/// longest runs are far below this.
+pub const MAX_META_BYTES: u64 = 16 << 20;
 /// The checkpoint's folder inside a run directory.
 pub const CHECKPOINT_DIR: &str = "checkpoint";
 /// The version of the layout above; a checkpoint with another is refused.
@@ -201,7 +203,10 @@ pub fn check_finite<M: burn::module::Module>(path: &Path, module: &M) -> Result<
 /// A run directory's checkpoint, or the checkpoint itself.
 pub fn checkpoint_dir(dir: &Path) -> PathBuf {
     let inner = dir.join(CHECKPOINT_DIR);
-    if resolve(&inner).is_ok() {
+    // A `checkpoint/` that is there but damaged is the one meant: its
+    // errors name it (a truncated model.bpk once read as "no meta.ron" in
+    // the run folder).
+    if inner.symlink_metadata().is_ok() || resolve(&inner).is_ok() {
         inner
     } else {
         dir.to_path_buf()
@@ -212,7 +217,7 @@ pub fn checkpoint_dir(dir: &Path) -> PathBuf {
 pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
     let dir = resolve(dir)?;
     let path = dir.join(META_FILE);
-    let text = fs::read_to_string(&path).map_err(io_error(&path))?;
+    let text = crate::input::read_regular(&path, MAX_META_BYTES).map_err(io_error(&path))?;
     let meta: CheckpointMeta = ron::from_str(&text).map_err(|e| CheckpointError::Meta {
         path: path.clone(),
         message: format!("{}:{}: {}", e.span.start.line, e.span.start.col, e.code),
@@ -275,8 +280,72 @@ fn validate(meta: &CheckpointMeta) -> Result<(), String> {
             meta.obs_dim, meta.frame
         ));
     }
+    // Sizes that would be allocated from: bounded before anything is
+    // (obs_dim 4294967295 once made `eval` reserve a terabyte).
+    if meta.obs_dim > MAX_OBS_DIM || meta.action_dim > MAX_ACTION_DIM {
+        return Err(format!(
+            "obs_dim is {} and action_dim {}: at most {MAX_OBS_DIM} and {MAX_ACTION_DIM}",
+            meta.obs_dim, meta.action_dim
+        ));
+    }
+    if let Some(f) = meta.frame
+        && !((1..=MAX_FRAME_SIDE).contains(&f.height) && (1..=MAX_FRAME_SIDE).contains(&f.width))
+    {
+        return Err(format!(
+            "frame is {} x {}: each side must be from 1 to {MAX_FRAME_SIDE}",
+            f.height, f.width
+        ));
+    }
+    for (i, (low, high)) in meta.action_low.iter().zip(&meta.action_high).enumerate() {
+        if !(low.is_finite() && high.is_finite() && low < high) {
+            return Err(format!(
+                "action bound {i} is {low} to {high}: bounds must be finite numbers, the lower below the upper"
+            ));
+        }
+    }
+    for field in crate::model::MODEL_FIELDS {
+        if let Some(text) = meta.model.field_text(field.name) {
+            let value: f64 = text.parse().map_err(|_| format!("model.{} is {text}", field.name))?;
+            field.range.check(&format!("model.{}", field.name), value, &text)?;
+        }
+    }
+    for field in crate::model::baseline::BASELINE_FIELDS {
+        if let Some(text) = meta.baseline.field_text(field.name) {
+            let value: f64 = text.parse().map_err(|_| format!("baseline.{} is {text}", field.name))?;
+            field.range.check(&format!("baseline.{}", field.name), value, &text)?;
+        }
+    }
+    if meta.env_steps > meta.train.env_steps {
+        return Err(format!(
+            "env_steps is {}, past the run's budget train.env_steps {}",
+            meta.env_steps, meta.train.env_steps
+        ));
+    }
+    if !(meta.wall_seconds.is_finite() && meta.wall_seconds >= 0.0) {
+        return Err(format!(
+            "wall_seconds is {}: it must be a time, 0 or more",
+            meta.wall_seconds
+        ));
+    }
+    for (i, e) in meta.evaluations.iter().enumerate() {
+        if !(e.mean_return.is_finite() && e.std_return.is_finite() && e.std_return >= 0.0) || e.episodes == 0 {
+            return Err(format!(
+                "evaluations[{i}] is {} +- {} at step {} over {} episodes: returns must be finite, the spread 0 or \
+                 more, over 1 episode or more",
+                e.mean_return, e.std_return, e.env_steps, e.episodes
+            ));
+        }
+    }
     Ok(())
 }
+
+/// The largest observation vector a checkpoint may read (MuJoCo's largest
+/// task reads 376 values).
+pub const MAX_OBS_DIM: usize = 100_000;
+/// The most action components.
+pub const MAX_ACTION_DIM: usize = 1_000;
+/// The largest side of a picture a checkpoint may read.
+pub const MAX_FRAME_SIDE: usize = 1_024;
 
 /// What an agent must match to act in an environment.
 #[derive(Clone, Debug, PartialEq)]

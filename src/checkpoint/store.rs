@@ -169,7 +169,7 @@ fn parent_of(dir: &Path) -> PathBuf {
 
 /// The files `meta.ron` at `dir` lists, or `None` when it does not parse.
 fn listed_files(dir: &Path) -> Option<Vec<FileSum>> {
-    let text = fs::read_to_string(dir.join(META_FILE)).ok()?;
+    let text = crate::input::read_regular(&dir.join(META_FILE), super::MAX_META_BYTES).ok()?;
     let meta: CheckpointMeta = ron::from_str(&text).ok()?;
     Some(meta.files)
 }
@@ -202,6 +202,22 @@ pub fn resolve(dir: &Path) -> Result<PathBuf, CheckpointError> {
         return Err(CheckpointError::Corrupt {
             path: dir.to_path_buf(),
             message: problem,
+        });
+    }
+    // A meta.ron that is there but cannot be read (a FIFO, a device, too
+    // large, not text, not a checkpoint's) is that, not a missing one.
+    let meta = dir.join(META_FILE);
+    if meta.symlink_metadata().is_ok() {
+        let message = match crate::input::read_regular(&meta, super::MAX_META_BYTES) {
+            Err(e) => format!("{META_FILE}: {e}"),
+            Ok(text) => match ron::from_str::<CheckpointMeta>(&text) {
+                Err(e) => format!("{META_FILE}:{}:{}: {}", e.span.start.line, e.span.start.col, e.code),
+                Ok(_) => format!("{META_FILE} is there, but the checkpoint is not complete"),
+            },
+        };
+        return Err(CheckpointError::Corrupt {
+            path: dir.to_path_buf(),
+            message,
         });
     }
     Err(CheckpointError::Missing {

@@ -10,7 +10,9 @@
 //! one with a `Summary` of simple values. A resumed session writes a new
 //! file that starts with `SessionLog.START` at the checkpoint's step, which
 //! makes TensorBoard drop what an earlier session logged past it (the rows
-//! metrics.csv drops too). The messages are declared here with `prost`'s
+//! metrics.csv drops too), and the earlier files are cut back to that step
+//! ([`cut_back`]), so that readers that ignore the session log see each
+//! (tag, step) once. The messages are declared here with `prost`'s
 //! derive, field numbers as in the .proto files; CRC-32C is the `crc32c`
 //! crate's.
 
@@ -83,6 +85,76 @@ fn now() -> f64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map_or(0.0, |d| d.as_secs_f64())
+}
+
+/// The records of an event file, up to the first damaged one (a file cut
+/// off by a kill ends in a partial record).
+pub fn records(bytes: &[u8]) -> Vec<&[u8]> {
+    let mut out = Vec::new();
+    let mut at = 0;
+    while at + 12 <= bytes.len() {
+        let length = &bytes[at..at + 8];
+        let len = u64::from_le_bytes(length.try_into().expect("8 bytes")) as usize;
+        let header_crc = u32::from_le_bytes(bytes[at + 8..at + 12].try_into().expect("4 bytes"));
+        let Some(end) = (at + 12).checked_add(len).filter(|&e| e + 4 <= bytes.len()) else {
+            break;
+        };
+        let record = &bytes[at + 12..end];
+        let crc = u32::from_le_bytes(bytes[end..end + 4].try_into().expect("4 bytes"));
+        if header_crc != masked_crc(length) || crc != masked_crc(record) {
+            break;
+        }
+        out.push(record);
+        at = end + 4;
+    }
+    out
+}
+
+/// The largest event file cut back on resume.
+const MAX_EVENTS_BYTES: u64 = 1 << 30;
+
+/// Cuts the run's earlier event files back to `step`: the scalars an
+/// earlier session logged past the checkpoint (and a damaged tail) go, so
+/// that no reader sees two values at one (tag, step) once the resumed
+/// session logs that stretch again. (The resumed file's `SessionLog.START`
+/// says the same to TensorBoard's own loader, but not every reader heeds
+/// it.) Each file is written anew and renamed over the old one.
+pub fn cut_back(dir: &Path, step: u64) -> io::Result<()> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(());
+    };
+    for entry in entries.flatten() {
+        let name = entry.file_name();
+        let is_events = name
+            .to_str()
+            .is_some_and(|n| n.starts_with("events.out.tfevents.") && !n.ends_with(".tmp"));
+        // Only regular files of ours: a link is left as it is.
+        if !is_events || !entry.file_type().is_ok_and(|t| t.is_file()) {
+            continue;
+        }
+        let path = entry.path();
+        let meta = entry.metadata()?;
+        if meta.len() > MAX_EVENTS_BYTES {
+            continue;
+        }
+        let bytes = std::fs::read(&path)?;
+        let all = records(&bytes);
+        let kept: Vec<&[u8]> = all
+            .iter()
+            .copied()
+            .filter(|r| Event::decode(*r).map_or(false, |e| e.summary.is_none() || e.step <= step as i64))
+            .collect();
+        let whole: usize = all.iter().map(|r| r.len() + 16).sum();
+        if kept.len() == all.len() && whole == bytes.len() {
+            continue;
+        }
+        let mut out = Vec::with_capacity(bytes.len());
+        for record in kept {
+            out.extend_from_slice(&frame(record));
+        }
+        super::metrics::replace_file(&path, &out)?;
+    }
+    Ok(())
 }
 
 /// An event file being written.

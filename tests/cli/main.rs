@@ -12,3 +12,4 @@ mod repl;
 mod slim;
 mod study;
 mod train;
+mod untrusted;

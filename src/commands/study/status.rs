@@ -32,7 +32,7 @@ pub struct RunStatus {
 
 /// The agent steps of the last row of `dir`'s metrics.csv.
 fn logged_steps(dir: &Path) -> Option<u64> {
-    let text = std::fs::read_to_string(dir.join(CSV_FILE)).ok()?;
+    let text = delaylab::input::read_regular(&dir.join(CSV_FILE), delaylab::train::metrics::MAX_METRICS_BYTES).ok()?;
     let last = text.lines().skip(1).filter(|l| !l.trim().is_empty()).last()?;
     last.split(',').next()?.parse::<f64>().ok().map(|s| s as u64)
 }
@@ -45,7 +45,7 @@ pub fn run_status(run: &Run) -> RunStatus {
     };
     let meta = delaylab::checkpoint::read_meta(&run.dir.join(CHECKPOINT_DIR)).ok();
     let saved = meta.as_ref().map_or(0, |m| m.env_steps);
-    let failure = std::fs::read_to_string(run.dir.join(delaylab::train::FAILED_FILE)).ok();
+    let failure = delaylab::input::read_regular(&run.dir.join(delaylab::train::FAILED_FILE), 1 << 20).ok();
     let (state, steps, detail) = if let Some((who, age)) = lock::holder(&run.dir) {
         let steps = logged_steps(&run.dir).unwrap_or(saved).max(saved);
         ("running", steps, format!("{who}, for {} min", age.as_secs() / 60))

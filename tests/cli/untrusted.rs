@@ -1,0 +1,121 @@
+//! A run folder is untrusted input: it comes from another machine, a copy,
+//! a shared disk or an old version. Every command that reads one refuses
+//! what it cannot use with a message that names the file and what is
+//! wrong, without a panic, a hang or an allocation the size of a field.
+
+use std::time::Duration;
+
+use crate::common::*;
+
+/// A copy of the shipped pendulum checkpoint, as a run folder, with its
+/// meta.ron's text changed by `edit`.
+fn edited_run(edit: impl Fn(&str) -> String) -> (tempfile::TempDir, std::path::PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let run = tmp.path().join("run");
+    let checkpoint = run.join("checkpoint");
+    std::fs::create_dir_all(&checkpoint).unwrap();
+    let shipped = repo("checkpoints/pendulum/checkpoint");
+    for entry in std::fs::read_dir(&shipped).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), checkpoint.join(entry.file_name())).unwrap();
+    }
+    let meta = std::fs::read_to_string(checkpoint.join("meta.ron")).unwrap();
+    let changed = edit(&meta);
+    assert_ne!(changed, meta, "the edit changed nothing");
+    std::fs::write(checkpoint.join("meta.ron"), changed).unwrap();
+    (tmp, run)
+}
+
+/// `eval`, the REPL's `load` and `report` all refuse it, saying `expected`.
+fn refused_everywhere(run: &std::path::Path, expected: &str) {
+    let run_text = run.to_str().unwrap();
+    let output = delaylab()
+        .args(["eval", "--checkpoint", run_text, "--episodes", "1"])
+        .timeout(Duration::from_secs(60))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(1), "eval: {stderr}");
+    assert!(stderr.contains(expected), "eval: `{expected}` not in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let output = delaylab()
+        .arg("repl")
+        .write_stdin(format!("load {run_text}\n"))
+        .timeout(Duration::from_secs(60))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(!output.status.success() && stderr.contains(expected), "load: {stderr}");
+    let out_dir = run.parent().unwrap().join("report");
+    let output = delaylab()
+        .args([
+            "report",
+            run_text,
+            "--out",
+            out_dir.to_str().unwrap(),
+            "--random-episodes",
+            "0",
+        ])
+        .timeout(Duration::from_secs(60))
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&output.stdout),
+        String::from_utf8_lossy(&output.stderr)
+    );
+    assert!(!text.contains("panicked") && !text.contains("NaN"), "report: {text}");
+}
+
+#[test]
+fn sizes_and_values_in_meta_ron_are_checked_before_use() {
+    let cases: [(&str, &str, &str); 6] = [
+        ("obs_dim: 3,", "obs_dim: 4294967295,", "obs_dim is 4294967295"),
+        ("deter: 64,", "deter: 1000000000,", "model.deter is 1000000000"),
+        (
+            "        -2.0,\n    ],\n    action_high",
+            "        NaN,\n    ],\n    action_high",
+            "action bound 0 is NaN",
+        ),
+        (
+            "        -2.0,\n    ],\n    action_high",
+            "        3.0,\n    ],\n    action_high",
+            "the lower below the upper",
+        ),
+        (
+            "\n    env_steps: 8000,",
+            "\n    env_steps: 999999,",
+            "past the run's budget",
+        ),
+        ("mean_return: -1373.7312427496486", "mean_return: NaN", "evaluations[0]"),
+    ];
+    for (from, to, expected) in cases {
+        let (_tmp, run) = edited_run(|m| m.replacen(from, to, 1));
+        refused_everywhere(&run, expected);
+    }
+}
+
+#[test]
+fn a_meta_ron_that_is_not_a_regular_file_is_refused_at_once() {
+    // A link to /dev/zero once read 24 GB; a FIFO hung every reader.
+    let (_tmp, run) = edited_run(|m| m.replacen("obs_dim: 3,", "obs_dim: 3, ", 1));
+    let meta = run.join("checkpoint/meta.ron");
+    std::fs::remove_file(&meta).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", &meta).unwrap();
+    refused_everywhere(&run, "device");
+    std::fs::remove_file(&meta).unwrap();
+    let name = std::ffi::CString::new(meta.to_str().unwrap()).unwrap();
+    // SAFETY: mkfifo with a valid path.
+    assert_eq!(unsafe { libc::mkfifo(name.as_ptr(), 0o600) }, 0);
+    refused_everywhere(&run, "FIFO");
+}
+
+#[test]
+fn a_damaged_network_file_is_named_not_taken_for_a_missing_checkpoint() {
+    let (_tmp, run) = edited_run(|m| m.replacen("obs_dim: 3,", "obs_dim: 3, ", 1));
+    let model = run.join("checkpoint/model.bpk");
+    let bytes = std::fs::read(&model).unwrap();
+    std::fs::write(&model, &bytes[..bytes.len() / 2]).unwrap();
+    let err = stderr_of_failure(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1"]);
+    assert!(err.contains("model.bpk") && !err.contains("no meta.ron"), "{err}");
+}
