@@ -94,6 +94,51 @@ pub fn read_regular(path: &Path, cap: u64) -> std::io::Result<String> {
     String::from_utf8(bytes).map_err(|e| Error::new(ErrorKind::InvalidData, format!("not UTF-8 text: {e}")))
 }
 
+/// Every directory under `roots` (the roots included), each real directory
+/// once however many links lead to it, in path order; `descend` says
+/// whether to look inside a directory (by its path). A link that makes a
+/// loop (`ln -s .. runs/a/loop`) is seen once and left: a report once
+/// counted one run 41 times through one.
+pub fn walk_dirs(roots: &[PathBuf], descend: impl Fn(&Path) -> bool) -> Vec<PathBuf> {
+    let mut seen = std::collections::HashSet::new();
+    let mut out = Vec::new();
+    let mut stack: Vec<PathBuf> = roots.iter().rev().cloned().collect();
+    while let Some(dir) = stack.pop() {
+        let Ok(meta) = std::fs::metadata(&dir) else {
+            continue;
+        };
+        if !meta.is_dir() || !seen.insert(identity(&meta, &dir)) {
+            continue;
+        }
+        out.push(dir.clone());
+        if !descend(&dir) {
+            continue;
+        }
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        let mut children: Vec<PathBuf> = entries.flatten().map(|e| e.path()).collect();
+        children.sort();
+        stack.extend(children.into_iter().rev());
+    }
+    out
+}
+
+/// What names a directory whatever the path: its device and inode.
+fn identity(meta: &std::fs::Metadata, path: &Path) -> (u64, u64, PathBuf) {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let _ = path;
+        (meta.dev(), meta.ino(), PathBuf::new())
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = meta;
+        (0, 0, path.canonicalize().unwrap_or_else(|_| path.to_path_buf()))
+    }
+}
+
 fn not_regular(meta: &std::fs::Metadata) -> String {
     #[cfg(unix)]
     {
@@ -187,6 +232,21 @@ pub fn read_physics_state(path: &Path) -> Result<PhysicsState, InputError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn each_directory_is_walked_once_whatever_links_lead_to_it() {
+        let tmp = tempfile::tempdir().unwrap();
+        let runs = tmp.path().join("runs");
+        std::fs::create_dir_all(runs.join("a/b")).unwrap();
+        std::os::unix::fs::symlink("..", runs.join("a/loop")).unwrap();
+        std::os::unix::fs::symlink("../a", runs.join("a/b/up")).unwrap();
+        let dirs = walk_dirs(std::slice::from_ref(&runs), |_| true);
+        let names: Vec<String> = dirs
+            .iter()
+            .map(|d| d.strip_prefix(tmp.path()).unwrap().display().to_string())
+            .collect();
+        assert_eq!(names, ["runs", "runs/a", "runs/a/b"]);
+    }
 
     #[test]
     fn only_regular_files_under_their_cap_are_read() {

@@ -25,21 +25,12 @@ pub type EvalFileError = crate::eval::ResultsFileError;
 /// Every evaluation in the `eval.json` files under `roots` (searched
 /// recursively, in path order).
 pub fn find_evaluations(roots: &[PathBuf]) -> Result<Vec<EvalResult>, EvalFileError> {
-    let mut files = Vec::new();
-    let mut stack: Vec<PathBuf> = roots.to_vec();
-    while let Some(dir) = stack.pop() {
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            let path = entry.path();
-            if path.is_dir() {
-                stack.push(path);
-            } else if path.file_name().is_some_and(|n| n == EVAL_FILE) {
-                files.push(path);
-            }
-        }
-    }
+    // Each real folder once, whatever links lead to it.
+    let mut files: Vec<PathBuf> = crate::input::walk_dirs(roots, |_| true)
+        .into_iter()
+        .map(|dir| dir.join(EVAL_FILE))
+        .filter(|path| path.is_file())
+        .collect();
     files.sort();
     files.dedup();
     let mut out = Vec::new();

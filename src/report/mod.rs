@@ -41,25 +41,22 @@ impl RunRecord {
 /// Every checkpoint under `roots` (searched recursively, `*.old` and
 /// `*.tmp` copies skipped).
 pub fn find_runs(roots: &[PathBuf]) -> Vec<RunRecord> {
+    let holds_checkpoint = |dir: &Path| dir.join(checkpoint::META_FILE).is_file();
+    let skipped = |dir: &Path| {
+        dir.file_name()
+            .and_then(|n| n.to_str())
+            .is_some_and(|n| n.ends_with(".old") || n.ends_with(".tmp"))
+    };
     let mut out = Vec::new();
-    let mut stack: Vec<PathBuf> = roots.to_vec();
-    while let Some(dir) = stack.pop() {
-        if dir.join(checkpoint::META_FILE).is_file() {
-            if let Ok(meta) = checkpoint::read_meta(&dir) {
-                let run_dir = dir.parent().map_or_else(|| dir.clone(), Path::to_path_buf);
-                out.push(RunRecord { dir: run_dir, meta });
-            }
+    // A folder holding a checkpoint is not searched further; each real
+    // folder is visited once, whatever links lead to it.
+    for dir in crate::input::walk_dirs(roots, |d| !holds_checkpoint(d) && !skipped(d)) {
+        if skipped(&dir) || !holds_checkpoint(&dir) {
             continue;
         }
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for entry in entries.flatten() {
-            let path = entry.path();
-            let name = entry.file_name().to_string_lossy().to_string();
-            if path.is_dir() && !name.ends_with(".old") && !name.ends_with(".tmp") {
-                stack.push(path);
-            }
+        if let Ok(meta) = checkpoint::read_meta(&dir) {
+            let run_dir = dir.parent().map_or_else(|| dir.clone(), Path::to_path_buf);
+            out.push(RunRecord { dir: run_dir, meta });
         }
     }
     out.sort_by(|a, b| a.dir.cmp(&b.dir));

@@ -119,3 +119,22 @@ fn a_damaged_network_file_is_named_not_taken_for_a_missing_checkpoint() {
     let err = stderr_of_failure(&["eval", "--checkpoint", run.to_str().unwrap(), "--episodes", "1"]);
     assert!(err.contains("model.bpk") && !err.contains("no meta.ron"), "{err}");
 }
+
+/// `ln -s .. runs/a/loop` once made one run count 41 times in the tables
+/// and the tests; each real folder is walked once.
+#[test]
+fn report_walks_each_folder_once_through_loops_of_links() {
+    let (tmp, run) = edited_run(|m| m.replacen("obs_dim: 3,", "obs_dim: 3, ", 1));
+    std::os::unix::fs::symlink("..", run.join("loop")).unwrap();
+    std::os::unix::fs::symlink(&run, tmp.path().join("again")).unwrap();
+    let out_dir = tmp.path().join("report");
+    let out = stdout_of(&[
+        "report",
+        tmp.path().to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--random-episodes",
+        "0",
+    ]);
+    assert!(out.contains("1 runs, 0 evaluations") || out.contains("1 run, 0 evaluations"), "{out}");
+}
