@@ -23,7 +23,7 @@ pub fn run(args: TrainArgs, out: &mut impl Write) -> anyhow::Result<()> {
     if let Some(dir) = &args.resume {
         let mut trainer = Trainer::resume(dir, options).with_context(|| format!("cannot resume {}", dir.display()))?;
         let summary = train_one(&mut trainer, &args, &stop)?;
-        return report(out, &trainer, &summary);
+        return Ok(report(out, &trainer, &summary)?);
     }
     let path = args
         .scenario
@@ -49,7 +49,12 @@ pub fn run(args: TrainArgs, out: &mut impl Write) -> anyhow::Result<()> {
         debug_assert!(matches!(run.job, Job::Train(_)));
         let mut trainer = Trainer::new(run, Some(path), &scenario.name, options.clone())?;
         let summary = train_one(&mut trainer, &args, &stop)?;
-        report(out, &trainer, &summary)?;
+        // A reader that went away (`| head`) stops the printing, not the
+        // training: the next runs go on.
+        match report(out, &trainer, &summary) {
+            Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+            other => other?,
+        }
         if summary.outcome == Outcome::Stopped {
             break;
         }
@@ -64,11 +69,16 @@ fn stop_on_ctrl_c() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = stop.clone();
     ctrlc::set_handler(move || {
+        // Never eprintln!: it panics when standard error is gone.
+        let mut stderr = std::io::stderr();
         if flag.swap(true, Ordering::SeqCst) {
-            eprintln!("\ninterrupted again: quitting without a checkpoint");
+            let _ = writeln!(stderr, "\ninterrupted again: quitting without a checkpoint");
             std::process::exit(130);
         }
-        eprintln!("\nstopping (Ctrl-C or a termination signal): saving a checkpoint first; a second one quits at once");
+        let _ = writeln!(
+            stderr,
+            "\nstopping (Ctrl-C or a termination signal): saving a checkpoint first; a second one quits at once"
+        );
     })
     .context("cannot install the Ctrl-C handler")?;
     Ok(stop)
@@ -89,7 +99,7 @@ fn train_one(trainer: &mut Trainer, args: &TrainArgs, stop: &AtomicBool) -> anyh
     Ok(trainer.run(&mut observer, stop)?)
 }
 
-fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> anyhow::Result<()> {
+fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> std::io::Result<()> {
     let verb = match summary.outcome {
         Outcome::Finished => "finished",
         Outcome::Stopped => "stopped",
@@ -120,10 +130,15 @@ fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> an
 }
 
 /// Draws the indicatif bar (on stderr, hidden when it is not a terminal).
+/// A standard error that goes away (`2>&1 | head`, a dead `tee`, a dropped
+/// ssh session) ends the printing, never the training: it once panicked in
+/// `eprintln!` and lost the run's last stretch.
 struct BarObserver {
     bar: ProgressBar,
     quiet: bool,
     status: String,
+    /// Standard error could not be written: print nothing more.
+    silent: bool,
 }
 
 impl BarObserver {
@@ -146,11 +161,19 @@ impl BarObserver {
             bar,
             quiet,
             status: String::new(),
+            silent: false,
         }
     }
 
-    fn line(&self, text: &str) {
-        self.bar.suspend(|| eprintln!("{text}"));
+    fn line(&mut self, text: &str) {
+        if self.silent {
+            return;
+        }
+        let written = self.bar.suspend(|| writeln!(std::io::stderr(), "{text}"));
+        if written.is_err() {
+            self.silent = true;
+            self.bar.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+        }
     }
 }
 

@@ -243,3 +243,31 @@ fn a_run_that_cannot_fit_in_memory_is_refused_with_the_estimate() {
     );
     assert!(!err.contains("panicked") && !err.contains("memory allocation"), "{err}");
 }
+
+/// `delaylab train FILE 2>&1 | head -n 1`: the reader goes away after one
+/// line. The training goes on to its end and saves; it once died with
+/// "failed printing to stderr" and no checkpoint.
+#[test]
+fn training_goes_on_when_its_output_goes_away() {
+    use std::io::{BufRead, BufReader};
+    use std::process::Command;
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = tiny_train_scenario(tmp.path(), "Latent", 1);
+    let (reader, writer) = std::io::pipe().unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_delaylab"))
+        .args(["train", scenario.to_str().unwrap()])
+        .stdout(writer.try_clone().unwrap())
+        .stderr(writer)
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    let mut reader = BufReader::new(reader);
+    reader.read_line(&mut first).unwrap();
+    assert!(first.contains("training"), "{first}");
+    drop(reader);
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
+    let meta = delaylab::checkpoint::read_meta(&run_dir.join("checkpoint")).unwrap();
+    assert_eq!(meta.env_steps, meta.train.env_steps, "trained to its end");
+}
