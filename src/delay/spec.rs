@@ -291,7 +291,7 @@ pub fn read_histogram(path: &Path) -> Result<Vec<(usize, f64)>, InputError> {
             meta.len()
         )));
     }
-    let text = std::fs::read_to_string(path).map_err(|e| whole(format!("cannot read: {e}")))?;
+    let text = crate::input::read_regular(path, MAX_HISTOGRAM_BYTES).map_err(|e| whole(format!("cannot read: {e}")))?;
     let mut pairs = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let content = line.split('#').next().unwrap_or("").trim();
@@ -308,15 +308,28 @@ pub fn read_histogram(path: &Path) -> Result<Vec<(usize, f64)>, InputError> {
             column: None,
             message,
         };
+        // The file's content is quoted only once it has shown itself a
+        // histogram (a line read): a path that names some other file
+        // (`Histogram("../../etc/shadow")`) gets no line of it echoed.
+        let looks_like_one = !pairs.is_empty();
+        let quoted = |text: &str, what: &str| {
+            if looks_like_one {
+                format!("`{}` is not {what}", prefix(text))
+            } else {
+                format!("this is not {what}, so the file does not look like a histogram (nothing of it is quoted)")
+            }
+        };
         let [delay, count] = fields[..] else {
-            return Err(error(format!("expected `delay count`, got `{}`", prefix(content))));
+            return Err(error(if looks_like_one {
+                format!("expected `delay count`, got `{}`", prefix(content))
+            } else {
+                "expected `delay count` lines; the file does not look like a histogram (nothing of it is quoted)".into()
+            }));
         };
         let delay: usize = delay
             .parse()
-            .map_err(|_| error(format!("`{}` is not a delay (a whole number of steps)", prefix(delay))))?;
-        let count: f64 = count
-            .parse()
-            .map_err(|_| error(format!("`{}` is not a count", prefix(count))))?;
+            .map_err(|_| error(quoted(delay, "a delay (a whole number of steps)")))?;
+        let count: f64 = count.parse().map_err(|_| error(quoted(count, "a count")))?;
         if !count.is_finite() || count < 0.0 {
             return Err(error(format!("count {count} must be finite and non-negative")));
         }
@@ -368,6 +381,24 @@ pub enum Observability {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_file_that_is_no_histogram_has_nothing_of_it_quoted() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("shadow");
+        std::fs::write(&path, "root:$6$secret:19000:0:99999:7:::\n").unwrap();
+        let e = read_histogram(&path).unwrap_err().to_string();
+        assert!(!e.contains("secret") && !e.contains("root"), "{e}");
+        assert!(e.contains("does not look like a histogram"), "{e}");
+        // After a good line, a bad one is quoted (a prefix of it).
+        std::fs::write(&path, "2 3\n5 lots\n").unwrap();
+        assert!(
+            read_histogram(&path)
+                .unwrap_err()
+                .to_string()
+                .contains("`lots` is not a count")
+        );
+    }
 
     #[test]
     fn lists_take_constants_ranges_and_random_delays_in_both_forms() {

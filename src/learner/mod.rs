@@ -138,7 +138,18 @@ pub trait LearnerKind: Sync {
 /// files checked against their checksums first.
 pub fn resume(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Resumed, LearnerError> {
     let kind = kind_of(meta)?;
-    crate::checkpoint::verify(&crate::checkpoint::resolve(dir)?, meta, None)?;
+    let found = crate::checkpoint::resolve(dir)?;
+    if let Some(missing) = kind.acting_files().iter().find(|name| !found.join(name).is_file()) {
+        return Err(CheckpointError::Corrupt {
+            path: found.clone(),
+            message: format!(
+                "{missing} is not here: the checkpoint holds no networks (a run slimmed with \
+                 `delaylab study --slim --drop-weights` keeps only meta.ron), so it can be reported, not trained further"
+            ),
+        }
+        .into());
+    }
+    crate::checkpoint::verify(&found, meta, None)?;
     kind.resume(dir, meta, device)
 }
 

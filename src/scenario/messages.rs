@@ -155,6 +155,19 @@ pub fn ron_problem(text: &str, tree: &Node, error: &SpannedError) -> (usize, usi
             format!("field `{field}` is given twice{}", context(&path))
         }
         RonError::ExpectedInteger => typed("a whole number"),
+        RonError::InvalidIntegerDigit { digit, .. } => {
+            // Back to the number's start: `1e3`, not `e3`.
+            let start = text[..offset]
+                .rfind(|c: char| !(c.is_ascii_digit() || "_-+".contains(c)))
+                .map_or(0, |i| i + 1);
+            report_at = start;
+            format!(
+                "wrong type{}: expected a whole number (such as 1000 or 50_000), found {}: `{digit}` is not a digit \
+                 (a whole number has no exponent or point: write 1e3 as 1000)",
+                context(&tree.path_at(start)),
+                token_at(text, start)
+            )
+        }
         RonError::ExpectedFloat => typed("a number"),
         RonError::ExpectedString | RonError::ExpectedStringEnd => typed("a string in double quotes"),
         RonError::ExpectedBoolean => typed("`true` or `false`"),

@@ -331,6 +331,8 @@ pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
 /// and its folder is where relative file names (histograms, checkpoints)
 /// are looked up.
 pub fn parse(text: &str, path: &Path) -> Result<Scenario, ScenarioError> {
+    // A byte-order mark (some editors write one) is not the scenario kind.
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let options = ron::Options::default().with_default_extension(
         ron::extensions::Extensions::IMPLICIT_SOME | ron::extensions::Extensions::UNWRAP_VARIANT_NEWTYPES,
     );

@@ -497,3 +497,17 @@ fn pixel_observations_take_a_render_quality() {
     let (_, _, message) = problem(&text("Pixels(size: 64, quality: Pretty)"));
     assert!(message.contains("Pretty") && message.contains("Fast"), "{message}");
 }
+
+#[test]
+fn an_exponent_in_a_whole_number_and_a_byte_order_mark_are_named_for_what_they_are() {
+    let text = "Train(task: \"toy/pendulum\", strategy: Latent, delay: Constant(1), seed: 1e3)";
+    assert_problem_at(
+        text,
+        "1e3",
+        "in `seed`: expected a whole number (such as 1000 or 50_000), found `1e3`",
+    );
+    let text = "Train(task: \"toy/pendulum\", strategy: Latent, delay: Constant(1), train: (env_steps: 5e4))";
+    assert_problem_at(text, "5e4", "in `train.env_steps`: expected a whole number");
+    let with_mark = "\u{feff}Train(task: \"toy/pendulum\", strategy: Latent, delay: Constant(1))";
+    assert_eq!(ok(with_mark).runs.len(), 1);
+}

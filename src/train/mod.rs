@@ -336,6 +336,18 @@ impl Trainer {
 
     /// Continues the run whose directory is `run_dir` from its checkpoint.
     pub fn resume(run_dir: &Path, options: TrainOptions) -> Result<Self, TrainError> {
+        // `--resume RUN/checkpoint` means the run: not a `checkpoint/`
+        // inside the checkpoint, nor a lock there.
+        let run_dir = match run_dir.file_name() {
+            Some(name)
+                if name == CHECKPOINT_DIR
+                    && !run_dir.join(CHECKPOINT_DIR).exists()
+                    && run_dir.join(checkpoint::META_FILE).exists() =>
+            {
+                run_dir.parent().unwrap_or(run_dir)
+            }
+            _ => run_dir,
+        };
         let lock = lock::RunLock::acquire(run_dir)?;
         let _ = std::fs::remove_file(run_dir.join(FAILED_FILE));
         let checkpoint_dir = run_dir.join(CHECKPOINT_DIR);

@@ -489,6 +489,9 @@ fn sbatch_prints_a_job_array_script_that_bash_accepts() {
     assert!(syntax.status.success(), "{}", String::from_utf8_lossy(&syntax.stderr));
     let err = stderr_of_failure(&["study", study, "--sbatch", "--max-parallel", "0"]);
     assert!(err.contains("--max-parallel must be at least 1"), "{err}");
+    // A line break would end the directive and run the rest as a command.
+    let err = stderr_of_failure(&["study", study, "--sbatch", "--partition", "gpu\nrm -rf ~"]);
+    assert!(err.contains("--partition") && err.contains("line break"), "{err}");
 }
 
 #[test]

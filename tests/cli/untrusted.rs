@@ -136,5 +136,8 @@ fn report_walks_each_folder_once_through_loops_of_links() {
         "--random-episodes",
         "0",
     ]);
-    assert!(out.contains("1 runs, 0 evaluations") || out.contains("1 run, 0 evaluations"), "{out}");
+    assert!(
+        out.contains("1 runs, 0 evaluations") || out.contains("1 run, 0 evaluations"),
+        "{out}"
+    );
 }

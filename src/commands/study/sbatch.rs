@@ -42,6 +42,26 @@ pub fn script(scenario: &Scenario, args: &StudyArgs, binary: &Path, cwd: &Path, 
         None => String::new(),
     };
     let scenario_path = std::path::absolute(&args.scenario).context("the scenario's path")?;
+    // A `#SBATCH` directive ends at a line break, which no quoting can
+    // carry: a value with one (or any control character) is refused
+    // rather than written into a script bash cannot parse.
+    let partition = args.partition.clone().unwrap_or_default();
+    for (what, value) in [
+        ("the scenario's name", scenario.name.clone()),
+        ("--mem", args.mem.clone()),
+        ("--time", args.time.clone()),
+        ("--partition", partition),
+        ("--device", args.device.clone()),
+        ("the scenario's path", scenario_path.display().to_string()),
+        ("the log folder", logs.display().to_string()),
+        ("the current folder", cwd.display().to_string()),
+        ("the binary's path", binary.display().to_string()),
+    ] {
+        anyhow::ensure!(
+            !value.chars().any(char::is_control),
+            "{what}: {value:?} holds a line break or another control character, which a batch script cannot hold"
+        );
+    }
     let mut s = String::new();
     s.push_str("#!/bin/bash\n");
     s.push_str(&format!("#SBATCH --job-name={}\n", shell_quote(&scenario.name)));
