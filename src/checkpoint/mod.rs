@@ -231,7 +231,24 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta, CheckpointError> {
             ),
         });
     }
-    validate(&meta).map_err(|message| CheckpointError::Meta { path, message })?;
+    validate(&meta).map_err(|message| CheckpointError::Meta {
+        path: path.clone(),
+        message,
+    })?;
+    // The list of files with their sizes and checksums is what catches a
+    // damaged network or replay; a meta.ron without one is accepted only
+    // from the builds before it (the shipped checkpoints), which recorded
+    // no builds either. Every build that records itself writes the list.
+    if !meta.trained_by.is_empty() && !text.contains("\n    files:") {
+        return Err(CheckpointError::Meta {
+            path,
+            message: format!(
+                "it lists no files, though the builds that trained it ({}) always list them with their sizes and \
+                 checksums: the list was removed, so the files cannot be checked",
+                meta.trained_by.join(", ")
+            ),
+        });
+    }
     Ok(meta)
 }
 

@@ -50,7 +50,7 @@ use metrics::MetricsLog;
 use steps::{MetricSums, next_multiple};
 
 pub use changes::config_changes;
-pub use runs::{Opened, RunState, open_run, run_state};
+pub use runs::{Opened, RUN_MARKER, RunState, open_run, run_state};
 
 /// Written into the run folder when a training session fails (its error),
 /// removed when the next one starts: what `study --status` reports.
@@ -72,6 +72,8 @@ pub enum TrainError {
         dir.display()
     )]
     Exists { dir: PathBuf },
+    #[error("{}: {why}", dir.display())]
+    NotOurs { dir: PathBuf, why: String },
     #[error(transparent)]
     Stack(#[from] StackError),
     #[error(transparent)]
@@ -249,6 +251,7 @@ impl Trainer {
             ));
         };
         // Before anything in the folder is created or read.
+        runs::ensure_ours(&run.dir)?;
         let lock = lock::RunLock::acquire(&run.dir)?;
         let _ = std::fs::remove_file(run.dir.join(FAILED_FILE));
         let checkpoint_dir = run.dir.join(CHECKPOINT_DIR);
@@ -336,18 +339,7 @@ impl Trainer {
 
     /// Continues the run whose directory is `run_dir` from its checkpoint.
     pub fn resume(run_dir: &Path, options: TrainOptions) -> Result<Self, TrainError> {
-        // `--resume RUN/checkpoint` means the run: not a `checkpoint/`
-        // inside the checkpoint, nor a lock there.
-        let run_dir = match run_dir.file_name() {
-            Some(name)
-                if name == CHECKPOINT_DIR
-                    && !run_dir.join(CHECKPOINT_DIR).exists()
-                    && run_dir.join(checkpoint::META_FILE).exists() =>
-            {
-                run_dir.parent().unwrap_or(run_dir)
-            }
-            _ => run_dir,
-        };
+        let run_dir = runs::run_folder_of(run_dir);
         let lock = lock::RunLock::acquire(run_dir)?;
         let _ = std::fs::remove_file(run_dir.join(FAILED_FILE));
         let checkpoint_dir = run_dir.join(CHECKPOINT_DIR);

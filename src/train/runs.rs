@@ -76,3 +76,80 @@ pub fn open_run(run: &Run, scenario: &Path, name: &str, options: &TrainOptions) 
         Err(e) => Err(e),
     }
 }
+
+/// `--resume RUN/checkpoint` means the run: not a `checkpoint/` inside the
+/// checkpoint, nor a lock there.
+pub(super) fn run_folder_of(path: &Path) -> &Path {
+    match path.file_name() {
+        Some(name)
+            if name == CHECKPOINT_DIR
+                && !path.join(CHECKPOINT_DIR).exists()
+                && path.join(crate::checkpoint::META_FILE).exists() =>
+        {
+            path.parent().unwrap_or(path)
+        }
+        _ => path,
+    }
+}
+
+/// The file that marks a folder as a run delaylab made (written when a
+/// run starts); with a checkpoint or delaylab's metrics it is what lets a
+/// run start in a folder that already exists.
+pub const RUN_MARKER: &str = ".delaylab-run";
+
+/// A new run starts only in a folder that is new, empty, or delaylab's
+/// own: one that holds files delaylab did not write is refused, not
+/// overwritten (a user's `metrics.csv` once was, and their
+/// `checkpoint.tmp/` deleted). Marks the folder as a run.
+pub(super) fn ensure_ours(dir: &Path) -> Result<(), TrainError> {
+    let refused = |why: String| TrainError::NotOurs {
+        dir: dir.to_path_buf(),
+        why,
+    };
+    match std::fs::symlink_metadata(dir) {
+        Err(_) => {}
+        Ok(m) if !m.is_dir() => {
+            return Err(refused(
+                "is there and is not a folder; a run needs it for its files".into(),
+            ));
+        }
+        Ok(_) => {
+            let names: Vec<String> = std::fs::read_dir(dir)
+                .map_err(|e| refused(format!("cannot be read: {e}")))?
+                .flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n != super::lock::LOCK_FILE && n != super::FAILED_FILE)
+                .collect();
+            let ours = names.is_empty()
+                || names.iter().any(|n| n == RUN_MARKER)
+                || dir.join(super::metrics::CSV_FILE).is_file()
+                    && metrics_are_ours(&dir.join(super::metrics::CSV_FILE));
+            if !ours {
+                let mut shown: Vec<&str> = names.iter().map(String::as_str).take(5).collect();
+                shown.sort_unstable();
+                return Err(refused(format!(
+                    "holds files delaylab did not write ({}{}): a run starts only in a new or empty folder, or one of \
+                     its own; move them, or set another out_dir",
+                    shown.join(", "),
+                    if names.len() > 5 { ", ..." } else { "" }
+                )));
+            }
+        }
+    }
+    std::fs::create_dir_all(dir).map_err(|e| refused(format!("cannot be made: {e}")))?;
+    let marker = dir.join(RUN_MARKER);
+    if std::fs::symlink_metadata(&marker).is_err() {
+        std::fs::write(
+            &marker,
+            "a delaylab run folder (delaylab writes and replaces what is in it)\n",
+        )
+        .map_err(|e| refused(format!("cannot be marked as a run: {e}")))?;
+    }
+    Ok(())
+}
+
+/// A metrics.csv delaylab wrote (before the marker existed): its header's
+/// first column.
+fn metrics_are_ours(path: &Path) -> bool {
+    crate::input::read_regular(path, super::metrics::MAX_METRICS_BYTES).is_ok_and(|t| t.starts_with("env_steps,"))
+}

@@ -141,3 +141,53 @@ fn report_walks_each_folder_once_through_loops_of_links() {
         "{out}"
     );
 }
+
+/// Deleting the file list once switched the integrity check off (10 of 36
+/// bit flips then loaded silently): only the builds from before the list,
+/// which recorded no builds either, may lack it.
+#[test]
+fn a_checkpoint_whose_file_list_was_removed_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = crate::train::tiny_train_scenario(tmp.path(), "Latent", 0);
+    stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
+    let meta_path = run_dir.join("checkpoint/meta.ron");
+    let meta = std::fs::read_to_string(&meta_path).unwrap();
+    let start = meta.find("\n    files: [").expect("a file list");
+    let end = start + meta[start..].find("\n    ],").unwrap() + "\n    ],".len();
+    std::fs::write(&meta_path, format!("{}{}", &meta[..start], &meta[end..])).unwrap();
+    let err = stderr_of_failure(&["eval", "--checkpoint", run_dir.to_str().unwrap(), "--episodes", "1"]);
+    assert!(
+        err.contains("it lists no files") && err.contains("the list was removed"),
+        "{err}"
+    );
+    // The shipped checkpoints, from before the list, still load.
+    stdout_of(&[
+        "eval",
+        "--checkpoint",
+        repo("checkpoints/pendulum").to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--out",
+        tmp.path().to_str().unwrap(),
+    ]);
+}
+
+/// A folder with the run's name that is not a run is not delaylab's to
+/// overwrite: the user's metrics.csv once was, and their checkpoint.tmp/
+/// deleted.
+#[test]
+fn training_refuses_a_folder_that_holds_someone_elses_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = crate::train::tiny_train_scenario(tmp.path(), "Latent", 0);
+    // The run's folder name, from a run trained there first and removed.
+    stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
+    std::fs::remove_dir_all(&run_dir).unwrap();
+    std::fs::create_dir_all(run_dir.join("checkpoint.tmp")).unwrap();
+    std::fs::write(run_dir.join("metrics.csv"), "mine\n").unwrap();
+    let err = stderr_of_failure(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    assert!(err.contains("holds files delaylab did not write"), "{err}");
+    assert_eq!(std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap(), "mine\n");
+    assert!(run_dir.join("checkpoint.tmp").is_dir());
+}
