@@ -179,6 +179,10 @@ pub struct StudyArgs {
     /// when standard input closes.
     #[arg(long, hide = true, requires = "run_index")]
     pub child: bool,
+    /// Internal: the CRC-32 of the scenario file as the parent study read
+    /// it; a child refuses a file edited since.
+    #[arg(long, hide = true, requires = "child")]
+    pub scenario_crc: Option<u32>,
 }
 
 #[derive(Debug, Args)]

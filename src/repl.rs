@@ -126,6 +126,15 @@ pub fn run_interactive(workspace: &mut Workspace, out: &mut impl Write) -> Resul
     let mut editor: Editor<Completion, rustyline::history::DefaultHistory> =
         Editor::new().map_err(|e| ReplError::Editor(e.to_string()))?;
     editor.set_helper(Some(Completion));
+    // A terminal that hangs up (a window closed, ssh dropped) sends SIGHUP,
+    // whose default ends the process at once, background training and all.
+    // Ignored, the hang-up reaches the line editor as a failed read instead,
+    // and the loop below quits as `quit` does: each session saves and stops.
+    #[cfg(unix)]
+    // SAFETY: sets a signal's disposition to ignore; no handler runs.
+    unsafe {
+        libc::signal(libc::SIGHUP, libc::SIG_IGN);
+    }
     let history = history_file();
     if let Some(path) = &history {
         // A missing file is a first session; an unreadable one is not
@@ -162,7 +171,11 @@ pub fn run_interactive(workspace: &mut Workspace, out: &mut impl Write) -> Resul
                 let _ = workspace.execute(command::Command::Quit);
                 break Ok(());
             }
-            Err(e) => break Err(ReplError::Editor(e.to_string())),
+            Err(e) => {
+                // The terminal is gone or broken: stop the sessions cleanly.
+                let _ = workspace.execute(command::Command::Quit);
+                break Err(ReplError::Editor(e.to_string()));
+            }
         }
     };
     if let Some(path) = &history {

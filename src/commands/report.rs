@@ -48,12 +48,40 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
             random.insert(task.clone(), random_return(task, *repeat, random_episodes)?);
         }
     }
+    let replacing = check_out_dir(out_dir)?;
     std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+    std::fs::write(
+        out_dir.join(REPORT_MARKER),
+        "a delaylab report folder (`delaylab report` replaces what is in it)\n",
+    )
+    .with_context(|| format!("cannot write in {}", out_dir.display()))?;
+    if replacing {
+        writeln!(out, "replacing the earlier report in {}", out_dir.display())?;
+    }
     let mut markdown = if runs.is_empty() {
         "# Results\n".to_string()
     } else {
         report::markdown(&runs, &random)
     };
+    let mixed = report::mixed_settings(&runs);
+    if !mixed.is_empty() {
+        writeln!(
+            out,
+            "warning: {} trained with other settings than their study's first run (the tables put them in one \
+             cell with the others; see report.md):",
+            report::counted(mixed.len(), "run")
+        )?;
+        let mut section = String::from(
+            "\n## Warning: runs trained with other settings\n\nThese runs differ from their study's first run in more \
+             than the grid's axes, so their cells mix configurations:\n\n",
+        );
+        for line in &mixed {
+            writeln!(out, "  {line}")?;
+            section.push_str(&format!("- {line}\n"));
+        }
+        let at = markdown.find('\n').map_or(markdown.len(), |i| i + 1);
+        markdown.insert_str(at, &section);
+    }
     markdown.push_str(&report::evals::markdown(&evaluations));
     if !random.is_empty() {
         markdown.push_str("\nRandom policy (mean return):\n\n");
@@ -82,9 +110,11 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
         for mut figure in drawn {
             figure.references.clone_from(&references);
             let svg = out_dir.join(format!("{}.svg", figure.name));
-            std::fs::write(&svg, report::draw::svg(&figure)?)
-                .with_context(|| format!("cannot write {}", svg.display()))?;
-            report::draw::png(&out_dir.join(format!("{}.png", figure.name)), &figure)?;
+            write_whole(&svg, report::draw::svg(&figure)?.as_bytes())?;
+            let png = out_dir.join(format!("{}.png", figure.name));
+            let png_tmp = out_dir.join(format!(".{}.png.tmp", figure.name));
+            report::draw::png(&png_tmp, &figure)?;
+            std::fs::rename(&png_tmp, &png).with_context(|| format!("cannot write {}", png.display()))?;
             figures.push(format!("{}.png", figure.name));
         }
     }
@@ -95,9 +125,9 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
         }
     }
     let md_path = out_dir.join("report.md");
-    std::fs::write(&md_path, &markdown).with_context(|| format!("cannot write {}", md_path.display()))?;
+    write_whole(&md_path, markdown.as_bytes())?;
     let csv_path = out_dir.join("runs.csv");
-    std::fs::write(&csv_path, report::csv(&runs)).with_context(|| format!("cannot write {}", csv_path.display()))?;
+    write_whole(&csv_path, report::csv(&runs).as_bytes())?;
     write!(out, "{markdown}")?;
     writeln!(
         out,
@@ -116,4 +146,50 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
 /// change what random actions earn).
 fn random_return(task: &str, action_repeat: usize, episodes: usize) -> anyhow::Result<f64> {
     Ok(mean_std(&random_returns(task, action_repeat, episodes, 0)?).0)
+}
+
+/// Writes `path` whole or not at all: to a hidden temporary name, then one
+/// rename, so a kill or a full disk leaves the report that was there (a kill
+/// once left a 0-byte report.md where a good one had been).
+fn write_whole(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let name = path.file_name().and_then(|n| n.to_str()).unwrap_or("report");
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
+/// The file that marks a folder as a report delaylab wrote.
+const REPORT_MARKER: &str = ".delaylab-report";
+
+/// A report replaces only a report: `--out` must be new, empty, or a
+/// folder `delaylab report` wrote (its marker, or a report.md of ours from
+/// before the marker). Whether a report is being replaced.
+fn check_out_dir(dir: &Path) -> anyhow::Result<bool> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        anyhow::ensure!(
+            std::fs::symlink_metadata(dir).is_err(),
+            "--out {}: is there and is not a folder",
+            dir.display()
+        );
+        return Ok(false);
+    };
+    let names: Vec<String> = entries
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    if names.is_empty() {
+        return Ok(false);
+    }
+    let ours = dir.join(REPORT_MARKER).is_file()
+        || delaylab::input::read_regular(&dir.join("report.md"), 64 << 20).is_ok_and(|t| t.starts_with("# Results"));
+    anyhow::ensure!(
+        ours,
+        "--out {}: the folder holds files delaylab did not write ({}{}); a report goes to a new or empty folder, \
+         or replaces an earlier report",
+        dir.display(),
+        names.iter().take(5).cloned().collect::<Vec<_>>().join(", "),
+        if names.len() > 5 { ", ..." } else { "" }
+    );
+    Ok(true)
 }

@@ -63,6 +63,32 @@ pub fn find_runs(roots: &[PathBuf]) -> Vec<RunRecord> {
     out
 }
 
+/// Runs of one study (one scenario name) trained with other settings than
+/// the study's first run of their kind, beyond the grid's axes: one line
+/// each, `RUN: field: a -> b; ...`. A study edited while it ran once mixed
+/// its grid so, and the report compared the runs without a word.
+pub fn mixed_settings(runs: &[RunRecord]) -> Vec<String> {
+    let mut first: BTreeMap<(String, bool), &RunRecord> = BTreeMap::new();
+    let mut out = Vec::new();
+    for r in runs {
+        let key = (r.meta.name.clone(), r.meta.strategy.has_world_model());
+        let Some(base) = first.get(&key) else {
+            first.insert(key, r);
+            continue;
+        };
+        let differences = crate::train::settings_differences(&base.meta, &r.meta);
+        if !differences.is_empty() {
+            out.push(format!(
+                "{} (against {}): {}",
+                r.dir.display(),
+                base.dir.display(),
+                differences.join("; ")
+            ));
+        }
+    }
+    out
+}
+
 /// A delay as the tables order it: by its largest value (so 2 comes
 /// before 10), then by its label.
 #[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -159,6 +185,29 @@ mod tests {
         assert_eq!(counted(1, "run"), "1 run");
         assert_eq!(counted(0, "run"), "0 runs");
         assert_eq!(counted(69, "unfinished run"), "69 unfinished runs");
+    }
+
+    #[test]
+    fn runs_of_one_study_with_other_settings_are_named() {
+        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("checkpoints/pendulum/checkpoint");
+        let meta = checkpoint::read_meta(&shipped).unwrap();
+        let run = |dir: &str, meta: &crate::checkpoint::CheckpointMeta| RunRecord {
+            dir: dir.into(),
+            meta: meta.clone(),
+        };
+        let mut edited = meta.clone();
+        edited.train.train_ratio = 16.0;
+        edited.seed += 1;
+        let mut other_study = edited.clone();
+        other_study.name = "another".into();
+        let runs = [run("a", &meta), run("b", &edited), run("c", &other_study)];
+        let mixed = mixed_settings(&runs);
+        assert_eq!(mixed.len(), 1, "{mixed:?}");
+        assert!(mixed[0].starts_with("b (against a): train.train_ratio:"), "{mixed:?}");
+        // Grid axes (here the seed) are not settings.
+        let mut seed_only = meta.clone();
+        seed_only.seed += 7;
+        assert!(mixed_settings(&[run("a", &meta), run("d", &seed_only)]).is_empty());
     }
 
     #[test]

@@ -58,6 +58,27 @@ fn diff(field: &str, old: &Value, new: &Value, out: &mut Vec<String>) {
     }
 }
 
+/// The settings two finished runs of one study differ in beyond the grid's
+/// axes (task, strategy, delays, observability, seed): the model or the
+/// baseline, the train and eval settings, one `field: a -> b` each. Runs
+/// that differ so are not comparable cells of one table.
+pub fn settings_differences(a: &CheckpointMeta, b: &CheckpointMeta) -> Vec<String> {
+    let mut out = Vec::new();
+    let mut compare = |field: &str, old: Value, new: Value| diff(field, &old, &new, &mut out);
+    if a.strategy.has_world_model() == b.strategy.has_world_model() {
+        if a.strategy.has_world_model() {
+            compare("model", json(&a.model), json(&b.model));
+        } else {
+            compare("baseline", json(&a.baseline), json(&b.baseline));
+        }
+    }
+    compare("train", json(&a.train), json(&b.train));
+    compare("eval", json(&a.eval), json(&b.eval));
+    // The largest delay the agent is built for follows the grid's delays.
+    out.retain(|d| !d.starts_with("train.max_delay"));
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -49,7 +49,7 @@ use crate::scenario::{Job, Run};
 use metrics::MetricsLog;
 use steps::{MetricSums, next_multiple};
 
-pub use changes::config_changes;
+pub use changes::{config_changes, settings_differences};
 pub use runs::{Opened, RUN_MARKER, RunState, open_run, run_state};
 
 /// Written into the run folder when a training session fails (its error),

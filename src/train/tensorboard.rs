@@ -142,7 +142,7 @@ pub fn cut_back(dir: &Path, step: u64) -> io::Result<()> {
         let kept: Vec<&[u8]> = all
             .iter()
             .copied()
-            .filter(|r| Event::decode(*r).map_or(false, |e| e.summary.is_none() || e.step <= step as i64))
+            .filter(|r| Event::decode(*r).is_ok_and(|e| e.summary.is_none() || e.step <= step as i64))
             .collect();
         let whole: usize = all.iter().map(|r| r.len() + 16).sum();
         if kept.len() == all.len() && whole == bytes.len() {

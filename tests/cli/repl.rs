@@ -170,7 +170,25 @@ fn the_tui_and_the_repl_end_when_their_terminal_goes() {
     tui.expect("Checkpoints", Duration::from_secs(60));
     let status = tui.hang_up(Duration::from_secs(10));
     assert!(status.is_some(), "the TUI still runs 10 s after its terminal closed");
+    // The REPL with a training session in the background: the hang-up
+    // stops it as `quit` does, with a checkpoint.
+    let scenario = crate::common::ScenarioText::train("long")
+        .set("strategy", "Latent")
+        .set("delay", "Constant(1)")
+        .set("model", "(preset: \"tiny\")")
+        .set(
+            "train",
+            "(env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64)",
+        )
+        .set("eval", "(episodes: 1, every: 50000)")
+        .out_dir(&tmp.path().join("runs"))
+        .write(tmp.path(), "long.ron");
     let mut repl = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", "")], tmp.path());
     repl.expect("delaylab> ", Duration::from_secs(60));
-    assert!(repl.hang_up(Duration::from_secs(10)).is_some(), "the REPL still runs");
+    repl.send(&format!("train {}\r", scenario.display()));
+    repl.expect("training", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(3));
+    assert!(repl.hang_up(Duration::from_secs(30)).is_some(), "the REPL still runs");
+    let kept = delaylab::session::catalog::find_checkpoints(&[tmp.path().join("runs")]);
+    assert_eq!(kept.len(), 1, "the session saved a checkpoint when its terminal went");
 }

@@ -191,3 +191,71 @@ fn training_refuses_a_folder_that_holds_someone_elses_files() {
     assert_eq!(std::fs::read_to_string(run_dir.join("metrics.csv")).unwrap(), "mine\n");
     assert!(run_dir.join("checkpoint.tmp").is_dir());
 }
+
+/// A study edited while it runs once trained its later runs with the new
+/// settings and reported success: each child now checks that the file is
+/// the one its study started with.
+#[test]
+fn a_study_child_refuses_a_scenario_edited_since_the_study_started() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = crate::train::tiny_train_scenario(tmp.path(), "Latent", 0);
+    let path = scenario.to_str().unwrap();
+    let text = std::fs::read(&scenario).unwrap();
+    let other = crc32fast::hash(b"the file as the study read it");
+    assert_ne!(other, crc32fast::hash(&text));
+    let err = stderr_of_failure(&[
+        "study",
+        path,
+        "--run-index",
+        "0",
+        "--child",
+        "--scenario-crc",
+        &other.to_string(),
+    ]);
+    assert!(err.contains("was edited since the study started"), "{err}");
+}
+
+/// `report --out DIR` once replaced whatever was there: it replaces only a
+/// report of its own.
+#[test]
+fn a_report_replaces_only_a_report() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out_dir = tmp.path().join("mine");
+    std::fs::create_dir(&out_dir).unwrap();
+    std::fs::write(out_dir.join("thesis.tex"), "mine").unwrap();
+    let runs = repo("runs/repro-pendulum");
+    let err = stderr_of_failure(&[
+        "report",
+        runs.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--random-episodes",
+        "0",
+    ]);
+    assert!(err.contains("holds files delaylab did not write (thesis.tex)"), "{err}");
+    assert_eq!(std::fs::read_to_string(out_dir.join("thesis.tex")).unwrap(), "mine");
+    let report = tmp.path().join("report");
+    stdout_of(&[
+        "report",
+        runs.to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+        "--random-episodes",
+        "0",
+    ]);
+    let again = stdout_of(&[
+        "report",
+        runs.to_str().unwrap(),
+        "--out",
+        report.to_str().unwrap(),
+        "--random-episodes",
+        "0",
+    ]);
+    assert!(again.contains("replacing the earlier report"), "{again}");
+    // Written whole: no temporary file is left beside them.
+    let names: Vec<String> = std::fs::read_dir(&report)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+}

@@ -63,8 +63,28 @@ pub fn parse_shard(text: &str) -> anyhow::Result<(usize, usize)> {
     }
 }
 
-pub fn run(args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
+/// The CRC-32 of the scenario file's bytes (`None` when it cannot be read).
+pub fn scenario_crc(path: &std::path::Path) -> Option<u32> {
+    delaylab::input::read_regular(path, 16 << 20)
+        .ok()
+        .map(|text| crc32fast::hash(text.as_bytes()))
+}
+
+pub fn run(mut args: StudyArgs, out: &mut impl Write) -> anyhow::Result<()> {
+    let crc_at_start = scenario_crc(&args.scenario);
     let scenario = scenario::load(&args.scenario)?;
+    if args.child {
+        if let Some(expected) = args.scenario_crc {
+            anyhow::ensure!(
+                crc_at_start == Some(expected),
+                "{} was edited since the study started: the runs of one study are trained with the one \
+                 configuration it started with; start the study again to train the rest with the new one",
+                args.scenario.display()
+            );
+        }
+    } else {
+        args.scenario_crc = crc_at_start;
+    }
     anyhow::ensure!(
         scenario.kind != ScenarioKind::Eval,
         "{} is an evaluation scenario: run it with `delaylab eval`",

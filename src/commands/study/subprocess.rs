@@ -133,6 +133,11 @@ pub fn train_in_child(
     if args.no_replay {
         command.arg("--no-replay");
     }
+    // The runs of one study are trained with the one configuration it
+    // started with: a child refuses the file if it was edited since.
+    if let Some(crc) = args.scenario_crc {
+        command.args(["--scenario-crc", &crc.to_string()]);
+    }
     if let Some(threads) = threads {
         command.env("RAYON_NUM_THREADS", threads.to_string());
     }
