@@ -46,6 +46,14 @@ impl RunLock {
             source,
         };
         std::fs::create_dir_all(dir).map_err(io)?;
+        // Never through a link (the holder is written into the file): a
+        // `.lock` that links elsewhere once had its target replaced.
+        if std::fs::symlink_metadata(&path).is_ok_and(|m| !m.is_file()) {
+            return Err(io(std::io::Error::new(
+                std::io::ErrorKind::InvalidInput,
+                "is not a regular file (a link, a FIFO, a folder): delaylab writes only its own files in a run folder",
+            )));
+        }
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
