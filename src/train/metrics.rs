@@ -343,6 +343,23 @@ mod tests {
         );
     }
 
+    /// A write that fails in resume's start-up (a full disk; here the new
+    /// file cannot be made) leaves the history as it was, whole.
+    #[test]
+    fn a_failed_rewrite_leaves_the_history_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        rows(dir.path(), &[100.0, 200.0, 300.0]);
+        let csv_path = dir.path().join(CSV_FILE);
+        let before = fs::read_to_string(&csv_path).unwrap();
+        // The temporary name taken by a folder that is not empty: the
+        // rewrite fails before the rename.
+        let blocker = dir.path().join("metrics.csv.tmp");
+        fs::create_dir(&blocker).unwrap();
+        fs::write(blocker.join("x"), "").unwrap();
+        assert!(MetricsLog::resume(dir.path(), 200).is_err());
+        assert_eq!(fs::read_to_string(&csv_path).unwrap(), before);
+    }
+
     /// A metrics file that is a link is not written through.
     #[test]
     fn a_linked_history_is_refused_and_its_target_untouched() {
