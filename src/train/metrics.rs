@@ -57,10 +57,42 @@ pub(crate) fn replace_file(path: &Path, text: &[u8]) -> io::Result<()> {
     ));
     let _ = fs::remove_file(&tmp);
     let mut file = OpenOptions::new().write(true).create_new(true).open(&tmp)?;
-    file.write_all(text)?;
+    rewrite_point()?;
+    let half = text.len() / 2;
+    file.write_all(&text[..half])?;
+    rewrite_point()?;
+    file.write_all(&text[half..])?;
     file.sync_all()?;
     drop(file);
-    fs::rename(&tmp, path)
+    rewrite_point()?;
+    fs::rename(&tmp, path)?;
+    rewrite_point()
+}
+
+thread_local! {
+    static STOP_REWRITES_AT: std::cell::Cell<Option<usize>> = const { std::cell::Cell::new(None) };
+    static REWRITE_POINT: std::cell::Cell<usize> = const { std::cell::Cell::new(0) };
+}
+
+/// Makes this thread's rewrites of history files stop at their `point`-th
+/// step from now (each file: made, half written, written and synced,
+/// renamed), leaving the files as a kill there would; `None`: no stop. For
+/// the crash-injection test of resume.
+#[doc(hidden)]
+pub fn stop_rewrites_at(point: Option<usize>) {
+    STOP_REWRITES_AT.with(|p| p.set(point));
+    REWRITE_POINT.with(|p| p.set(0));
+}
+
+fn rewrite_point() -> io::Result<()> {
+    let n = REWRITE_POINT.with(|p| {
+        p.set(p.get() + 1);
+        p.get()
+    });
+    if STOP_REWRITES_AT.with(std::cell::Cell::get) == Some(n) {
+        return Err(io::Error::other(format!("stopped at rewrite point {n} (a test)")));
+    }
+    Ok(())
 }
 
 /// The file's text, `None` when there is none.
@@ -341,6 +373,60 @@ mod tests {
             fs::read_to_string(dir.path().join("metrics.1.csv")).unwrap(),
             "time,temperature\n1,20\n"
         );
+    }
+
+    /// A kill at every step of resume's start-up (each history file made,
+    /// half written, written, renamed) leaves each file as it was or as it
+    /// should become, never cut; the next resume then finishes the work.
+    #[test]
+    fn a_kill_anywhere_in_resume_leaves_every_history_whole() {
+        let steps = [100.0, 200.0, 300.0, 400.0];
+        let mut point = 1;
+        loop {
+            let dir = tempfile::tempdir().unwrap();
+            rows(dir.path(), &steps);
+            let read = |name: &str| fs::read_to_string(dir.path().join(name)).unwrap();
+            let (csv, jsonl) = (read(CSV_FILE), read(JSONL_FILE));
+            let events = event_points(dir.path());
+            stop_rewrites_at(Some(point));
+            let outcome = MetricsLog::resume(dir.path(), 200);
+            stop_rewrites_at(None);
+            let cut_csv = "env_steps,eval_return\n100,-100\n200,-200\n";
+            assert!(
+                [csv.as_str(), cut_csv].contains(&read(CSV_FILE).as_str()),
+                "point {point}"
+            );
+            assert!(
+                read(JSONL_FILE) == jsonl || read(JSONL_FILE).lines().count() == 2,
+                "point {point}"
+            );
+            // Every event file decodes whole, with the old points or the cut.
+            for entry in fs::read_dir(dir.path()).unwrap() {
+                let path = entry.unwrap().path();
+                let name = path.file_name().unwrap().to_string_lossy().into_owned();
+                if name.starts_with("events.out.tfevents.") && !name.ends_with(".tmp") {
+                    let bytes = fs::read(&path).unwrap();
+                    let whole: usize = super::super::tensorboard::records(&bytes)
+                        .iter()
+                        .map(|r| r.len() + 16)
+                        .sum();
+                    assert_eq!(whole, bytes.len(), "point {point}: {name} is cut");
+                }
+            }
+            let now = event_points(dir.path());
+            assert!(now.keys().all(|k| events.contains_key(k)), "point {point}");
+            drop(outcome);
+            // Resumed again, without a stop: the cut histories.
+            drop(MetricsLog::resume(dir.path(), 200).unwrap());
+            assert_eq!(read(CSV_FILE), cut_csv, "point {point}");
+            assert_eq!(read(JSONL_FILE).lines().count(), 2, "point {point}");
+            let cut = event_points(dir.path());
+            assert!(cut.keys().all(|(_, step)| *step <= 200), "point {point}: {cut:?}");
+            if point > 12 {
+                break;
+            }
+            point += 1;
+        }
     }
 
     /// A write that fails in resume's start-up (a full disk; here the new

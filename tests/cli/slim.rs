@@ -74,6 +74,10 @@ fn slimming_a_study_keeps_what_report_status_and_eval_read_of_finished_runs_only
         "{err}"
     );
 
+    // Resuming it says why not (once burn's raw "Record I/O error").
+    let err = stderr_of_failure(&["train", "--resume", run_arg, "--quiet"]);
+    assert!(err.contains("not trained further"), "{err}");
+
     let err = stderr_of_failure(&["study", study, "--drop-weights"]);
     assert!(err.contains("--slim"), "{err}");
 }

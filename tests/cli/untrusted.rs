@@ -259,3 +259,34 @@ fn a_report_replaces_only_a_report() {
         .collect();
     assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
 }
+
+/// The messages of a few wrong command lines name the real cause.
+#[test]
+fn wrong_command_lines_are_named_for_what_they_are() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scenario = crate::train::tiny_train_scenario(tmp.path(), "Latent", 0);
+    stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+    let run_dir = only_run_dir(&tmp.path().join("runs/tiny"), "0000-");
+    let run = run_dir.to_str().unwrap();
+    // A delay past 32 bits is a --delay problem (once reported as
+    // --delay-dist).
+    let err = stderr_of_failure(&["eval", "--checkpoint", run, "--delay", "4294967296"]);
+    assert!(
+        err.contains("--delay") && !err.contains("--delay-dist") && err.contains("at most 1000"),
+        "{err}"
+    );
+    // --resume RUN/checkpoint means the run: no checkpoint/checkpoint, no
+    // lock left inside the checkpoint.
+    let checkpoint = run_dir.join("checkpoint");
+    let out = stdout_of(&["train", "--resume", checkpoint.to_str().unwrap(), "--quiet"]);
+    assert!(out.contains("finished: 300 env steps"), "{out}");
+    assert!(!checkpoint.join(".lock").exists() && !checkpoint.join("checkpoint").exists());
+    // A .lock that links elsewhere is not written through.
+    let target = tmp.path().join("precious");
+    std::fs::write(&target, "mine").unwrap();
+    let _ = std::fs::remove_file(run_dir.join(".lock"));
+    std::os::unix::fs::symlink(&target, run_dir.join(".lock")).unwrap();
+    let err = stderr_of_failure(&["train", "--resume", run, "--quiet"]);
+    assert!(err.contains(".lock") && err.contains("not a regular file"), "{err}");
+    assert_eq!(std::fs::read_to_string(&target).unwrap(), "mine");
+}
