@@ -12,7 +12,11 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
     for dir in dirs {
         anyhow::ensure!(dir.is_dir(), "{}: not a directory", dir.display());
     }
-    let (runs, unfinished): (Vec<_>, Vec<_>) = report::find_runs(dirs)
+    let (found, refused) = report::find_runs_and_refusals(dirs);
+    for (dir, why) in &refused {
+        writeln!(out, "left out {}: {why}", dir.display())?;
+    }
+    let (runs, unfinished): (Vec<_>, Vec<_>) = found
         .into_iter()
         .partition(|r| r.meta.env_steps >= r.meta.train.env_steps);
     if !unfinished.is_empty() {

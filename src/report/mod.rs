@@ -41,7 +41,16 @@ impl RunRecord {
 /// Every checkpoint under `roots` (searched recursively, `*.old` and
 /// `*.tmp` copies skipped).
 pub fn find_runs(roots: &[PathBuf]) -> Vec<RunRecord> {
-    let holds_checkpoint = |dir: &Path| dir.join(checkpoint::META_FILE).is_file();
+    find_runs_and_refusals(roots).0
+}
+
+/// [`find_runs`], with the checkpoints that could not be read (their
+/// folder and why): a report says what it left out.
+pub fn find_runs_and_refusals(roots: &[PathBuf]) -> (Vec<RunRecord>, Vec<(PathBuf, String)>) {
+    let mut refused = Vec::new();
+    // Anything named meta.ron (a FIFO, a link to a device) is a checkpoint
+    // to read, or to refuse by name: not skipped without a word.
+    let holds_checkpoint = |dir: &Path| dir.join(checkpoint::META_FILE).symlink_metadata().is_ok();
     let skipped = |dir: &Path| {
         dir.file_name()
             .and_then(|n| n.to_str())
@@ -54,13 +63,17 @@ pub fn find_runs(roots: &[PathBuf]) -> Vec<RunRecord> {
         if skipped(&dir) || !holds_checkpoint(&dir) {
             continue;
         }
-        if let Ok(meta) = checkpoint::read_meta(&dir) {
-            let run_dir = dir.parent().map_or_else(|| dir.clone(), Path::to_path_buf);
-            out.push(RunRecord { dir: run_dir, meta });
+        match checkpoint::read_meta(&dir) {
+            Ok(meta) => {
+                let run_dir = dir.parent().map_or_else(|| dir.clone(), Path::to_path_buf);
+                out.push(RunRecord { dir: run_dir, meta });
+            }
+            Err(e) => refused.push((dir.clone(), e.to_string())),
         }
     }
     out.sort_by(|a, b| a.dir.cmp(&b.dir));
-    out
+    refused.sort();
+    (out, refused)
 }
 
 /// Runs of one study (one scenario name) trained with other settings than

@@ -64,7 +64,8 @@ fn refused_everywhere(run: &std::path::Path, expected: &str) {
         String::from_utf8_lossy(&output.stdout),
         String::from_utf8_lossy(&output.stderr)
     );
-    assert!(!text.contains("panicked") && !text.contains("NaN"), "report: {text}");
+    assert!(!text.contains("panicked") && !text.contains("NaN +- NaN"), "report: {text}");
+    assert!(text.contains("left out") && text.contains(expected), "report says what it left out: {text}");
 }
 
 #[test]
