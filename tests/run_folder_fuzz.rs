@@ -80,6 +80,28 @@ fn damaged_checkpoint(dir: &Path, file: usize, damage: &Damage) -> std::path::Pa
     checkpoint
 }
 
+/// A finished tiny run with its replay and optimisers (trained once).
+fn trained_run() -> &'static Path {
+    static RUN: std::sync::OnceLock<(tempfile::TempDir, std::path::PathBuf)> = std::sync::OnceLock::new();
+    let (_, dir) = RUN.get_or_init(|| {
+        let tmp = tempfile::tempdir().unwrap();
+        let scenario = common::ScenarioText::train("fuzz")
+            .set("strategy", "Latent")
+            .set("delay", "Constant(1)")
+            .set("model", "(preset: \"tiny\")")
+            .set(
+                "train",
+                "(env_steps: 200, prefill: 100, envs: 1, batch: 2, seq_len: 8, train_ratio: 16, checkpoint_every: 0)",
+            )
+            .out_dir(&tmp.path().join("runs"))
+            .write(tmp.path(), "fuzz.ron");
+        common::stdout_of(&["train", scenario.to_str().unwrap(), "--quiet"]);
+        let run = common::only_run_dir(&tmp.path().join("runs/fuzz"), "0000-");
+        (tmp, run)
+    });
+    dir
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 48, failure_persistence: None, ..ProptestConfig::default() })]
 
@@ -114,6 +136,28 @@ proptest! {
             let kept = std::fs::read_to_string(tmp.path().join("metrics.csv")).unwrap_or_default();
             prop_assert!(kept.starts_with(good), "{kept:?}");
         }
+    }
+
+    /// Any file of a trained run's checkpoint (the replay and the
+    /// optimisers too) damaged: resuming refuses or trains on.
+    #[test]
+    fn a_damaged_run_resumes_or_is_refused(file in 0usize..16, damage in damage()) {
+        let source = trained_run().join("checkpoint");
+        let tmp = tempfile::tempdir().unwrap();
+        let run = tmp.path().join("run");
+        let checkpoint = run.join("checkpoint");
+        std::fs::create_dir_all(&checkpoint).unwrap();
+        let mut names: Vec<String> = std::fs::read_dir(&source)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        for (i, name) in names.iter().enumerate() {
+            let bytes = std::fs::read(source.join(name)).unwrap();
+            let bytes = if i == file % names.len() { apply(&bytes, &damage) } else { bytes };
+            std::fs::write(checkpoint.join(name), bytes).unwrap();
+        }
+        let _ = delaylab::train::Trainer::resume(&run, delaylab::train::TrainOptions::default());
     }
 
     /// eval.json, random or damaged.
