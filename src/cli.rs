@@ -70,6 +70,11 @@ pub enum CliCommand {
         /// Random-policy episodes per task for the normalisation.
         #[arg(long, default_value_t = 10)]
         random_episodes: usize,
+        /// Report runs of one study trained with other settings than its
+        /// first run (beyond the grid's axes) in the same cells, under a
+        /// warning that names them, instead of refusing.
+        #[arg(long)]
+        accept_mixed: bool,
     },
     /// Print the shell's completion script for delaylab, made from these
     /// same definitions: `delaylab completions bash > ~/.local/share/bash-completion/completions/delaylab`

@@ -48,7 +48,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             dirs,
             out: dir,
             random_episodes,
-        } => report::run(&dirs, &dir, random_episodes, &mut out),
+            accept_mixed,
+        } => report::run(&dirs, &dir, random_episodes, accept_mixed, &mut out),
         CliCommand::Completions { shell } => {
             let mut command = <Cli as clap::CommandFactory>::command();
             // Into memory first: clap_complete panics on a failed write (a

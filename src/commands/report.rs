@@ -8,7 +8,13 @@ use anyhow::Context;
 use delaylab::episode::{mean_std, random_returns};
 use delaylab::report;
 
-pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut impl Write) -> anyhow::Result<()> {
+pub fn run(
+    dirs: &[PathBuf],
+    out_dir: &Path,
+    random_episodes: usize,
+    accept_mixed: bool,
+    out: &mut impl Write,
+) -> anyhow::Result<()> {
     for dir in dirs {
         anyhow::ensure!(dir.is_dir(), "{}: not a directory", dir.display());
     }
@@ -68,6 +74,14 @@ pub fn run(dirs: &[PathBuf], out_dir: &Path, random_episodes: usize, out: &mut i
         report::markdown(&runs, &random)
     };
     let mixed = report::mixed_settings(&runs);
+    anyhow::ensure!(
+        mixed.is_empty() || accept_mixed,
+        "{} trained with other settings than their study's first run, so the tables would put unlike runs in \
+         one cell:\n  {}\nretrain them with the study's settings, report them apart, or pass --accept-mixed to \
+         report them together under a warning",
+        report::counted(mixed.len(), "run"),
+        mixed.join("\n  ")
+    );
     if !mixed.is_empty() {
         writeln!(
             out,

@@ -64,8 +64,14 @@ fn refused_everywhere(run: &std::path::Path, expected: &str) {
         String::from_utf8_lossy(&output.stdout),
         String::from_utf8_lossy(&output.stderr)
     );
-    assert!(!text.contains("panicked") && !text.contains("NaN +- NaN"), "report: {text}");
-    assert!(text.contains("left out") && text.contains(expected), "report says what it left out: {text}");
+    assert!(
+        !text.contains("panicked") && !text.contains("NaN +- NaN"),
+        "report: {text}"
+    );
+    assert!(
+        text.contains("left out") && text.contains(expected),
+        "report says what it left out: {text}"
+    );
 }
 
 #[test]
@@ -290,4 +296,45 @@ fn wrong_command_lines_are_named_for_what_they_are() {
     let err = stderr_of_failure(&["train", "--resume", run, "--quiet"]);
     assert!(err.contains(".lock") && err.contains("not a regular file"), "{err}");
     assert_eq!(std::fs::read_to_string(&target).unwrap(), "mine");
+}
+
+/// A study edited while it ran once mixed its grid and the report compared
+/// the runs without a word: runs of one study trained with other settings
+/// are refused, or reported under a warning that names them.
+#[test]
+fn report_refuses_a_study_whose_runs_were_trained_with_other_settings() {
+    let (tmp, first) = edited_run(|m| m.replacen("obs_dim: 3,", "obs_dim: 3, ", 1));
+    let second = tmp.path().join("run2/checkpoint");
+    std::fs::create_dir_all(&second).unwrap();
+    for entry in std::fs::read_dir(first.join("checkpoint")).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(entry.path(), second.join(entry.file_name())).unwrap();
+    }
+    let meta = std::fs::read_to_string(second.join("meta.ron")).unwrap();
+    let edited = meta.replacen("train_ratio: ", "train_ratio: 1", 1);
+    assert_ne!(edited, meta);
+    std::fs::write(second.join("meta.ron"), edited).unwrap();
+    let root = tmp.path().to_str().unwrap();
+    let out_dir = tmp.path().join("report");
+    let out_arg = out_dir.to_str().unwrap();
+    let err = stderr_of_failure(&["report", root, "--out", out_arg, "--random-episodes", "0"]);
+    assert!(
+        err.contains("trained with other settings") && err.contains("train.train_ratio"),
+        "{err}"
+    );
+    let out = stdout_of(&[
+        "report",
+        root,
+        "--out",
+        out_arg,
+        "--random-episodes",
+        "0",
+        "--accept-mixed",
+    ]);
+    assert!(out.contains("warning: 1 run trained with other settings"), "{out}");
+    let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
+    assert!(
+        report.contains("## Warning: runs trained with other settings"),
+        "{report}"
+    );
 }
