@@ -126,15 +126,17 @@ pub fn run_interactive(workspace: &mut Workspace, out: &mut impl Write) -> Resul
     let mut editor: Editor<Completion, rustyline::history::DefaultHistory> =
         Editor::new().map_err(|e| ReplError::Editor(e.to_string()))?;
     editor.set_helper(Some(Completion));
-    // A terminal that hangs up (a window closed, ssh dropped) sends SIGHUP,
-    // whose default ends the process at once, background training and all.
-    // Ignored, the hang-up reaches the line editor as a failed read instead,
-    // and the loop below quits as `quit` does: each session saves and stops.
-    #[cfg(unix)]
-    // SAFETY: sets a signal's disposition to ignore; no handler runs.
-    unsafe {
-        libc::signal(libc::SIGHUP, libc::SIG_IGN);
-    }
+    // SIGTERM, SIGHUP (a terminal that hangs up: a window closed, ssh
+    // dropped) and SIGINT from `kill` would end the process at once,
+    // background training and all. The line editor may be blocked in a
+    // read, so the handler itself does what `quit` does: each session saves
+    // and stops; then the process ends. (Ctrl-C at the prompt is a key, not
+    // a signal, and quits through the loop.)
+    let stopper = workspace.stopper();
+    let _ = ctrlc::set_handler(move || {
+        stopper.stop_all_and_wait(std::time::Duration::from_secs(600));
+        std::process::exit(0);
+    });
     let history = history_file();
     if let Some(path) = &history {
         // A missing file is a first session; an unreadable one is not

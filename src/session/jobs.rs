@@ -73,6 +73,40 @@ impl std::fmt::Display for JobState {
     }
 }
 
+/// Every background session's stop flag and state, shared: what a signal
+/// handler (which cannot reach the workspace) needs to stop them all as
+/// `quit` does and wait for them to save.
+#[derive(Clone, Default)]
+pub struct Stopper(Arc<Mutex<Vec<Registered>>>);
+
+/// A session's stop flag and state.
+type Registered = (Arc<AtomicBool>, Arc<Mutex<JobStatus>>);
+
+impl Stopper {
+    pub(super) fn register(&self, stop: &Arc<AtomicBool>, status: &Arc<Mutex<JobStatus>>) {
+        if let Ok(mut jobs) = self.0.lock() {
+            jobs.push((stop.clone(), status.clone()));
+        }
+    }
+
+    /// Asks every session to stop (a training run saves a checkpoint
+    /// first) and waits up to `timeout` for all to end.
+    pub fn stop_all_and_wait(&self, timeout: std::time::Duration) {
+        let jobs = self.0.lock().map(|j| j.clone()).unwrap_or_default();
+        for (stop, _) in &jobs {
+            stop.store(true, Ordering::SeqCst);
+        }
+        let deadline = std::time::Instant::now() + timeout;
+        while std::time::Instant::now() < deadline
+            && jobs
+                .iter()
+                .any(|(_, s)| s.lock().is_ok_and(|s| matches!(s.state, JobState::Running(_))))
+        {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+}
+
 /// A background session.
 pub struct BackgroundJob {
     pub id: usize,

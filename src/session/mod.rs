@@ -17,7 +17,7 @@ mod workspace;
 
 pub use describe::{describe_meta, describe_snapshot, describe_trace};
 use jobs::JobProgress;
-pub use jobs::{BackgroundJob, JobState, JobStatus, JobView};
+pub use jobs::{BackgroundJob, JobState, JobStatus, JobView, Stopper};
 pub use live::{IMAGINE_BEYOND, LIVE_MAX_DELAY, Live, Loaded, Snapshot, channel_names};
 pub use workspace::{Reply, Workspace};
 

@@ -21,6 +21,7 @@ pub struct Workspace {
     pub live: Live,
     pub jobs: Vec<BackgroundJob>,
     device: DeviceKind,
+    stopper: Stopper,
 }
 
 /// What a command produced.
@@ -36,7 +37,13 @@ impl Workspace {
             live: Live::new(device)?,
             jobs: Vec::new(),
             device,
+            stopper: Stopper::default(),
         })
+    }
+
+    /// A handle that stops every background session, for a signal handler.
+    pub fn stopper(&self) -> Stopper {
+        self.stopper.clone()
     }
 
     fn spawn(
@@ -47,6 +54,7 @@ impl Workspace {
         let id = self.jobs.len() + 1;
         let status = Arc::new(Mutex::new(JobStatus::starting()));
         let stop = Arc::new(AtomicBool::new(false));
+        self.stopper.register(&stop, &status);
         let (thread_status, thread_stop) = (status.clone(), stop.clone());
         let handle = std::thread::spawn(move || {
             let end = work(&thread_stop, &thread_status);

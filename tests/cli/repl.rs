@@ -191,4 +191,23 @@ fn the_tui_and_the_repl_end_when_their_terminal_goes() {
     assert!(repl.hang_up(Duration::from_secs(30)).is_some(), "the REPL still runs");
     let kept = delaylab::session::catalog::find_checkpoints(&[tmp.path().join("runs")]);
     assert_eq!(kept.len(), 1, "the session saved a checkpoint when its terminal went");
+    let saved = kept[0].meta.as_ref().unwrap().env_steps;
+
+    // SIGTERM at an idle prompt (the line editor blocked in its read) does
+    // the same: the session resumed, then saved again further on.
+    let mut repl = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", "")], tmp.path());
+    repl.expect("delaylab> ", Duration::from_secs(60));
+    repl.send(&format!("train {}\r", scenario.display()));
+    repl.expect("training", Duration::from_secs(60));
+    std::thread::sleep(Duration::from_secs(3));
+    repl.signal(libc::SIGTERM);
+    let status = repl
+        .ended_within(Duration::from_secs(30))
+        .expect("the REPL ends on SIGTERM");
+    assert!(status.success(), "{status}");
+    let kept = delaylab::session::catalog::find_checkpoints(&[tmp.path().join("runs")]);
+    assert!(
+        kept[0].meta.as_ref().unwrap().env_steps > saved,
+        "the SIGTERM saved a checkpoint further on"
+    );
 }

@@ -168,3 +168,24 @@ impl Pty {
         None
     }
 }
+
+impl Pty {
+    /// Sends `signal` to the program (as `kill` would).
+    pub fn signal(&self, signal: i32) {
+        // SAFETY: kill(2) on the child's pid.
+        unsafe { libc::kill(self.child.id() as i32, signal) };
+    }
+
+    /// Waits up to `timeout` for the program to end, without closing the
+    /// terminal.
+    pub fn ended_within(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            while self.read_some(Duration::from_millis(10)) {}
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return Some(status);
+            }
+        }
+        None
+    }
+}
