@@ -286,15 +286,7 @@ fn a_training_session_launches_from_a_scenario_and_cancels_keeping_its_checkpoin
     let scenarios = dir.path().join("scenarios");
     std::fs::create_dir(&scenarios).unwrap();
     let runs = dir.path().join("runs");
-    common::ScenarioText::train("short")
-        .set("strategy", "Latent")
-        .set("delay", "Constant(1)")
-        .set("model", "(preset: \"tiny\")")
-        .set(
-            "train",
-            "(env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64)",
-        )
-        .set("eval", "(episodes: 1, every: 50000)")
+    common::long_training("short")
         .out_dir(&runs)
         .write(&scenarios, "short.ron");
     let mut app = app_with(&scenarios);

@@ -139,18 +139,25 @@ pub trait LearnerKind: Sync {
 pub fn resume(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Resumed, LearnerError> {
     let kind = kind_of(meta)?;
     let found = crate::checkpoint::resolve(dir)?;
-    if let Some(missing) = kind.acting_files().iter().find(|name| !found.join(name).is_file()) {
-        return Err(CheckpointError::Corrupt {
-            path: found.clone(),
-            message: format!(
-                "{missing} is not here: the checkpoint holds no networks (a run slimmed with \
-                 `delaylab study --slim --drop-weights` keeps only meta.ron), so it can be reported, not trained further"
-            ),
-        }
-        .into());
-    }
+    require_networks(&found, kind, "trained further")?;
     crate::checkpoint::verify(&found, meta, None)?;
     kind.resume(dir, meta, device)
+}
+
+/// The kind's networks are in the checkpoint at `found`; else what a
+/// slimmed checkpoint cannot be (`what`: "loaded or evaluated", ...).
+fn require_networks(found: &Path, kind: &dyn LearnerKind, what: &str) -> Result<(), LearnerError> {
+    match kind.acting_files().iter().find(|name| !found.join(name).is_file()) {
+        Some(missing) => Err(CheckpointError::Corrupt {
+            path: found.to_path_buf(),
+            message: format!(
+                "{missing} is not here: the checkpoint holds no networks (a run slimmed with \
+                 `delaylab study --slim --drop-weights` keeps only meta.ron), so it can be reported, not {what}"
+            ),
+        }
+        .into()),
+        None => Ok(()),
+    }
 }
 
 /// The networks of the checkpoint at `dir` for acting, the files they
@@ -158,16 +165,7 @@ pub fn resume(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Resu
 pub fn load(dir: &Path, meta: &CheckpointMeta, device: &Device) -> Result<Box<dyn Trained>, LearnerError> {
     let kind = kind_of(meta)?;
     let found = crate::checkpoint::resolve(dir)?;
-    if let Some(missing) = kind.acting_files().iter().find(|name| !found.join(name).is_file()) {
-        return Err(CheckpointError::Corrupt {
-            path: found.clone(),
-            message: format!(
-                "{missing} is not here: the checkpoint holds no networks (a run slimmed with \
-                 `delaylab study --slim --drop-weights` keeps only meta.ron), so it can be reported, not loaded or evaluated"
-            ),
-        }
-        .into());
-    }
+    require_networks(&found, kind, "loaded or evaluated")?;
     crate::checkpoint::verify(&found, meta, Some(kind.acting_files()))?;
     kind.load(dir, meta, device)
 }

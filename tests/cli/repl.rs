@@ -172,15 +172,7 @@ fn the_tui_and_the_repl_end_when_their_terminal_goes() {
     assert!(status.is_some(), "the TUI still runs 10 s after its terminal closed");
     // The REPL with a training session in the background: the hang-up
     // stops it as `quit` does, with a checkpoint.
-    let scenario = crate::common::ScenarioText::train("long")
-        .set("strategy", "Latent")
-        .set("delay", "Constant(1)")
-        .set("model", "(preset: \"tiny\")")
-        .set(
-            "train",
-            "(env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64)",
-        )
-        .set("eval", "(episodes: 1, every: 50000)")
+    let scenario = crate::common::long_training("long")
         .out_dir(&tmp.path().join("runs"))
         .write(tmp.path(), "long.ron");
     let mut repl = Pty::spawn(binary, &["repl"], &[("DELAYLAB_HISTORY", "")], tmp.path());

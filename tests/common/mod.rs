@@ -22,6 +22,20 @@ pub fn repo(path: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join(path)
 }
 
+/// A tiny Latent training run with a budget no test reaches (100,000
+/// steps): for sessions that are stopped, cancelled or hung up midway.
+pub fn long_training(name: &str) -> ScenarioText {
+    ScenarioText::train(name)
+        .set("strategy", "Latent")
+        .set("delay", "Constant(1)")
+        .set("model", "(preset: \"tiny\")")
+        .set(
+            "train",
+            "(env_steps: 100000, prefill: 200, envs: 1, batch: 4, seq_len: 16, train_ratio: 64)",
+        )
+        .set("eval", "(episodes: 1, every: 50000)")
+}
+
 /// Runs delaylab with `args` and expects success; returns stdout.
 pub fn stdout_of(args: &[&str]) -> String {
     stdout_of_command(delaylab().args(args))
