@@ -202,6 +202,17 @@ pub fn run(command: BenchCommand, out: &mut impl Write) -> anyhow::Result<()> {
                     }
                 }
             }
+            // Every case ran in this process: its high-water mark is the
+            // largest case's (the memory a run of it needs at the least).
+            if format == ListFormat::Table
+                && let Some(peak) = delaylab::learner::memory::peak_resident_bytes()
+            {
+                writeln!(
+                    out,
+                    "memory: {} at the most (resident, this process, all cases)",
+                    delaylab::learner::memory::gib(peak)
+                )?;
+            }
             Ok(())
         }
         BenchCommand::Render { tasks, size, frames } => {

@@ -117,6 +117,13 @@ fn report(out: &mut impl Write, trainer: &Trainer, summary: &TrainSummary) -> st
         )?;
     }
     writeln!(out, "\ntime: {}", summary.time)?;
+    if let Some(peak) = delaylab::learner::memory::peak_resident_bytes() {
+        writeln!(
+            out,
+            "memory: {} at the most (resident, this process so far)",
+            delaylab::learner::memory::gib(peak)
+        )?;
+    }
     writeln!(out, "checkpoint: {}", summary.checkpoint.display())?;
     if summary.outcome == Outcome::Stopped {
         writeln!(

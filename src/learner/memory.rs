@@ -72,6 +72,17 @@ pub fn available_bytes() -> Option<u64> {
     })
 }
 
+/// The most memory this process has held resident so far (`VmHWM` of
+/// /proc/self/status, in bytes); `None` where it cannot be read.
+pub fn peak_resident_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    status
+        .lines()
+        .find_map(|line| line.strip_prefix("VmHWM:"))
+        .and_then(|rest| rest.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+        .map(|kb| kb.saturating_mul(1024))
+}
+
 /// Refuses `needed` when it exceeds `available`.
 pub fn check(needed: MemoryEstimate, available: Option<u64>) -> Result<(), MemoryError> {
     match available {
@@ -83,6 +94,15 @@ pub fn check(needed: MemoryEstimate, available: Option<u64>) -> Result<(), Memor
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_peak_resident_memory_is_read() {
+        let before = peak_resident_bytes().expect("Linux's /proc/self/status");
+        let held = vec![1u8; 64 << 20];
+        let after = peak_resident_bytes().unwrap();
+        assert!(after >= before && after >= 64 << 20, "{before} then {after}");
+        drop(held);
+    }
 
     #[test]
     fn a_run_is_refused_only_beyond_what_is_available_and_the_message_itemises_it() {

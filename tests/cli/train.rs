@@ -25,6 +25,12 @@ fn train_then_evaluate_a_checkpoint_at_other_delays_and_strategies() {
     let path = scenario.to_str().unwrap();
     let out = stdout_of(&["train", path, "--quiet"]);
     assert!(out.contains("finished: 300 env steps"), "{out}");
+    // The summary says the most memory the process held.
+    assert!(
+        out.lines()
+            .any(|l| l.starts_with("memory: ") && l.contains("at the most")),
+        "{out}"
+    );
     assert!(out.contains("evaluation return"), "{out}");
     // Where the time went: the four shares, which add up to about 100 %.
     let split = out
