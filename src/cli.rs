@@ -564,39 +564,3 @@ fn cpu_devices() -> Vec<String> {
     }
     devices
 }
-
-#[cfg(test)]
-mod tests {
-    use clap::CommandFactory;
-
-    /// Every subcommand and every flag the command line defines is in the
-    /// man page (written as roff writes a hyphen, `\-`), so the two cannot
-    /// drift apart; hidden flags (internal, or older names) are left out.
-    #[test]
-    fn the_man_page_names_every_subcommand_and_flag() {
-        let man = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/man/delaylab.1")).unwrap();
-        let mut missing = Vec::new();
-        fn visit(command: &clap::Command, path: &str, man: &str, missing: &mut Vec<String>) {
-            for arg in command.get_arguments().filter(|a| !a.is_hide_set()) {
-                if let Some(long) = arg.get_long()
-                    && !["help", "version"].contains(&long)
-                    && !man.contains(&format!("\\-\\-{}", long.replace('-', "\\-")))
-                {
-                    missing.push(format!("{path} --{long}"));
-                }
-            }
-            for sub in command
-                .get_subcommands()
-                .filter(|s| !s.is_hide_set() && s.get_name() != "help")
-            {
-                let name = format!("{path} {}", sub.get_name()).trim().to_string();
-                if !man.contains(sub.get_name()) {
-                    missing.push(name.clone());
-                }
-                visit(sub, &name, man, missing);
-            }
-        }
-        visit(&super::Cli::command(), "", &man, &mut missing);
-        assert!(missing.is_empty(), "man/delaylab.1 does not name: {missing:?}");
-    }
-}

@@ -36,8 +36,15 @@ fn bench_update_times_each_split_of_the_update() {
         "--parts",
         "1,2",
     ]);
-    let rows: Vec<Vec<&str>> = out.lines().skip(1).map(|l| l.split_whitespace().collect()).collect();
+    let rows: Vec<Vec<&str>> = out
+        .lines()
+        .skip(1)
+        .filter(|l| !l.starts_with("memory: "))
+        .map(|l| l.split_whitespace().collect())
+        .collect();
     assert_eq!(rows.len(), 2, "{out}");
+    // The process's peak memory follows the table.
+    assert!(out.lines().last().is_some_and(|l| l.starts_with("memory: ")), "{out}");
     // model, device, shape, starts, parts, ...
     assert_eq!((rows[0][4], rows[1][4]), ("1", "2"), "{out}");
     let err = stderr_of_failure(&["bench", "update", "--presets", "tiny", "--parts", "0"]);
