@@ -283,24 +283,14 @@ pub struct ResultsFileError {
     pub message: String,
 }
 
-/// Reads a results file: a regular file, at most [`MAX_RESULTS_BYTES`].
+/// Reads a results file: a regular file, at most [`MAX_RESULTS_BYTES`]
+/// ([`crate::input::read_regular`]).
 pub fn read_results(path: &std::path::Path) -> Result<Vec<EvalResult>, ResultsFileError> {
-    use std::io::Read as _;
     let fail = |message: String| ResultsFileError {
         path: path.to_path_buf(),
         message,
     };
-    let meta = std::fs::metadata(path).map_err(|e| fail(e.to_string()))?;
-    if !meta.is_file() {
-        return Err(fail("not a regular file".into()));
-    }
-    let mut text = String::new();
-    std::fs::File::open(path)
-        .and_then(|f| f.take(MAX_RESULTS_BYTES + 1).read_to_string(&mut text))
-        .map_err(|e| fail(e.to_string()))?;
-    if text.len() as u64 > MAX_RESULTS_BYTES {
-        return Err(fail(format!("larger than {MAX_RESULTS_BYTES} bytes")));
-    }
+    let text = crate::input::read_regular(path, MAX_RESULTS_BYTES).map_err(|e| fail(e.to_string()))?;
     serde_json::from_str(&text).map_err(|e| fail(format!("not an evaluation list: {e}")))
 }
 

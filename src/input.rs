@@ -139,6 +139,21 @@ fn identity(meta: &std::fs::Metadata, path: &Path) -> (u64, u64, PathBuf) {
     }
 }
 
+/// Whether `path` is a regular file whose text begins with `prefix`: only
+/// the prefix's bytes are read (a folder is recognised as delaylab's by the
+/// first line of a file that may be large).
+pub fn starts_with(path: &Path, prefix: &str) -> bool {
+    use std::io::Read;
+    let Ok(file) = std::fs::File::open(path) else {
+        return false;
+    };
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return false;
+    }
+    let mut head = Vec::with_capacity(prefix.len());
+    file.take(prefix.len() as u64).read_to_end(&mut head).is_ok() && head == prefix.as_bytes()
+}
+
 fn not_regular(meta: &std::fs::Metadata) -> String {
     #[cfg(unix)]
     {
@@ -155,7 +170,7 @@ fn not_regular(meta: &std::fs::Metadata) -> String {
         }
     }
     if meta.is_dir() {
-        "not a file but a folder".into()
+        "not a regular file but a folder".into()
     } else {
         "not a regular file".into()
     }

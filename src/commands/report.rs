@@ -199,8 +199,7 @@ fn check_out_dir(dir: &Path) -> anyhow::Result<bool> {
     if names.is_empty() {
         return Ok(false);
     }
-    let ours = dir.join(REPORT_MARKER).is_file()
-        || delaylab::input::read_regular(&dir.join("report.md"), 64 << 20).is_ok_and(|t| t.starts_with("# Results"));
+    let ours = dir.join(REPORT_MARKER).is_file() || delaylab::input::starts_with(&dir.join("report.md"), "# Results");
     anyhow::ensure!(
         ours,
         "--out {}: the folder holds files delaylab did not write ({}{}); a report goes to a new or empty folder, \

@@ -103,7 +103,7 @@ impl RunsSummary {
 
 /// Reads the run folders of `scenario`'s training runs.
 pub fn summarise_runs(scenario: &crate::scenario::Scenario) -> Option<RunsSummary> {
-    use crate::train::{RunState, run_state};
+    use crate::train::{RunState, run_state_of};
     if scenario.kind == ScenarioKind::Eval {
         return None;
     }
@@ -127,7 +127,8 @@ pub fn summarise_runs(scenario: &crate::scenario::Scenario) -> Option<RunsSummar
         {
             rates.push(m.wall_seconds / m.env_steps as f64);
         }
-        match run_state(run, false) {
+        // The meta read once, for the speed and for the state.
+        match run_state_of(run, meta.as_ref(), false) {
             RunState::New => out.remaining_steps += budget,
             RunState::Interrupted { env_steps } => {
                 out.interrupted += 1;

@@ -50,7 +50,7 @@ use metrics::MetricsLog;
 use steps::{MetricSums, next_multiple};
 
 pub use changes::{config_changes, settings_differences};
-pub use runs::{Opened, RUN_MARKER, RunState, open_run, run_state};
+pub use runs::{Opened, RUN_MARKER, RunState, open_run, run_state, run_state_of};
 
 /// Written into the run folder when a training session fails (its error),
 /// removed when the next one starts: what `study --status` reports.

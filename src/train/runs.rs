@@ -8,7 +8,7 @@ use std::path::Path;
 
 use super::lock::LockError;
 use super::{TrainError, TrainOptions, Trainer, config_changes};
-use crate::checkpoint::CHECKPOINT_DIR;
+use crate::checkpoint::{CHECKPOINT_DIR, CheckpointMeta};
 use crate::scenario::Run;
 
 /// What a run's directory says about it.
@@ -31,10 +31,16 @@ pub enum RunState {
 /// The run's state; with `accept_changed`, a checkpoint trained with other
 /// settings counts as it stands.
 pub fn run_state(run: &Run, accept_changed: bool) -> RunState {
-    let dir = run.dir.join(CHECKPOINT_DIR);
-    match crate::checkpoint::read_meta(&dir) {
-        Ok(meta) => {
-            let changes = config_changes(run, &meta);
+    let meta = crate::checkpoint::read_meta(&run.dir.join(CHECKPOINT_DIR)).ok();
+    run_state_of(run, meta.as_ref(), accept_changed)
+}
+
+/// [`run_state`] from the run's checkpoint meta, already read (`None`: no
+/// readable checkpoint).
+pub fn run_state_of(run: &Run, meta: Option<&CheckpointMeta>, accept_changed: bool) -> RunState {
+    match meta {
+        Some(meta) => {
+            let changes = config_changes(run, meta);
             if !changes.is_empty() && !accept_changed {
                 RunState::Changed { changes }
             } else if meta.env_steps >= meta.train.env_steps {
@@ -45,7 +51,7 @@ pub fn run_state(run: &Run, accept_changed: bool) -> RunState {
                 }
             }
         }
-        Err(_) => RunState::New,
+        None => RunState::New,
     }
 }
 
@@ -151,5 +157,5 @@ pub(super) fn ensure_ours(dir: &Path) -> Result<(), TrainError> {
 /// A metrics.csv delaylab wrote (before the marker existed): its header's
 /// first column.
 fn metrics_are_ours(path: &Path) -> bool {
-    crate::input::read_regular(path, super::metrics::MAX_METRICS_BYTES).is_ok_and(|t| t.starts_with("env_steps,"))
+    crate::input::starts_with(path, "env_steps,")
 }

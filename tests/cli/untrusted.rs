@@ -7,6 +7,11 @@ use std::time::Duration;
 
 use crate::common::*;
 
+/// `report ROOT --out OUT --random-episodes 0`.
+fn report_args<'a>(root: &'a str, out: &'a str) -> Vec<&'a str> {
+    vec!["report", root, "--out", out, "--random-episodes", "0"]
+}
+
 /// A copy of the shipped pendulum checkpoint, as a run folder, with its
 /// meta.ron's text changed by `edit`.
 fn edited_run(edit: impl Fn(&str) -> String) -> (tempfile::TempDir, std::path::PathBuf) {
@@ -48,14 +53,7 @@ fn refused_everywhere(run: &std::path::Path, expected: &str) {
     assert!(!output.status.success() && stderr.contains(expected), "load: {stderr}");
     let out_dir = run.parent().unwrap().join("report");
     let output = delaylab()
-        .args([
-            "report",
-            run_text,
-            "--out",
-            out_dir.to_str().unwrap(),
-            "--random-episodes",
-            "0",
-        ])
+        .args(report_args(run_text, out_dir.to_str().unwrap()))
         .timeout(Duration::from_secs(60))
         .output()
         .unwrap();
@@ -135,14 +133,7 @@ fn report_walks_each_folder_once_through_loops_of_links() {
     std::os::unix::fs::symlink("..", run.join("loop")).unwrap();
     std::os::unix::fs::symlink(&run, tmp.path().join("again")).unwrap();
     let out_dir = tmp.path().join("report");
-    let out = stdout_of(&[
-        "report",
-        tmp.path().to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--random-episodes",
-        "0",
-    ]);
+    let out = stdout_of(&report_args(tmp.path().to_str().unwrap(), out_dir.to_str().unwrap()));
     assert!(
         out.contains("1 runs, 0 evaluations") || out.contains("1 run, 0 evaluations"),
         "{out}"
@@ -231,33 +222,12 @@ fn a_report_replaces_only_a_report() {
     std::fs::create_dir(&out_dir).unwrap();
     std::fs::write(out_dir.join("thesis.tex"), "mine").unwrap();
     let runs = repo("runs/repro-pendulum");
-    let err = stderr_of_failure(&[
-        "report",
-        runs.to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--random-episodes",
-        "0",
-    ]);
+    let err = stderr_of_failure(&report_args(runs.to_str().unwrap(), out_dir.to_str().unwrap()));
     assert!(err.contains("holds files delaylab did not write (thesis.tex)"), "{err}");
     assert_eq!(std::fs::read_to_string(out_dir.join("thesis.tex")).unwrap(), "mine");
     let report = tmp.path().join("report");
-    stdout_of(&[
-        "report",
-        runs.to_str().unwrap(),
-        "--out",
-        report.to_str().unwrap(),
-        "--random-episodes",
-        "0",
-    ]);
-    let again = stdout_of(&[
-        "report",
-        runs.to_str().unwrap(),
-        "--out",
-        report.to_str().unwrap(),
-        "--random-episodes",
-        "0",
-    ]);
+    stdout_of(&report_args(runs.to_str().unwrap(), report.to_str().unwrap()));
+    let again = stdout_of(&report_args(runs.to_str().unwrap(), report.to_str().unwrap()));
     assert!(again.contains("replacing the earlier report"), "{again}");
     // Written whole: no temporary file is left beside them.
     let names: Vec<String> = std::fs::read_dir(&report)
@@ -317,20 +287,12 @@ fn report_refuses_a_study_whose_runs_were_trained_with_other_settings() {
     let root = tmp.path().to_str().unwrap();
     let out_dir = tmp.path().join("report");
     let out_arg = out_dir.to_str().unwrap();
-    let err = stderr_of_failure(&["report", root, "--out", out_arg, "--random-episodes", "0"]);
+    let err = stderr_of_failure(&report_args(root, out_arg));
     assert!(
         err.contains("trained with other settings") && err.contains("train.train_ratio"),
         "{err}"
     );
-    let out = stdout_of(&[
-        "report",
-        root,
-        "--out",
-        out_arg,
-        "--random-episodes",
-        "0",
-        "--accept-mixed",
-    ]);
+    let out = stdout_of(&[report_args(root, out_arg).as_slice(), &["--accept-mixed"]].concat());
     assert!(out.contains("warning: 1 run trained with other settings"), "{out}");
     let report = std::fs::read_to_string(out_dir.join("report.md")).unwrap();
     assert!(
